@@ -47,13 +47,34 @@ def simulate(
                     scenario, out, lambda k, K: bar.update(task, completed=k, total=K))
     except (CpfError, ValueError) as exc:
         _fail(exc)
-    typer.echo(f"coordination_error = {metrics['coordination_error']:.3g}, "
-               f"speed_error = {metrics['speed_error']:.3g}")
+    typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
+               f"speed_error = {_g(metrics['speed_error'])}, "
+               f"packets saved = {_g(metrics['packets_saved_fraction'])}")
     for vid, m in metrics["vehicles"].items():
-        typer.echo(f"vehicle {vid}: e_norm = {m['e_norm']:.4f} m, "
-                   f"path_distance = {m['path_distance']:.4f} m")
+        typer.echo(f"vehicle {vid}: e_norm = {_g(m['e_norm'], '.4f')} m, "
+                   f"path_distance = {_g(m['path_distance'], '.4f')} m, "
+                   f"packets sent = {m['packets_sent']}")
     typer.echo(f"wrote {out}/metrics.json, {out}/timeseries.npz, "
                f"{out}/trajectories.png, {out}/errors.png")
+    _exit_if_diverged(metrics)
+
+
+def _g(x, fmt: str = ".3g") -> str:
+    """A metric for a one-line summary (None: not finite, e.g. after a divergence)."""
+    return "n/a" if x is None else format(x, fmt)
+
+
+EXIT_DIVERGED = 3
+
+
+def _exit_if_diverged(metrics: dict) -> None:
+    """A mission that left its envelope: one line on stderr naming vehicle, time and
+    quantity, exit code 3 (its outputs are written)."""
+    d = metrics.get("diverged")
+    if d:
+        typer.echo(f"cpf: diverged at t = {d['t_s']:.2f} s: vehicle {d['vehicle']}: {d['what']}",
+                   err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
 
 @app.command()

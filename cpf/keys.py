@@ -17,6 +17,17 @@ def acoustic_tx(fleet: str, src: int | str) -> str:
     return f"cpf/{fleet}/acoustic/tx/{src}"
 
 
+def acoustic_idle(fleet: str, src: int | str) -> str:
+    """Lockstep only: an agent that does not transmit at a tick (event mode) says so here, so
+    netem can close the tick without its packet (no acoustic meaning)."""
+    return f"cpf/{fleet}/acoustic/idle/{src}"
+
+
+def events(fleet: str, vid: int | str) -> str:
+    """A vehicle's mission events (``cpf.wire.EVENT_SCHEMA``: divergence)."""
+    return f"cpf/{fleet}/v/{vid}/event"
+
+
 def acoustic_rx(fleet: str, dst: int | str, src: int | str) -> str:
     return f"cpf/{fleet}/acoustic/rx/{dst}/{src}"
 

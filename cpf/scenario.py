@@ -8,7 +8,10 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     name, duration_s, seed
     clock:        {mode: lockstep|realtime, time_scale}
     rates:        {control_hz, plant_hz}
-    coordination: {v_L, a1, a2, neighbour_timeout_s}
+    coordination: {v_L, a1, a2, neighbour_timeout_s,
+                   estimator: reference_rate|reported_rate|hold (vehicle_agent.neighbours),
+                   transmit: {mode: periodic|event, c0, c1, alpha_per_s, max_silence_s},
+                   envelope: {gamma_spread_max, e_norm_max_m}}
     controller:   {k_e, delta1_m_s, K_phi_scale, K_z_scale, kappa}
     vehicle_file: path, relative to the file that names it (default: the packaged Sirene file)
     graph:        {edges: [[i, j], ...]}
@@ -272,11 +275,37 @@ class RatesSpec(_Strict):
         return max(1, int(round(self.plant_hz / (self.state_hz or self.plant_hz))))
 
 
+class TransmitSpec(_Strict):
+    """When a vehicle broadcasts its coordination packet.
+
+    periodic: every control period (the paper). event: when its own gamma_i has drifted from
+    what its neighbours estimate for it (the last gamma it sent, extrapolated by the scenario's
+    estimator) by more than c0 + c1 exp(-alpha_per_s t), and at least every max_silence_s.
+    """
+
+    mode: Literal["periodic", "event"] = "periodic"
+    c0: float = Field(default=1e-3, ge=0, allow_inf_nan=False)            # [-]
+    c1: float = Field(default=0.05, ge=0, allow_inf_nan=False)            # [-]
+    alpha_per_s: float = Field(default=0.05, ge=0, allow_inf_nan=False)   # [1/s]
+    max_silence_s: float = Field(default=2.0, gt=0, allow_inf_nan=False)  # [s]
+
+
+class EnvelopeSpec(_Strict):
+    """Limits past which a mission counts as diverged (default: derived from the scenario,
+    see ``vehicle_agent.envelope``)."""
+
+    gamma_spread_max: float | None = Field(default=None, gt=0, allow_inf_nan=False)  # [-]
+    e_norm_max_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)      # [m]
+
+
 class CoordinationSpec(_Strict):
-    v_L: float = Field(gt=0)
-    a1: float = Field(gt=0)
-    a2: float = Field(gt=0)
-    neighbour_timeout_s: float | None = Field(default=None, gt=0)
+    v_L: float = Field(gt=0, allow_inf_nan=False)
+    a1: float = Field(gt=0, allow_inf_nan=False)
+    a2: float = Field(gt=0, allow_inf_nan=False)
+    neighbour_timeout_s: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    estimator: Literal["reference_rate", "reported_rate", "hold"] = "reference_rate"
+    transmit: TransmitSpec = TransmitSpec()
+    envelope: EnvelopeSpec = EnvelopeSpec()
 
 
 class ControllerSpec(_Strict):
@@ -366,12 +395,15 @@ class Scenario(_Strict):
         """How long a neighbour's last packet keeps it in N_i,p [s]. Default: half a control
         period plus the link's fixed delay and air time (plus 0.2 s, ~300 m of sound, when
         propagation is modelled), so with an ideal link a neighbour counts only while the packet
-        stamped with the current tick got through (the paper's N_i,p(t))."""
+        stamped with the current tick got through (the paper's N_i,p(t)); in event mode plus
+        ``transmit.max_silence_s`` (a neighbour may stay silent that long while it is heard)."""
         t = self.coordination.neighbour_timeout_s
         if t is not None:
             return t
         d = self.link.delay
-        return (0.5 / self.rates.control_hz + d.fixed_s + d.air_time_s(PACKET_SIZE)
+        tx = self.coordination.transmit
+        silence = tx.max_silence_s if tx.mode == "event" else 0.0
+        return (0.5 / self.rates.control_hz + silence + d.fixed_s + d.air_time_s(PACKET_SIZE)
                 + (0.2 if d.propagation else 0.0))
 
     @property

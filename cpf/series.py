@@ -49,8 +49,10 @@ def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[in
              t_s: np.ndarray, gamma: np.ndarray, gamma_dot: np.ndarray, z: np.ndarray,
              p_ned_m: np.ndarray, rpy_rad: np.ndarray, v_body_m_s: np.ndarray,
              omega_body_rad_s: np.ndarray, e_body_m: np.ndarray, V: np.ndarray,
-             u_cmd: np.ndarray, u_applied: np.ndarray, hears: np.ndarray) -> MissionSeries:
-    """A MissionSeries from arrays of K ticks of N vehicles (see cpf.timeseries)."""
+             u_cmd: np.ndarray, u_applied: np.ndarray, hears: np.ndarray,
+             sent: np.ndarray | None = None) -> MissionSeries:
+    """A MissionSeries from arrays of K ticks of N vehicles (see cpf.timeseries); ``sent``
+    (K, N) bool, default every tick (periodic transmission)."""
     index = {vid: i for i, vid in enumerate(ids)}
     edge_index = [(index[i], index[j]) for i, j in edges]
     e_norm = np.linalg.norm(e_body_m, axis=2)
@@ -64,6 +66,8 @@ def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[in
         e_body_m=e_body_m, e_norm_m=e_norm,
         path_distance_m=path_distance(paths, p_ned_m, gamma, e_norm), V=V, u_cmd=u_cmd,
         u_applied=u_applied, saturated=np.any(u_applied != u_cmd, axis=2),
-        neighbours_heard=hears.sum(axis=2), edges=np.array(edges, dtype=np.int64).reshape(-1, 2),
+        neighbours_heard=hears.sum(axis=2),
+        sent=np.ones(gamma.shape, dtype=bool) if sent is None else np.asarray(sent, dtype=bool),
+        edges=np.array(edges, dtype=np.int64).reshape(-1, 2),
         edge_up=edge_up, connected=connected, path_xyz_m=path_xyz, control_hz=float(control_hz),
         v_L=float(v_L), a1=float(a1), a2=float(a2), scenario_name=scenario_name)

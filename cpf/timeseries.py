@@ -25,6 +25,7 @@ u_cmd                  (K, N, 3)   commanded (τ_u [N], τ_q [N m], τ_r [N m])
 u_applied              (K, N, 3)   after actuator saturation
 saturated              (K, N)      bool: some actuator saturated over tick k
 neighbours_heard       (K, N)      number of neighbours in N_i,p at tick k
+sent                   (K, N)      bool: vehicle i broadcast its packet of γ_i(t_{k+1}) at tick k
 edges                  (E, 2)      undirected edges (ids)
 edge_up                (K, E)      bool: edge heard both ways at tick k
 connected              (K,)        bool: graph of up edges connected (χ = 1 - connected)
@@ -63,6 +64,7 @@ class MissionSeries:
     u_applied: np.ndarray
     saturated: np.ndarray
     neighbours_heard: np.ndarray
+    sent: np.ndarray
     edges: np.ndarray
     edge_up: np.ndarray
     connected: np.ndarray
@@ -88,6 +90,9 @@ class MissionSeries:
         with np.load(Path(path), allow_pickle=False) as data:
             values = {}
             for f in fields(cls):
+                if f.name == "sent" and "sent" not in data:    # files from before event mode
+                    values["sent"] = np.ones(data["gamma"].shape, dtype=bool)
+                    continue
                 arr = data[f.name]
                 if f.name in ("control_hz", "v_L", "a1", "a2"):
                     values[f.name] = float(arr)

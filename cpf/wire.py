@@ -33,6 +33,7 @@ PACKET_VERSION = 1
 _BODY = struct.Struct("<BHIddf")
 PACKET_SIZE = _BODY.size + 4
 MAX_ACOUSTIC_FRAME_BYTES = 32
+FLOAT32_MAX = 3.4028234663852886e38
 assert PACKET_SIZE <= MAX_ACOUSTIC_FRAME_BYTES
 
 
@@ -46,7 +47,25 @@ class CoordinationPacket:
     gamma: float      # coordination state gamma [-]
     gamma_dot: float  # gamma rate [1/s] (sent as float32)
 
+    def wire_problem(self) -> str | None:
+        """Why this packet cannot be put on the wire (None if it can): a number that is not
+        finite or does not fit its field. Senders check this and refuse (and count) instead of
+        encoding."""
+        if not (1 <= self.sender <= 0xFFFF):
+            return "sender_out_of_range"
+        if not (0 <= self.seq <= 0xFFFFFFFF):
+            return "seq_out_of_range"
+        if not (math.isfinite(self.t_s) and math.isfinite(self.gamma) and math.isfinite(self.gamma_dot)):
+            return "not_finite"
+        if abs(self.gamma_dot) > FLOAT32_MAX:
+            return "gamma_dot_exceeds_float32"
+        return None
+
     def encode(self) -> bytes:
+        """The 31 bytes; ValueError naming the field if ``wire_problem()`` says it cannot be."""
+        problem = self.wire_problem()
+        if problem is not None:
+            raise ValueError(f"coordination packet of vehicle {self.sender}: {problem}")
         body = _BODY.pack(PACKET_VERSION, self.sender, self.seq, self.t_s, self.gamma,
                           self.gamma_dot)
         return body + struct.pack("<I", zlib.crc32(body))
@@ -99,7 +118,7 @@ class PacketDecoder:
 #
 # State, plant -> agent, 147 bytes: version u8, vehicle u16, k u32 (control tick whose start
 # this state is, t_s = k dt in lockstep), t_s f64, x 13 x f64 (p_ned_m, q_wxyz, v_body_m_s,
-# omega_body_rad_s: the layout of sim_backend.plant), u_applied 3 x f64 (what acted since the
+# omega_body_rad_s: the layout of cpf.state), u_applied 3 x f64 (what acted since the
 # previous state, after saturation), CRC-32.
 # Command, agent -> plant, 43 bytes: version u8, vehicle u16, k u32, t_s f64, u 3 x f64
 # (tau_u [N], tau_q [N m], tau_r [N m]), CRC-32.
@@ -131,7 +150,7 @@ class StateMsg:
     vehicle: int
     k: int
     t_s: float
-    x: tuple[float, ...]          # 13 numbers, sim_backend.plant layout
+    x: tuple[float, ...]          # 13 numbers, cpf.state layout
     u_applied: tuple[float, ...]  # 3 numbers
 
     def encode(self) -> bytes:
@@ -235,6 +254,12 @@ TELEMETRY_SCHEMA = {
         "published": {"type": "integer", "description": "telemetry messages published so far"},
         "rejected": {"type": "object", "additionalProperties": {"type": "integer"},
                      "description": "malformed inputs dropped, by reason"},
+        "estimator": {"type": "string", "enum": ["reference_rate", "reported_rate", "hold"]},
+        "transmit_mode": {"type": "string", "enum": ["periodic", "event"]},
+        "sent": {"type": "boolean", "description": "broadcast its packet of gamma(t_{k+1}) at this tick"},
+        "packets_sent": {"type": "integer", "description": "coordination packets sent so far"},
+        "packets_refused": {"type": "object", "additionalProperties": {"type": "integer"},
+                            "description": "packets the wire could not carry, by reason"},
     },
     "required": ["vehicle", "k", "t_s", "gamma", "gamma_dot", "z", "p_ned_m", "e_norm_m", "heard"],
 }
@@ -250,6 +275,16 @@ LINK_EVENT_SCHEMA = {
         "reason": {"type": "string"}, "detail": {"type": "string"},
     },
     "required": ["t_s", "event"],
+}
+
+EVENT_SCHEMA = {
+    "title": "cpf.VehicleEvent",
+    "description": "A vehicle's mission event: it left the mission's envelope (diverged).",
+    "type": "object",
+    "properties": {"t_s": _num("mission time [s]"), "vehicle": {"type": "integer"},
+                   "event": {"type": "string", "enum": ["diverged"]},
+                   "what": {"type": "string", "description": "the quantity and its limit"}},
+    "required": ["t_s", "vehicle", "event", "what"],
 }
 
 CLOCK_SCHEMA = {

@@ -18,6 +18,7 @@ from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
 
 SETTLE_S = 0.5
+EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_agent.process)
 
 
 def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str = "lockstep",
@@ -26,7 +27,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    log=sys.stdout) -> int:
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
-    from ground_station.recording import read_recording, series_from_recording
+    from ground_station.recording import (divergence_from_recording, read_recording,
+                                          series_from_recording)
+    from vehicle_agent.envelope import Divergence
 
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
@@ -47,15 +50,18 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
             print(str(exc), file=sys.stderr)
             return 1
         sup.note(f"all {len(services)} services up; mission of {scenario.duration_s:g} s ({clock})")
-        outcome = sup.wait(stop, until_exit=vehicles, on_failure=on_failure)
+        outcome = sup.wait(stop, until_exit=vehicles, on_failure=on_failure,
+                           ends_mission=(EXIT_DIVERGED,))
         if not outcome.stopped_by_signal:
             time.sleep(SETTLE_S)                    # let the recorder take the last messages
         sup.stop_all()
     # a service whose token went just before it exited 0 at the end of the mission is not lost
     final = sup.returncodes()
     outcome.lost = [name for name in outcome.lost if final.get(name) != 0]
+    diverged_agents = [name for name, rc in outcome.failed if rc == EXIT_DIVERGED and name in agents]
     for name, rc in outcome.failed:
-        print(f"cpf launch: {name} failed: {describe_returncode(rc)}", file=sys.stderr)
+        if name not in diverged_agents:
+            print(f"cpf launch: {name} failed: {describe_returncode(rc)}", file=sys.stderr)
     for name in outcome.lost:
         print(f"cpf launch: {name} lost (liveliness gone)", file=sys.stderr)
     if outcome.stopped_by_signal:
@@ -65,10 +71,22 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if not mcap_path.exists():
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
         return 1
-    ts = series_from_recording(read_recording(mcap_path))
-    metrics = write_outputs(setup, ts, out_dir)
-    print(f"coordination_error = {metrics['coordination_error']:.3g}, "
-          f"speed_error = {metrics['speed_error']:.3g}")
+    rec = read_recording(mcap_path)
+    ts = series_from_recording(rec, scenario=scenario)
+    diverged = divergence_from_recording(rec, scenario=scenario)
+    metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged))
+    print(f"coordination_error = {_g(metrics['coordination_error'])}, "
+          f"speed_error = {_g(metrics['speed_error'])}, "
+          f"packets saved = {_g(metrics['packets_saved_fraction'])}")
     print(f"wrote {mcap_path}, {out_dir}/metrics.json, {out_dir}/trajectories.png, "
           f"{out_dir}/errors.png")
+    if diverged is not None or diverged_agents:
+        what = (f"vehicle {diverged['vehicle']}: {diverged['what']} at t = {diverged['t_s']:.2f} s"
+                if diverged else f"{', '.join(diverged_agents)} left the envelope")
+        print(f"cpf launch: diverged: {what}; every process stopped", file=sys.stderr)
+        return EXIT_DIVERGED
     return outcome.exit_code()
+
+
+def _g(x) -> str:
+    return "n/a" if x is None else f"{x:.3g}"

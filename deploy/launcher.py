@@ -320,8 +320,11 @@ class Supervisor:
 
     # -- monitor -----------------------------------------------------------------------------
     def wait(self, stop: threading.Event, until_exit: Iterable[str] = (),
-             on_failure: OnFailure = "stop") -> Outcome:
-        """Watch the children until the mission ends, ``stop`` is set, or a child fails/is lost."""
+             on_failure: OnFailure = "stop", ends_mission: Iterable[int] = ()) -> Outcome:
+        """Watch the children until the mission ends, ``stop`` is set, or a child fails/is lost.
+        A child exiting with a code in ``ends_mission`` (an agent's divergence) ends the
+        mission whatever ``on_failure`` says."""
+        ends = set(ends_mission)
         if on_failure not in ("stop", "continue"):
             raise ValueError(f"on_failure must be 'stop' or 'continue', not {on_failure!r}")
         until = list(until_exit)
@@ -347,7 +350,7 @@ class Supervisor:
                     if rc != 0:
                         outcome.failed.append((name, rc))
                         self.note(f"{name} failed: {describe_returncode(rc)}")
-                        if name not in tolerated:
+                        if name not in tolerated or rc in ends:
                             return outcome
                     else:
                         self.note(f"{name} exited 0")

@@ -142,6 +142,7 @@ def compute_metrics(
     lambda_c: float,
     lambda_d: float,
     e_norm_expected_m: float | None = None,
+    diverged: dict | None = None,
 ) -> dict:
     """Metrics of a mission as a JSON-ready dict (plain floats, bools, str, lists, None).
 
@@ -156,7 +157,10 @@ def compute_metrics(
     (Lemma 4: λ/2, λ = (1−α)λ_c − αλ_d), ``lemma4_bound`` (λ_c/(λ_c+λ_d)), ``lemma4_holds``
     (α < bound), ``lambda_c``, ``lambda_d``, ``e_norm_expected``, ``e_norm_rel_error``
     (max_i |e_norm_i − expected|/expected, None if not given), ``duration_s``, ``control_hz``,
-    ``n_vehicles``, ``scenario``.
+    ``n_vehicles``, ``scenario``; ``packets_sent`` per vehicle and ``packets_sent_total``
+    (broadcasts during the K ticks, the one before tick 0 not counted), ``packets_saved_fraction``
+    (1 - total / (N K): against one packet per control period); ``diverged`` (``{t_s, vehicle,
+    what}`` of a mission that left its envelope, else None).
     """
     t_s = np.asarray(ts.t_s, dtype=float)
     gamma = np.asarray(ts.gamma, dtype=float)
@@ -171,6 +175,7 @@ def compute_metrics(
     ids = [str(v) for v in np.asarray(ts.ids).tolist()]
 
     speed_err = np.abs(gamma_dot[tail] - float(ts.v_L))  # (K_tail, N)
+    sent = np.asarray(ts.sent, dtype=bool).sum(axis=0)
     vehicles = {}
     for n, vid in enumerate(ids):
         vehicles[vid] = {
@@ -179,6 +184,7 @@ def compute_metrics(
             "path_distance": _f(np.max(path_distance[tail, n])),
             "saturation_time_s": _f(np.count_nonzero(saturated[:, n]) * dt),
             "speed_error": _f(np.max(speed_err[:, n])),
+            "packets_sent": int(sent[n]),
         }
 
     g_tail = gamma[tail]
@@ -217,4 +223,7 @@ def compute_metrics(
         "lambda_d": _f(lambda_d),
         "e_norm_expected": None if e_norm_expected_m is None else _f(e_norm_expected_m),
         "e_norm_rel_error": rel_error,
+        "packets_sent_total": int(sent.sum()),
+        "packets_saved_fraction": _f(1.0 - sent.sum() / (N * K)),
+        "diverged": diverged,
     }

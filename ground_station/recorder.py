@@ -53,7 +53,7 @@ from mcap.writer import CompressionType, Writer
 from cpf import keys
 from cpf.errors import ScenarioError
 from cpf.scenario import Scenario, load_scenario
-from cpf.wire import (CLOCK_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
+from cpf.wire import (CLOCK_SCHEMA, EVENT_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
                       PacketDecoder, SealedDecoder, decode_json, encode_json)
 from cpf.zbus import client_config
 
@@ -114,7 +114,7 @@ def channel_schema(schema: dict) -> dict:
     return out
 
 
-SCHEMAS = {"telemetry": TELEMETRY_SCHEMA, "links": LINK_EVENT_SCHEMA, "clock": CLOCK_SCHEMA,
+SCHEMAS = {"telemetry": TELEMETRY_SCHEMA, "event": EVENT_SCHEMA, "links": LINK_EVENT_SCHEMA, "clock": CLOCK_SCHEMA,
            "state": STATE_SCHEMA, "cmd": CMD_SCHEMA, "acoustic": ACOUSTIC_SCHEMA, "raw": RAW_SCHEMA}
 
 
@@ -134,7 +134,7 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
     """The kind of a key (a key of SCHEMAS) and the vehicle id it names, if any."""
     prefix = f"cpf/{fleet}/"
     parts = key[len(prefix):].split("/") if key.startswith(prefix) else []
-    if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "state", "cmd"):
+    if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "event", "state", "cmd"):
         try:
             return parts[2], int(parts[1])
         except ValueError:
@@ -177,7 +177,7 @@ def _invalid(payload: bytes, reason: str) -> bytes:
 def to_message(kind: str, vehicle: int | None, payload: bytes) -> tuple[bytes, dict | None]:
     """The JSON message recorded for one payload, and its decoded object (None when the payload
     did not decode and the record is the {"raw_hex", "valid": false} form); never raises."""
-    if kind in ("telemetry", "links", "clock"):
+    if kind in ("telemetry", "event", "links", "clock"):
         obj = decode_json(payload)      # refuses NaN/Infinity, which JSON does not have
         if obj is None:
             return _invalid(payload, "not_json_object"), None

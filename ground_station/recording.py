@@ -242,6 +242,9 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
                 if j in index:
                     hears[k, i, index[j]] = True
 
+    sent = np.array([[t[k].get("sent", True) is True for t in ticks] for k in range(K)],
+                    dtype=bool).reshape(K, n)
+
     u_applied = arrays["u_cmd"].copy()
     for i, vid in enumerate(ids):
         states, _ = _valid_by_tick(rec.messages.get(keys.state(fleet, vid), []))
@@ -259,4 +262,17 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
         scenario_name=sc.name, ids=ids, edges=normalize_edges(sc.graph.edges),
         paths=build_paths(sc), control_hz=sc.rates.control_hz, v_L=sc.coordination.v_L,
         a1=sc.coordination.a1, a2=sc.coordination.a2, t_s=t_s, hears=hears,
-        u_applied=u_applied, **arrays)
+        u_applied=u_applied, sent=sent, **arrays)
+
+
+def divergence_from_recording(rec: Recording, *, scenario: Scenario | None = None) -> dict | None:
+    """The first ``diverged`` event an agent recorded (``{t_s, vehicle, what}``), or None."""
+    sc = scenario or recording_scenario(rec)
+    fleet = rec.fleet or keys.fleet_name(sc.name)
+    found = []
+    for vid in sc.ids:
+        for m in rec.messages.get(keys.events(fleet, vid), []):
+            if (m.get("event") == "diverged" and isinstance(m.get("t_s"), (int, float))
+                    and isinstance(m.get("what"), str)):
+                found.append({"t_s": float(m["t_s"]), "vehicle": vid, "what": m["what"]})
+    return min(found, key=lambda d: d["t_s"]) if found else None

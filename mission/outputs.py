@@ -8,27 +8,33 @@ from pathlib import Path
 
 import numpy as np
 
-from cpf.scenario import load_scenario
+from cpf.scenario import Scenario, load_scenario
 from cpf.timeseries import MissionSeries
 from ground_station.figures import plot_errors, plot_trajectories
 from ground_station.gains import certify
 from ground_station.metrics import compute_metrics
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
+from vehicle_agent.envelope import Divergence
+from vehicle_agent.setup import expected_lag_m
 
 
 def expected_e_norm_m(setup: MissionSetup) -> float:
     """Steady-state ‖e‖ ≈ ‖M δ‖ / k_e [m] (controller note)."""
-    c = setup.scenario.controller
-    return float(np.abs(setup.params.M_kg[0] * c.delta1_m_s) / c.k_e)
+    return expected_lag_m(setup.scenario, setup.params)
 
 
-def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path) -> dict:
+def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
+                  diverged: Divergence | None = None, refused: dict | None = None) -> dict:
     """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics."""
     out_dir.mkdir(parents=True, exist_ok=True)
     sc = setup.scenario
     cert = certify(setup.edges, sc.coordination.a1, sc.coordination.a2, ids=sc.ids)
     metrics = compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
-                              e_norm_expected_m=expected_e_norm_m(setup))
+                              e_norm_expected_m=expected_e_norm_m(setup),
+                              diverged=None if diverged is None else diverged.as_dict())
+    metrics.update(coordination_config(sc))
+    if refused:
+        metrics["packets_refused"] = {str(v): r for v, r in refused.items()}
     ts.save(out_dir / "timeseries.npz")
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     plot_trajectories(ts, out_dir / "trajectories.png")
@@ -36,9 +42,17 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path) -> dict
     return metrics
 
 
+def coordination_config(sc: Scenario) -> dict:
+    """How the fleet coordinated (for metrics.json and the report): estimator, transmit mode."""
+    tx = sc.coordination.transmit
+    return {"estimator": sc.coordination.estimator, "transmit": tx.model_dump()
+            if tx.mode == "event" else {"mode": "periodic"}}
+
+
 def simulate(scenario_path: str | Path, out_dir: str | Path,
              progress: Callable[[int, int], None] | None = None) -> dict:
-    """Validate, run and write a mission; raises ConfigError before running on bad input."""
+    """Validate, run and write a mission; raises ConfigError before running on bad input.
+    A mission that diverges still writes everything up to the divergence (``metrics["diverged"]``)."""
     setup = MissionSetup.build(load_scenario(scenario_path))
-    ts = run(setup, progress)
-    return write_outputs(setup, ts, Path(out_dir))
+    outcome = run_mission(setup, progress)
+    return write_outputs(setup, outcome.series, Path(out_dir), outcome.diverged, outcome.refused)

@@ -6,18 +6,21 @@ One tick k (t_k = k dt, dt the control period):
   1. the relay delivers packets due at tick k into the receivers' inboxes;
   2. every agent reads its plant's state and the neighbours it hears (fresh packets),
      runs law (10) over the period and the PF law with gamma_dot from it;
-  3. every agent broadcasts its packet: gamma_i(t_{k+1}), the state it just integrated to,
-     stamped t_{k+1}; the relay routes it with the links at t_{k+1};
+  3. every agent whose transmit policy says so broadcasts its packet: gamma_i(t_{k+1}), the
+     state it just integrated to, stamped t_{k+1}; the relay routes it with the links at t_{k+1};
   4. every plant integrates its held command over the period (RK4 sub-steps).
 Before tick 0 every agent broadcasts gamma_i(0).
 The laws are evaluated for all vehicles at once (they are the same pure functions the agent
-process calls with N = 1).
+process calls with N = 1); what each vehicle does around them (neighbour estimates, controller
+memory, transmit decisions) is the agent's own ``VehicleCoordinator``. Every tick the fleet is
+checked against its envelope (``vehicle_agent.envelope``): a mission that diverges stops there.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,14 +33,15 @@ from cpf.scenario import Scenario
 from cpf.series import assemble
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import VehicleParams, load_vehicle_file
-from cpf.wire import CoordinationPacket
 from netem.plan import plan_from_scenario
 from netem.relay import AcousticRelay
-from sim_backend.plant import fast_step, unpack
+from cpf.state import unpack
+from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state
 from vehicle_agent.control import control_tick
-from vehicle_agent.neighbours import NeighbourTable
-from vehicle_agent.setup import cc_gains, check_mission, initial_gamma, neighbours_of
+from vehicle_agent.coordinator import VehicleCoordinator
+from vehicle_agent.envelope import Divergence
+from vehicle_agent.setup import cc_gains, check_mission, initial_gamma, mission_envelope
 
 FLEET = "sim"
 
@@ -63,8 +67,23 @@ class MissionSetup:
         return cls(scenario, params, paths, x0, gamma0, normalize_edges(scenario.graph.edges))
 
 
+class MissionOutcome(NamedTuple):
+    """A run's time series, and where it left its envelope (None if it did not)."""
+
+    series: MissionSeries
+    diverged: Divergence | None
+    refused: dict[int, dict[str, int]]      # packets the wire could not carry, per vehicle
+
+
 def run(setup: MissionSetup, progress: Callable[[int, int], None] | None = None) -> MissionSeries:
-    """Run the mission; ``progress(k, K)`` is called now and then."""
+    """Run the mission; its time series (see ``run_mission`` for the divergence)."""
+    return run_mission(setup, progress).series
+
+
+def run_mission(setup: MissionSetup,
+                progress: Callable[[int, int], None] | None = None) -> MissionOutcome:
+    """Run the mission; ``progress(k, K)`` is called now and then. A mission that leaves its
+    envelope stops there: the series holds the ticks before it."""
     from vehicle_agent.setup import pf_gains
 
     sc = setup.scenario
@@ -75,51 +94,65 @@ def run(setup: MissionSetup, progress: Callable[[int, int], None] | None = None)
     v_L = sc.coordination.v_L
     gains_pf = pf_gains(sc, setup.params)
     gains_cc = cc_gains(sc)
+    envelope = mission_envelope(sc, setup.params, setup.paths, setup.gamma0)
 
     bus = InMemoryBus()
     relay = AcousticRelay(bus, FLEET, setup.edges, plan_from_scenario(sc), dt, delay=sc.link.delay)
-    tables = []
-    for vid in ids:
-        table = NeighbourTable(vid, neighbours_of(vid, setup.edges), sc.neighbour_timeout_s)
-        bus.subscribe(keys.acoustic_rx(FLEET, vid, "*"), lambda key, data, t=table: t.receive(data, keys.trailing_id(key)))
-        tables.append(table)
+    agents = [VehicleCoordinator.build(sc, vid, setup.edges, g0)
+              for vid, g0 in zip(ids, setup.gamma0)]
+    for agent in agents:
+        bus.subscribe(keys.acoustic_rx(FLEET, agent.vid, "*"),
+                      lambda key, data, t=agent.table: t.receive(data, keys.trailing_id(key)))
 
     x = setup.x0.copy()
-    gamma = setup.gamma0.copy()
-    z = np.zeros(n)
     rec = _Recorder(K, n)
 
-    def broadcast(k: int, gamma: np.ndarray, gamma_dot: np.ndarray, p_ned_m: np.ndarray) -> None:
-        """Every agent sends gamma(t_k); the relay routes with the links at t_k and, for the
-        propagation delay, the positions the senders had when they sent (tick k - 1)."""
-        for i, vid in enumerate(ids):
-            packet = CoordinationPacket(vid, k, k * dt, float(gamma[i]), float(gamma_dot[i]))
-            bus.publish(keys.acoustic_tx(FLEET, vid), packet.encode())
+    def broadcast(k: int, packets: list[bytes | None], p_ned_m: np.ndarray) -> None:
+        """The agents' packets of gamma(t_k) (None: not sent); the relay routes with the links
+        at t_k and, for the propagation delay, the positions the senders had when they sent
+        (tick k - 1)."""
+        for agent, packet in zip(agents, packets):
+            if packet is not None:
+                bus.publish(keys.acoustic_tx(FLEET, agent.vid), packet)
         relay.route(k, dict(zip(ids, p_ned_m)) if relay.needs_positions else None)
 
-    broadcast(0, gamma, np.full(n, v_L), x[:, 0:3])
+    broadcast(0, [a.opening_packet() for a in agents], x[:, 0:3])
 
+    diverged = None
     for k in range(K):
         t = k * dt
         relay.deliver(k)
-        heard = [tab.heard(t) for tab in tables]
-        sums = [tab.gamma_sum(t) for tab in tables]
-        nbr_sum, nbr_rate_sum, nbr_count = (np.array(col, dtype=float) for col in zip(*sums))
+        heard = [a.table.heard(t) for a in agents]
+        inputs = [a.neighbour_input(t) for a in agents]
+        nbr_at = np.array([s for s, _ in inputs])
+        nbr_count = np.array([c for _, c in inputs], dtype=float)
+        gamma = np.array([a.gamma for a in agents])
+        z = np.array([a.z for a in agents])
         p, R, v, omega = unpack(x)
         u_cmd, gamma_dot, gamma_next, z_next, out = control_tick(
-            p, R, v, omega, gamma, z, nbr_sum, nbr_rate_sum, nbr_count, setup.paths, v_L,
+            p, R, v, omega, gamma, z, nbr_at, nbr_count, setup.paths, v_L,
             setup.params, gains_pf, gains_cc, dt)
+        diverged = envelope.check_fleet(
+            t, ids, gamma, {"gamma_dot": gamma_dot, "z": z, "p_ned_m": p, "u_cmd": u_cmd},
+            np.linalg.norm(out.e, axis=1))
+        if diverged is not None:
+            rec.truncate(max(k, 1))
+            break
 
-        broadcast(k + 1, gamma_next, gamma_dot, p)
+        packets = [a.advance(k, gd, gn, zn)
+                   for a, gd, gn, zn in zip(agents, gamma_dot, gamma_next, z_next)]
+        broadcast(k + 1, packets, p)
 
         hears = np.array([[j in h for j in ids] for h in heard], dtype=bool)
+        sent = np.array([a.sent_last for a in agents])
         x_next, u_applied = fast_step(x, u_cmd, dt, sc.rates.substeps, setup.params)
-        rec.sample(k, t, gamma, gamma_dot, z, p, R, v, omega, out, u_cmd, u_applied, hears)
-        x, gamma, z = x_next, gamma_next, z_next
+        rec.sample(k, t, gamma, gamma_dot, z, p, R, v, omega, out, u_cmd, u_applied, hears, sent)
+        x = x_next
         if progress is not None and (k % 100 == 0 or k == K - 1):
             progress(k + 1, K)
 
-    return rec.finish(sc, setup)
+    refused = {a.vid: dict(a.refused) for a in agents if a.refused}
+    return MissionOutcome(rec.finish(sc, setup), diverged, refused)
 
 
 class _Recorder:
@@ -131,14 +164,21 @@ class _Recorder:
         self.p, self.rpy, self.v, self.omega, self.e = (np.zeros((K, n, 3)) for _ in range(5))
         self.u_cmd, self.u_applied = np.zeros((K, n, 3)), np.zeros((K, n, 3))
         self.hears = np.zeros((K, n, n), dtype=bool)
+        self.sent = np.zeros((K, n), dtype=bool)
+
+    def truncate(self, K: int) -> None:
+        """Keep ticks 0..K-1 only (a mission that stopped early)."""
+        for name, arr in vars(self).items():
+            setattr(self, name, arr[:K])
 
     def sample(self, k, t, gamma, gamma_dot, z, p, R, v, omega, out, u_cmd, u_applied,
-               hears) -> None:
+               hears, sent) -> None:
         self.t[k] = t
         self.gamma[k], self.gamma_dot[k], self.z[k] = gamma, gamma_dot, z
         self.p[k], self.rpy[k], self.v[k], self.omega[k] = p, rot_to_rpy(R), v, omega
         self.e[k], self.V[k] = out.e, out.V
         self.u_cmd[k], self.u_applied[k], self.hears[k] = u_cmd, u_applied, hears
+        self.sent[k] = sent
 
     def finish(self, sc: Scenario, setup: MissionSetup) -> MissionSeries:
         return assemble(
@@ -147,4 +187,4 @@ class _Recorder:
             a2=sc.coordination.a2, t_s=self.t, gamma=self.gamma, gamma_dot=self.gamma_dot,
             z=self.z, p_ned_m=self.p, rpy_rad=self.rpy, v_body_m_s=self.v,
             omega_body_rad_s=self.omega, e_body_m=self.e, V=self.V, u_cmd=self.u_cmd,
-            u_applied=self.u_applied, hears=self.hears)
+            u_applied=self.u_applied, hears=self.hears, sent=self.sent)

@@ -5,7 +5,8 @@ decides per directed edge with the scenario's link model whether it arrives, del
 ``acoustic/rx/<dst>/<src>`` and publishes link events (``net/links``). It answers queries on
 ``ctl/links`` to cut and restore edges, partition, heal or change the link model live.
 
-- lockstep: tick k closes when every live agent's packet for tick k is in: netem routes them,
+- lockstep: tick k closes when every live agent's packet for tick k is in (or its word, on
+  ``acoustic/idle``, that it does not transmit at this tick: event mode): netem routes them,
   delivers what is due and publishes the clock message of tick k (with the number of packets
   delivered to each vehicle so far), which lets the agents start tick k. An agent whose
   liveliness goes is no longer waited for.
@@ -23,7 +24,7 @@ from cpf import keys
 from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus
 from cpf.scenario import LinkSpec, load_scenario
-from cpf.wire import SealedDecoder, encode_json
+from cpf.wire import SealedDecoder, decode_json, encode_json
 from netem.plan import plan_from_scenario, spec_from_config
 from netem.relay import AcousticRelay
 from netem.links import LinkPlan
@@ -126,10 +127,23 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
 
         if rt.clock == "lockstep":
             k = 0
+            idle_k: dict[int, int] = {}      # event mode: the last tick an agent said it skips
+
+            def on_idle(key: str, payload: bytes) -> None:
+                src, msg = keys.trailing_id(key), decode_json(payload)
+                tick = msg.get("k") if msg else None
+                if src in agents and isinstance(tick, int) and not isinstance(tick, bool) \
+                        and k <= tick <= k + 1:
+                    idle_k[src] = max(idle_k.get(src, -1), tick)
+                else:
+                    relay.stats["dropped_bad_idle"] += 1
+
+            bus.subscribe(keys.acoustic_idle(fleet, "*"), on_idle)
             while k <= K and not stop.is_set():
                 def ready() -> bool:
                     waiting = live_agents()
-                    return (all(relay.last_seq.get(vid, -1) >= k for vid in waiting)
+                    return (all(max(relay.last_seq.get(vid, -1), idle_k.get(vid, -1)) >= k
+                                for vid in waiting)
                             and (positions is None or positions.have(waiting, max(k - 1, 0))))
 
                 if not bus.wait_until(ready, 1.0, stop):

@@ -6,7 +6,7 @@ real autopilot). A backend gives the agent the vehicle's state with its time and
 force/torque command; it says whether the vehicle link is alive, and it closes cleanly.
 
 State layout (``x``, 13 numbers): p_ned_m (3, NED [m]), q_wxyz (4, body -> NED), v_body_m_s
-(3, body FRD [m/s]), omega_body_rad_s (3, body [rad/s]); the layout of ``sim_backend.plant``.
+(3, body FRD [m/s]), omega_body_rad_s (3, body [rad/s]); the layout of ``cpf.state``.
 Command ``u`` (3 numbers): tau_u [N], tau_q [N m], tau_r [N m].
 """
 

@@ -44,30 +44,34 @@ def disagreement(gamma_self: float, gamma_neighbours: np.ndarray) -> float:
     return float(gamma_neighbours.size * gamma_self - gamma_neighbours.sum())
 
 
+RK4_NODES = (0.0, 0.5, 1.0)
+"""Where, as fractions of the control period, the CC step needs its neighbours' gamma_j."""
+
+
 def cc_step(
-    gamma: np.ndarray, z: np.ndarray, gamma_neighbours_sum: np.ndarray,
-    gamma_dot_neighbours_sum: np.ndarray, n_neighbours: np.ndarray,
+    gamma: np.ndarray, z: np.ndarray, gamma_neighbours_at: np.ndarray, n_neighbours: np.ndarray,
     v_L: float, gains: CCGains, dt: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Advance (gamma, z) over one control period dt [s].
 
-    Over the period each heard neighbour's gamma_j moves on at the rate it reported
-    (``sum_j gamma_j(t_k + s) = gamma_neighbours_sum + s * gamma_dot_neighbours_sum``): holding
-    gamma_j constant while gamma_i runs at v_L would inject a disagreement of n v_L s into the
-    period and bias the formation. Law (10) is then linear with a known input for each vehicle,
-    integrated by classical RK4. Returns ``(gamma_dot_at_start, gamma_next, z_next)``;
-    gamma_dot_at_start is the rate the PF law uses over the period (eta = gamma_dot - v_L).
+    ``gamma_neighbours_at`` (N, 3): for each vehicle, sum_j gamma_j over its heard neighbours
+    as its estimator predicts them at t_k + s, s = RK4_NODES * dt (the start, the middle and the
+    end of the period). Holding gamma_j constant while gamma_i runs at v_L would inject a
+    disagreement of n v_L s into the period and bias the formation; the estimator moves them
+    on. Law (10) is then linear with a known input for each vehicle, integrated by classical
+    RK4. Returns ``(gamma_dot_at_start, gamma_next, z_next)``; gamma_dot_at_start is the rate
+    the PF law uses over the period (eta = gamma_dot - v_L).
     """
+    nbr = np.asarray(gamma_neighbours_at, dtype=float)
 
-    def rates(s, g, zz):
-        d = n_neighbours * g - (gamma_neighbours_sum + s * gamma_dot_neighbours_sum)
-        return cc_rates(g, zz, d, v_L, gains)
+    def rates(node, g, zz):
+        return cc_rates(g, zz, n_neighbours * g - nbr[:, node], v_L, gains)
 
     h = 0.5 * dt
-    k1g, k1z = rates(0.0, gamma, z)
-    k2g, k2z = rates(h, gamma + h * k1g, z + h * k1z)
-    k3g, k3z = rates(h, gamma + h * k2g, z + h * k2z)
-    k4g, k4z = rates(dt, gamma + dt * k3g, z + dt * k3z)
+    k1g, k1z = rates(0, gamma, z)
+    k2g, k2z = rates(1, gamma + h * k1g, z + h * k1z)
+    k3g, k3z = rates(1, gamma + h * k2g, z + h * k2z)
+    k4g, k4z = rates(2, gamma + dt * k3g, z + dt * k3z)
     gamma_next = gamma + dt / 6.0 * (k1g + 2 * k2g + 2 * k3g + k4g)
     z_next = z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
     return k1g, gamma_next, z_next

@@ -26,12 +26,13 @@ class TickResult(NamedTuple):
 
 
 def control_tick(p: np.ndarray, R: np.ndarray, v: np.ndarray, omega: np.ndarray,
-                 gamma: np.ndarray, z: np.ndarray, nbr_gamma_sum: np.ndarray,
-                 nbr_gamma_dot_sum: np.ndarray, nbr_count: np.ndarray, paths: FleetPaths,
-                 v_L: float, params: VehicleParams, pf_gains: PFGains, cc_gains: CCGains,
-                 dt_s: float) -> TickResult:
-    gamma_dot, gamma_next, z_next = cc_step(gamma, z, nbr_gamma_sum, nbr_gamma_dot_sum,
-                                            nbr_count, v_L, cc_gains, dt_s)
+                 gamma: np.ndarray, z: np.ndarray, nbr_gamma_at: np.ndarray,
+                 nbr_count: np.ndarray, paths: FleetPaths, v_L: float, params: VehicleParams,
+                 pf_gains: PFGains, cc_gains: CCGains, dt_s: float) -> TickResult:
+    """``nbr_gamma_at`` (N, 3): each vehicle's sum of predicted neighbour gamma_j at the CC
+    step's RK4 nodes (``VehicleCoordinator.neighbour_input``); ``nbr_count`` (N,) |N_i,p|."""
+    gamma_dot, gamma_next, z_next = cc_step(gamma, z, nbr_gamma_at, nbr_count, v_L, cc_gains,
+                                            dt_s)
     out = pf_control_fast(p, R, v, omega, paths.eval(gamma), v_L, 0.0, 0.0, gamma_dot, params,
                           pf_gains)
     return TickResult(np.column_stack([out.u1, out.u2]), gamma_dot, gamma_next, z_next, out)
@@ -43,5 +44,5 @@ def warm_up(paths: FleetPaths, params: VehicleParams, pf_gains: PFGains, cc_gain
     n = paths.n
     R = np.tile(np.eye(3), (n, 1, 1))
     zeros, ones = np.zeros((n, 3)), np.ones(n)
-    control_tick(zeros, R, zeros, zeros, ones, 0 * ones, ones, 0 * ones, ones, paths, 0.5,
+    control_tick(zeros, R, zeros, zeros, ones, 0 * ones, np.ones((n, 3)), ones, paths, 0.5,
                  params, pf_gains, cc_gains, 0.1)

@@ -1,21 +1,62 @@
 """What a vehicle knows of its neighbours: only what the acoustic link delivered.
 
 ``NeighbourTable`` decodes every packet (through ``cpf.wire.PacketDecoder``, which counts and
-drops malformed ones) and keeps each neighbour's last gamma and its send time. A neighbour is
-in N_i,p while its last packet is fresh: ``|t - t_s| <= timeout_s`` (in realtime a sender
-that runs slightly ahead stamps packets a little in the future of the receiver).
+drops malformed ones) and keeps each neighbour's last gamma_j, its rate gamma_dot_j and its time
+stamp t_j. A neighbour is in N_i,p while its last packet is fresh: ``|t - t_j| <= timeout_s``
+(in realtime a sender that runs slightly ahead stamps packets a little in the future of the
+receiver).
 
-Law (10) wants gamma_j(t). A packet carries gamma_j at its time stamp; a timely packet is
-stamped with the receiver's tick time (age 0), but a delayed one is older, and a stale gamma_j
-biases the formation by about v_L * age per neighbour. The table therefore extrapolates with
-the rate the packet carries: ``gamma_j(t) ~ gamma_j(t_s) + gamma_dot_j (t - t_s)``.
+Law (10) wants gamma_j(t); a packet gives gamma_j(t_j), and over slow acoustic links t - t_j is
+seconds. The estimator (``coordination.estimator`` in the scenario) predicts gamma_j(t):
+
+- ``reference_rate`` (default): gamma_j(t_j) + gamma_dot_j * min(tau, T) + v_L * max(0, tau - T),
+  tau = t - t_j, T = one control period: the reported rate carries the neighbour through the
+  control period the packet was sent for, the formation's reference rate v_L beyond (what the
+  laws assume in steady state). With fresh packets this is the reported-rate estimate; with old
+  ones the delayed rate no longer feeds back (stable over seconds of delay, no formation bias).
+- ``reported_rate``: gamma_j(t_j) + gamma_dot_j * tau. Unstable once the delay approaches a1
+  seconds: the delayed rate feeds back through law (10).
+- ``hold``: gamma_j(t_j). Stable, but biases the formation by about v_L * tau per neighbour.
+
+The sender mirrors the same estimate of itself to decide when to transmit in event mode
+(``vehicle_agent.transmit``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from cpf.wire import PacketDecoder
+
+Estimator = Literal["reference_rate", "reported_rate", "hold"]
+ESTIMATORS: tuple[str, ...] = ("reference_rate", "reported_rate", "hold")
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """How a receiver predicts a neighbour's gamma from its last packet.
+
+    kind: one of ESTIMATORS; v_L [1/s] the formation's reference rate; rate_horizon_s [s] how
+    long ``reference_rate`` trusts the reported rate (one control period).
+    """
+
+    kind: Estimator
+    v_L: float
+    rate_horizon_s: float
+
+    def __post_init__(self) -> None:
+        if self.kind not in ESTIMATORS:
+            raise ValueError(f"estimator {self.kind!r}: expected one of {', '.join(ESTIMATORS)}")
+
+    def predict(self, gamma_j: float, gamma_dot_j: float, tau_s: float) -> float:
+        """gamma_j at tau_s [s] after the packet's time stamp."""
+        if self.kind == "reference_rate":
+            near = min(tau_s, self.rate_horizon_s)
+            return gamma_j + gamma_dot_j * near + self.v_L * (tau_s - near)
+        if self.kind == "reported_rate":
+            return gamma_j + gamma_dot_j * tau_s
+        return gamma_j
 
 
 @dataclass
@@ -25,6 +66,7 @@ class NeighbourTable:
     owner: int
     neighbours: tuple[int, ...]
     timeout_s: float
+    estimator: EstimatorSpec
     decoder: PacketDecoder = field(init=False)
     last_gamma: dict[int, float] = field(default_factory=dict)
     last_t_s: dict[int, float] = field(default_factory=dict)
@@ -49,13 +91,17 @@ class NeighbourTable:
         return tuple(j for j in self.neighbours
                      if j in self.last_t_s and abs(t_s - self.last_t_s[j]) <= self.timeout_s + 1e-9)
 
-    def gamma_sum(self, t_s: float) -> tuple[float, float, int]:
-        """Over the heard neighbours: (sum of gamma_j extrapolated to t_s, sum of their
-        gamma_dot_j [1/s], how many)."""
+    def estimate(self, j: int, t_s: float) -> float:
+        """gamma_j predicted at t_s from its last packet (j must have been heard once)."""
+        return self.estimator.predict(self.last_gamma[j], self.last_gamma_dot[j],
+                                      t_s - self.last_t_s[j])
+
+    def gamma_sums(self, t_s: float, offsets_s: tuple[float, ...]) -> tuple[list[float], int]:
+        """Over the neighbours heard at t_s: the sum of their predicted gamma_j at
+        t_s + each offset [s] (the CC step's RK4 nodes), and how many they are."""
         heard = self.heard(t_s)
-        gamma = sum(self.last_gamma[j] + self.last_gamma_dot[j] * (t_s - self.last_t_s[j])
-                    for j in heard)
-        return gamma, sum(self.last_gamma_dot[j] for j in heard), len(heard)
+        sums = [sum(self.estimate(j, t_s + s) for j in heard) for s in offsets_s]
+        return sums, len(heard)
 
     def ages_s(self, t_s: float) -> dict[int, float]:
         """Age [s] of the last packet from each neighbour ever heard."""

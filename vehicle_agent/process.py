@@ -1,13 +1,18 @@
 """``cpf agent SCENARIO --vehicle ID``: one vehicle's PF and CC loop over Zenoh.
 
-Per control tick k it reads its plant's state and what netem delivered, runs
-``control_tick`` (N = 1), sends the command to its plant, broadcasts its coordination packet
-(gamma at t_{k+1}, stamped t_{k+1}) and publishes telemetry. A neighbour counts in N_i,p only
-while its last packet is fresh (``NeighbourTable``).
+Per control tick k it reads its plant's state (through a ``PlantBackend``: the Zenoh plant of
+``cpf plant``) and what netem delivered, runs ``control_tick`` (N = 1) around its
+``VehicleCoordinator`` (the same per-vehicle step the in-process run uses), sends the command
+to its plant, broadcasts its coordination packet (gamma at t_{k+1}, stamped t_{k+1}) when its
+transmit policy says so, and publishes telemetry. A neighbour counts in N_i,p only while its
+last packet is fresh (``NeighbourTable``).
 - lockstep: tick k starts when the plant's state of tick k and netem's clock message of tick k
-  (with how many packets it delivered to this vehicle) are both in;
+  (with how many packets it delivered to this vehicle) are both in; a tick without a
+  transmission (event mode) is announced on ``acoustic/idle`` so netem can close it;
 - realtime: deadlines t0 + k dt on the mission clock; overruns are counted and published.
-Malformed states and packets are counted and dropped.
+Malformed states and packets are counted and dropped. If the vehicle leaves the mission's
+envelope (``vehicle_agent.envelope``) it publishes a ``diverged`` event, says so in one line
+and exits with code 3.
 """
 
 from __future__ import annotations
@@ -24,12 +29,15 @@ from cpf.graph import normalize_edges
 from cpf.paths import FleetPaths, build_paths
 from cpf.proc import EpochListener, Runtime, open_bus, wait_alive
 from cpf.scenario import load_scenario
+from cpf.state import unpack
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import CommandMsg, CoordinationPacket, SealedDecoder, StateMsg, decode_json, encode_json
-from sim_backend.plant import unpack
+from cpf.wire import decode_json, encode_json
+from vehicle_agent.backend_zenoh import ZenohPlant
 from vehicle_agent.control import control_tick, warm_up
-from vehicle_agent.neighbours import NeighbourTable
-from vehicle_agent.setup import cc_gains, check_mission, initial_gamma, neighbours_of, pf_gains
+from vehicle_agent.coordinator import VehicleCoordinator
+from vehicle_agent.setup import cc_gains, check_mission, initial_gamma, mission_envelope, pf_gains
+
+EXIT_DIVERGED = 3
 
 
 def _rpy(R) -> list[float]:
@@ -38,10 +46,11 @@ def _rpy(R) -> list[float]:
     return [math.atan2(r21, r22), -math.asin(min(1.0, max(-1.0, r20))), math.atan2(r10, r00)]
 
 
-def _telemetry(vid, k, t, gamma, z, res, p, R, v, omega, table, ticker_overruns, compute_ms,
-               published, rejected) -> dict:
+def _telemetry(vid, k, t, gamma, z, res, p, R, v, omega, coord: VehicleCoordinator,
+               ticker_overruns, compute_ms, published, rejected) -> dict:
     """The telemetry message of tick k (cpf.wire.TELEMETRY_SCHEMA)."""
     out = res.pf
+    table = coord.table
     return {
         "vehicle": vid, "k": k, "t_s": t, "gamma": float(gamma), "gamma_dot": float(res.gamma_dot[0]),
         "z": float(z), "p_ned_m": p[0].tolist(), "rpy_rad": _rpy(R[0]),
@@ -51,6 +60,9 @@ def _telemetry(vid, k, t, gamma, z, res, p, R, v, omega, table, ticker_overruns,
         "V": float(out.V[0]), "u_cmd": res.u_cmd[0].tolist(), "heard": list(table.heard(t)),
         "ages_s": {str(j): a for j, a in table.ages_s(t).items()}, "overruns": ticker_overruns,
         "compute_ms": compute_ms, "published": published, "rejected": rejected,
+        "estimator": table.estimator.kind, "transmit_mode": coord.transmitter.policy.mode,
+        "sent": coord.sent_last, "packets_sent": coord.packets_sent,
+        "packets_refused": dict(coord.refused),
     }
 
 
@@ -70,26 +82,22 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     fleet = rt.fleet
     edges = normalize_edges(sc.graph.edges)
 
+    gamma0_all = initial_gamma(sc, fleet_paths, np.array([v.initial.p_ned_m for v in sc.vehicles]))
+    envelope = mission_envelope(sc, params, fleet_paths, gamma0_all)
+    given = sc.vehicles[i].initial.gamma
+
     warm_up(own_path, params, gains_pf, gains_cc)
     with open_bus(rt) as bus:
-        table = NeighbourTable(vehicle, neighbours_of(vehicle, edges), sc.neighbour_timeout_s)
-        state_dec = SealedDecoder("state", vehicle)
-        states: dict[int, StateMsg] = {}
+        plant = ZenohPlant(bus, fleet, vehicle)
+        coord = VehicleCoordinator.build(sc, vehicle, edges, gamma0_all[i])
+        table = coord.table
         clock_delivered: dict[int, int] = {}
-
-        def on_state(_key: str, payload: bytes) -> None:
-            msg = state_dec.decode(payload)
-            if msg is not None:
-                states[msg.k] = msg
-                if len(states) > 4:
-                    del states[min(states)]
 
         def on_clock(_key: str, payload: bytes) -> None:
             msg = decode_json(payload)
             if msg and isinstance(msg.get("k"), int) and isinstance(msg.get("delivered"), dict):
                 clock_delivered[msg["k"]] = int(msg["delivered"].get(str(vehicle), 0))
 
-        bus.subscribe(keys.state(fleet, vehicle), on_state)
         bus.subscribe(keys.acoustic_rx(fleet, vehicle, "*"), lambda key, p: table.receive(p, keys.trailing_id(key)))
         epoch = EpochListener(bus, fleet) if rt.clock == "realtime" else None
         if rt.clock == "lockstep":
@@ -97,19 +105,18 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         wait_alive(bus, [keys.alive(fleet, "plant", vehicle), keys.alive(fleet, "netem")], stop)
         bus.declare_token(keys.alive(fleet, "agent", vehicle))
 
-        tx_key, cmd_key = keys.acoustic_tx(fleet, vehicle), keys.cmd(fleet, vehicle)
+        tx_key, idle_key = keys.acoustic_tx(fleet, vehicle), keys.acoustic_idle(fleet, vehicle)
         tel_key = keys.telemetry(fleet, vehicle)
         published = 0
 
-        if not bus.wait_until(lambda: bool(states), 60.0, stop):
+        first = plant.first_state(60.0, stop)
+        if first is None:
             return 0 if stop.is_set() else _fail(vehicle, "no state from the plant")
-        first = states[min(states)]
-        gamma0_all = initial_gamma(sc, fleet_paths, np.repeat(np.array(first.x[:3])[None, :], len(sc.ids), 0))
-        gamma, z = float(gamma0_all[i]), 0.0
-        given = sc.vehicles[i].initial.gamma
-        if given is not None:
-            gamma = float(given)
-        bus.publish(tx_key, CoordinationPacket(vehicle, 0, 0.0, gamma, v_L).encode())
+        if given is None:        # gamma(0) from where the plant says the vehicle is
+            coord.gamma = float(initial_gamma(sc, fleet_paths, np.repeat(first.x[None, :3], len(sc.ids), 0))[i])
+        opening = coord.opening_packet()
+        if opening is not None:
+            bus.publish(tx_key, opening)
 
         ticker, late_ms = None, 0.0
         if rt.clock == "realtime":
@@ -122,39 +129,50 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 break
             t = k * dt
             if ticker is None:
-                ready = lambda: (k in states and k in clock_delivered
-                                 and table.decoder.accepted >= clock_delivered[k])
+                state = None
+                while state is None:
+                    state = plant.wait_state(k, 5.0, stop)
+                    if stop.is_set():
+                        return 0
+                ready = lambda: k in clock_delivered and table.decoder.accepted >= clock_delivered[k]
                 while not bus.wait_until(ready, 5.0, stop):
                     if stop.is_set():
                         return 0
-                state = states[k]
             else:
                 deadline = ticker.wait_next()
                 late_ms = (ticker.clock.now() - deadline) / rt.time_scale * 1e3
                 bus.drain()
-                state = states[max(states)]
+                state = plant.latest_state()
             t0 = time.perf_counter()
-            x = np.array(state.x, dtype=float)[None, :]
-            p, R, v, omega = unpack(x)
-            nbr_sum, nbr_rate_sum, nbr_count = table.gamma_sum(t)
-            res = control_tick(p, R, v, omega, np.array([gamma]), np.array([z]),
-                               np.array([nbr_sum]), np.array([nbr_rate_sum]),
+            p, R, v, omega = unpack(state.x[None, :])
+            nbr_at, nbr_count = coord.neighbour_input(t)
+            gamma, z = coord.gamma, coord.z
+            res = control_tick(p, R, v, omega, np.array([gamma]), np.array([z]), nbr_at[None, :],
                                np.array([float(nbr_count)]), own_path, v_L, params, gains_pf,
                                gains_cc, dt)
-            bus.publish(cmd_key, CommandMsg(vehicle, k, t, tuple(res.u_cmd[0])).encode())
-            gamma_next, z_next = float(res.gamma_next[0]), float(res.z_next[0])
-            bus.publish(tx_key, CoordinationPacket(vehicle, k + 1, (k + 1) * dt, gamma_next,
-                                                   float(res.gamma_dot[0])).encode())
+            e_norm = float(np.linalg.norm(res.pf.e[0]))
+            diverged = envelope.check_vehicle(
+                t, vehicle, gamma, {"gamma_dot": res.gamma_dot, "z": z, "p_ned_m": p, "u_cmd": res.u_cmd},
+                e_norm, {j: table.estimate(j, t) for j in table.heard(t)})
+            if diverged is not None:
+                bus.publish(keys.events(fleet, vehicle), encode_json({"event": "diverged", **diverged.as_dict()}))
+                print(f"agent {vehicle}: {diverged.line()}", flush=True)
+                return EXIT_DIVERGED
+            plant.send_command(k, t, res.u_cmd[0])
+            packet = coord.advance(k, float(res.gamma_dot[0]), float(res.gamma_next[0]), float(res.z_next[0]))
+            if packet is not None:
+                bus.publish(tx_key, packet)
+            elif ticker is None:
+                bus.publish(idle_key, encode_json({"k": k + 1}))
             compute_ms = (time.perf_counter() - t0) * 1e3
             published += 1
             rejected = dict(table.decoder.rejected)
-            rejected.update({f"state_{r}": c for r, c in state_dec.rejected.items()})
-            tel = _telemetry(vehicle, k, t, gamma, z, res, p, R, v, omega, table,
+            rejected.update({f"state_{r}": c for r, c in plant.decoder.rejected.items()})
+            tel = _telemetry(vehicle, k, t, gamma, z, res, p, R, v, omega, coord,
                              ticker.overruns if ticker else 0, compute_ms, published, rejected)
             if ticker is not None:
                 tel["late_ms"] = late_ms          # wall-clock lateness of this tick's start
             bus.publish(tel_key, encode_json(tel))
-            gamma, z = gamma_next, z_next
     return 0
 
 

@@ -86,7 +86,7 @@ def make_series(connected: np.ndarray | None = None, K: int = K, offsets=OFFSETS
         z=np.zeros((K, N)), p_ned_m=p, rpy_rad=zeros3, v_body_m_s=zeros3,
         omega_body_rad_s=zeros3, e_body_m=zeros3, e_norm_m=e_norm, path_distance_m=dist,
         V=np.zeros((K, N)), u_cmd=zeros3, u_applied=zeros3, saturated=saturated,
-        neighbours_heard=np.zeros((K, N), dtype=int), edges=edges,
+        neighbours_heard=np.zeros((K, N), dtype=int), sent=np.ones((K, N), dtype=bool), edges=edges,
         edge_up=np.repeat(connected[:, None], len(edges), axis=1), connected=connected,
         path_xyz_m=path_xyz, control_hz=HZ, v_L=V_L, a1=1.0, a2=1.6, scenario_name="synthetic",
     )
