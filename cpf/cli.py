@@ -183,6 +183,50 @@ def netem(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
 
 
+sweep_app = typer.Typer(no_args_is_help=True, help="Parameter sweeps of in-process missions.")
+app.add_typer(sweep_app, name="sweep")
+
+
+@sweep_app.command("delay")
+def sweep_delay(
+    scenario: Path = typer.Argument(..., help="scenario YAML file (links always up to see the delay alone)"),
+    out: Path = typer.Option(Path("out/delay_sweep"), "--out", help="output directory"),
+    delays: str = typer.Option("0:8:0.5", "--delays", help="START:STOP:STEP or a comma list [s]"),
+    estimators: str = typer.Option("symmetric,reference_rate,reported_rate,hold", "--estimators",
+                                   help="comma list of coordination.estimator values"),
+) -> None:
+    """Coordination error against a fixed acoustic delay, one curve per estimator:
+    DIR/delay_sweep.png and DIR/delay_sweep.json."""
+    from mission.sweep import delay_sweep
+
+    try:
+        values = _parse_delays(delays)
+        rows = delay_sweep(scenario, out, delays_s=values,
+                           estimators=tuple(e.strip() for e in estimators.split(",") if e.strip()))
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    for r in rows:
+        verdict = (f"diverged at {r['diverged']['t_s']:.1f} s" if r["diverged"]
+                   else f"coordination_error = {_g(r['coordination_error'])}")
+        typer.echo(f"{r['estimator']:>15}  delay {r['delay_s']:5.2f} s: {verdict}")
+    typer.echo(f"wrote {out}/delay_sweep.png, {out}/delay_sweep.json")
+
+
+def _parse_delays(text: str) -> tuple[float, ...]:
+    """``0:8:0.5`` (inclusive of STOP) or ``0,1,3``; ValueError naming --delays otherwise."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if not step > 0 or stop < start or (stop - start) / step > 1000:
+                raise ValueError
+            import numpy as np
+            return tuple(float(v) for v in np.arange(start, stop + step / 2, step))
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--delays {text!r}: expected START:STOP:STEP (at most 1000 steps) "
+                         f"or a comma list of seconds") from None
+
+
 gs_app = typer.Typer(no_args_is_help=True, help="Ground station: recording, status, links, reports.")
 app.add_typer(gs_app, name="gs")
 

@@ -9,7 +9,7 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     clock:        {mode: lockstep|realtime, time_scale}
     rates:        {control_hz, plant_hz}
     coordination: {v_L, a1, a2, neighbour_timeout_s,
-                   estimator: reference_rate|reported_rate|hold (vehicle_agent.neighbours),
+                   estimator: symmetric|reference_rate|reported_rate|hold (vehicle_agent.neighbours),
                    transmit: {mode: periodic|event, c0, c1, alpha_per_s, max_silence_s},
                    envelope: {gamma_spread_max, e_norm_max_m}}
     controller:   {k_e, delta1_m_s, K_phi_scale, K_z_scale, kappa}
@@ -303,7 +303,7 @@ class CoordinationSpec(_Strict):
     a1: float = Field(gt=0, allow_inf_nan=False)
     a2: float = Field(gt=0, allow_inf_nan=False)
     neighbour_timeout_s: float | None = Field(default=None, gt=0, allow_inf_nan=False)
-    estimator: Literal["reference_rate", "reported_rate", "hold"] = "reference_rate"
+    estimator: Literal["symmetric", "reference_rate", "reported_rate", "hold"] = "symmetric"
     transmit: TransmitSpec = TransmitSpec()
     envelope: EnvelopeSpec = EnvelopeSpec()
 

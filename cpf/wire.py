@@ -254,7 +254,7 @@ TELEMETRY_SCHEMA = {
         "published": {"type": "integer", "description": "telemetry messages published so far"},
         "rejected": {"type": "object", "additionalProperties": {"type": "integer"},
                      "description": "malformed inputs dropped, by reason"},
-        "estimator": {"type": "string", "enum": ["reference_rate", "reported_rate", "hold"]},
+        "estimator": {"type": "string", "enum": ["symmetric", "reference_rate", "reported_rate", "hold"]},
         "transmit_mode": {"type": "string", "enum": ["periodic", "event"]},
         "sent": {"type": "boolean", "description": "broadcast its packet of gamma(t_{k+1}) at this tick"},
         "packets_sent": {"type": "integer", "description": "coordination packets sent so far"},

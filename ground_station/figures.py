@@ -25,6 +25,7 @@ TRAJECTORIES_SIZE_IN = (14.0, 7.0)
 FORMATION_EVERY_S = 50.0
 LINKS_DOWN_GID = "links_down"
 FORMATION_GID = "formation"
+TRANSMISSIONS_GID = "transmissions"
 
 
 def _new_figure(size_in: tuple[float, float]) -> Figure:
@@ -136,7 +137,8 @@ def _log_or_linear(ax, values: np.ndarray) -> None:
 
 def errors_figure(ts: MissionSeries) -> Figure:
     """Fig. 2: (a) ‖e_i‖, (b) path distance (log), (c) γ_1k := γ_first − γ_k with the link
-    outages shaded, (d) |γ_1k| (log), same shading. Axes order: a, b, c, d."""
+    outages shaded (and, in event-triggered mode, each vehicle's transmissions as a rug at the
+    foot), (d) |γ_1k| (log), same shading. Axes order: a, b, c, d."""
     t = np.asarray(ts.t_s, dtype=float)
     gamma = np.asarray(ts.gamma, dtype=float)
     e_norm = np.asarray(ts.e_norm_m, dtype=float)
@@ -173,6 +175,7 @@ def errors_figure(ts: MissionSeries) -> Figure:
     _log_or_linear(ax_gl, np.abs(gam))
     for ax in (ax_g, ax_gl):
         _shade_outages(ax, intervals)
+    _mark_transmissions(ax_g, t, np.asarray(ts.sent, dtype=bool), ids)
 
     for ax in (ax_e, ax_d, ax_g, ax_gl):
         ax.grid(True, lw=0.3)
@@ -181,6 +184,18 @@ def errors_figure(ts: MissionSeries) -> Figure:
         ax.set_xlabel("t [s]")
     fig.suptitle(f"Errors — {ts.scenario_name}")
     return fig
+
+
+def _mark_transmissions(ax, t: np.ndarray, sent: np.ndarray, ids) -> None:
+    """A rug at the foot of the axes: one mark per coordination packet each vehicle sent, one
+    row per vehicle (drawn only when some vehicle skipped a tick: event-triggered mode)."""
+    if sent.size == 0 or sent.all():
+        return
+    for n, vid in enumerate(ids):
+        at = t[sent[:, n]]
+        ax.plot(at, np.full(at.shape, 0.03 + 0.035 * n), ls="none", marker="|", ms=5,
+                color=f"C{n % 10}", transform=ax.get_xaxis_transform(), gid=TRANSMISSIONS_GID,
+                label=f"sent by {vid}" if n == 0 else None)
 
 
 def plot_errors(ts: MissionSeries, path: str | Path) -> Path:

@@ -66,6 +66,7 @@ class VehicleCoordinator:
 
     def neighbour_input(self, t_s: float) -> tuple[np.ndarray, int]:
         """(sum_j gamma_j predicted at t_s + RK4_NODES * dt, shape (3,); |N_i,p|)."""
+        self.table.remember_own(t_s, self.gamma)
         sums, n = self.table.gamma_sums(t_s, tuple(f * self.dt_s for f in RK4_NODES))
         return np.array(sums, dtype=float), n
 

@@ -17,6 +17,14 @@ seconds. The estimator (``coordination.estimator`` in the scenario) predicts gam
 - ``reported_rate``: gamma_j(t_j) + gamma_dot_j * tau. Unstable once the delay approaches a1
   seconds: the delayed rate feeds back through law (10).
 - ``hold``: gamma_j(t_j). Stable, but biases the formation by about v_L * tau per neighbour.
+- ``symmetric``: ``reference_rate``, minus the receiver's own departure from the reference
+  rate over the packet's age, shared among the n neighbours it hears:
+  gamma_hat_j(t) = reference_rate(t) - (1/n) (gamma_i(t) - gamma_i(t_j) - v_L tau). Law (10) is
+  symmetric: whatever correction i applied against j over the last tau seconds, j applied the
+  opposite against i, so j has moved away from the reference by about minus i's share (exact for
+  two vehicles). It needs gamma_i's own recent history (``remember_own``). With fresh packets
+  it is ``reference_rate``; it keeps law (10) converging fast where ``reference_rate`` slows
+  down as the delay grows (coordination decays at ~1/d^3 then: see the README's figure).
 
 The sender mirrors the same estimate of itself to decide when to transmit in event mode
 (``vehicle_agent.transmit``).
@@ -29,8 +37,8 @@ from typing import Literal
 
 from cpf.wire import PacketDecoder
 
-Estimator = Literal["reference_rate", "reported_rate", "hold"]
-ESTIMATORS: tuple[str, ...] = ("reference_rate", "reported_rate", "hold")
+Estimator = Literal["symmetric", "reference_rate", "reported_rate", "hold"]
+ESTIMATORS: tuple[str, ...] = ("symmetric", "reference_rate", "reported_rate", "hold")
 
 
 @dataclass(frozen=True)
@@ -50,8 +58,9 @@ class EstimatorSpec:
             raise ValueError(f"estimator {self.kind!r}: expected one of {', '.join(ESTIMATORS)}")
 
     def predict(self, gamma_j: float, gamma_dot_j: float, tau_s: float) -> float:
-        """gamma_j at tau_s [s] after the packet's time stamp."""
-        if self.kind == "reference_rate":
+        """gamma_j at tau_s [s] after the packet's time stamp (for ``symmetric``: its
+        reference-rate part, which is also what a sender can mirror of itself)."""
+        if self.kind in ("reference_rate", "symmetric"):
             near = min(tau_s, self.rate_horizon_s)
             return gamma_j + gamma_dot_j * near + self.v_L * (tau_s - near)
         if self.kind == "reported_rate":
@@ -71,9 +80,19 @@ class NeighbourTable:
     last_gamma: dict[int, float] = field(default_factory=dict)
     last_t_s: dict[int, float] = field(default_factory=dict)
     last_gamma_dot: dict[int, float] = field(default_factory=dict)
+    own_gamma: dict[int, float] = field(default_factory=dict)    # t [us] -> gamma_i (symmetric)
 
     def __post_init__(self) -> None:
         self.decoder = PacketDecoder.for_senders(self.neighbours)
+
+    def remember_own(self, t_s: float, gamma: float) -> None:
+        """The vehicle's own gamma_i at t_s (kept as long as a packet stays fresh)."""
+        if self.estimator.kind != "symmetric":
+            return
+        self.own_gamma[_us(t_s)] = gamma
+        horizon = _us(t_s - self.timeout_s - 1.0)
+        while self.own_gamma and next(iter(self.own_gamma)) < horizon:
+            del self.own_gamma[next(iter(self.own_gamma))]
 
     def receive(self, payload: bytes, sender: int | None = None) -> bool:
         """Take one packet off the link (``sender``: the one its key names); False if it was
@@ -101,8 +120,29 @@ class NeighbourTable:
         t_s + each offset [s] (the CC step's RK4 nodes), and how many they are."""
         heard = self.heard(t_s)
         sums = [sum(self.estimate(j, t_s + s) for j in heard) for s in offsets_s]
+        if self.estimator.kind == "symmetric" and heard:
+            mirrored = self._own_departure_sum(heard, t_s) / len(heard)
+            sums = [v - mirrored for v in sums]
         return sums, len(heard)
+
+    def _own_departure_sum(self, heard: tuple[int, ...], t_s: float) -> float:
+        """sum over heard j of gamma_i(t_s) - gamma_i(t_j) - v_L (t_s - t_j), for the packets
+        whose time stamp is in the vehicle's own history (0 for the others: fresh or unknown)."""
+        now = self.own_gamma.get(_us(t_s))
+        if now is None:
+            return 0.0
+        total = 0.0
+        for j in heard:
+            then = self.own_gamma.get(_us(self.last_t_s[j]))
+            if then is not None:
+                total += now - then - self.estimator.v_L * (t_s - self.last_t_s[j])
+        return total
 
     def ages_s(self, t_s: float) -> dict[int, float]:
         """Age [s] of the last packet from each neighbour ever heard."""
         return {j: t_s - t for j, t in self.last_t_s.items()}
+
+
+def _us(t_s: float) -> int:
+    """A mission time as whole microseconds (the key of the own-gamma history)."""
+    return int(round(t_s * 1e6))
