@@ -40,7 +40,8 @@ from ground_station.figures import plot_errors, plot_trajectories
 from ground_station.gains import certify
 from ground_station.link_figure import plot_links
 from ground_station.metrics import compute_metrics
-from ground_station.recording import Recording, read_recording, recording_scenario, series_from_recording
+from ground_station.recording import (Recording, divergence_from_recording, read_recording,
+                                      recording_scenario, series_from_recording)
 
 FIGURES = (("trajectories.png", "Trajectories (paper Fig. 1)"),
            ("errors.png", "Path-following and coordination errors (paper Fig. 2)"),
@@ -81,12 +82,18 @@ def expected_e_norm_m(scenario: Scenario, params: VehicleParams) -> float:
     return float(np.abs(params.M_kg[0] * c.delta1_m_s) / c.k_e)
 
 
-def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams) -> dict:
+def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams,
+                     diverged: dict | None = None) -> dict:
     """The metrics dict ``cpf simulate`` writes for this series (mission.outputs.write_outputs)."""
+    from mission.outputs import coordination_config
+
     edges = normalize_edges(scenario.graph.edges)
     cert = certify(edges, scenario.coordination.a1, scenario.coordination.a2, ids=scenario.ids)
-    return compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
-                           e_norm_expected_m=expected_e_norm_m(scenario, params))
+    metrics = compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
+                              e_norm_expected_m=expected_e_norm_m(scenario, params),
+                              diverged=diverged)
+    metrics.update(coordination_config(scenario))
+    return metrics
 
 
 def _channel_kind(fleet: str, topic: str) -> str:
@@ -231,6 +238,21 @@ def render_markdown(metrics: dict) -> str:
                        ("duration_s", "duration [s]"), ("control_hz", "control rate [Hz]")]:
         out.append(f"| {label} | {_g(metrics[key], 6)} |")
 
+    tx = metrics.get("transmit") or {"mode": "periodic"}
+    out += ["", "## Coordination over the acoustic link", "",
+            f"- neighbour estimator: `{metrics.get('estimator', 'unknown')}`; transmission: "
+            f"`{tx['mode']}`" + ("" if tx["mode"] == "periodic" else
+                                 f" (c0 = {_g(tx['c0'])}, c1 = {_g(tx['c1'])}, "
+                                 f"α = {_g(tx['alpha_per_s'])} 1/s, max silence "
+                                 f"{_g(tx['max_silence_s'])} s)"),
+            f"- packets sent: {metrics['packets_sent_total']} ("
+            + ", ".join(f"vehicle {vid}: {v['packets_sent']}" for vid, v in metrics["vehicles"].items())
+            + f"); saved against one per control period: {_g(metrics['packets_saved_fraction'], 3)}"]
+    d = metrics.get("diverged")
+    if d:
+        out += [f"- **DIVERGED** at t = {_g(d['t_s'])} s: vehicle {d['vehicle']}: {d['what']} "
+                "(the run stopped there; the series ends before it)"]
+
     holds = r["lemma4_holds"]
     out += ["", "## Connectivity (eq. 5) and Lemma 4", "",
             f"- α̂ = {_g(r['alpha_measured'])} (fraction of the run with the graph of links "
@@ -301,7 +323,8 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
         if rec.truncated:
             notes.insert(0, _truncation_note(rec, scenario, ts))
         params, vehicle_file, vehicle_source = vehicle_params(scenario, notes)
-        metrics = simulate_metrics(ts, scenario, params)
+        metrics = simulate_metrics(ts, scenario, params,
+                                   divergence_from_recording(rec, scenario=scenario))
     except GraphError as exc:
         raise ConfigError(f"recording {mcap_path}: {_one_line(exc)}") from None
     except ConfigError as exc:
@@ -344,7 +367,12 @@ def report_main(mcap_path: str | Path, out_dir: str | Path, *, allow_truncated: 
     print(f"alpha_measured = {_g(r['alpha_measured'])}, T0_measured = {_g(r['T0_measured'])} s, "
           f"Lemma 4 {'holds' if r['lemma4_holds'] else 'does not hold'} "
           f"(bound {_g(r['lemma4_bound'])}); coordination_error = "
-          f"{_g(res.metrics['coordination_error'], 3)}")
+          f"{_g(res.metrics['coordination_error'], 3)}; packets saved "
+          f"{_g(res.metrics['packets_saved_fraction'], 3)} ({res.metrics['estimator']}, "
+          f"{(res.metrics.get('transmit') or {}).get('mode', 'periodic')})")
+    d = res.metrics.get("diverged")
+    if d:
+        print(f"DIVERGED at t = {d['t_s']:.2f} s: vehicle {d['vehicle']}: {d['what']}")
     for note in res.notes:
         print(f"note: {note}")
     print("wrote " + ", ".join(str(p) for p in res.files.values()))

@@ -114,6 +114,16 @@ class VehicleStatus:
     overruns: int | None = None      # realtime deadlines missed so far
     late_ms: float | None = None     # realtime: wall-clock lateness of tick k's start [ms]
     telemetry_age_s: float | None = None  # wall seconds since the last telemetry arrived
+    estimator: str | None = None     # coordination.estimator the agent runs
+    transmit_mode: str | None = None # periodic | event
+    packets_sent: int | None = None  # coordination packets sent up to tick k
+
+    @property
+    def packets_saved(self) -> float | None:
+        """Fraction of packets not sent against one per control period (ticks 0..k)."""
+        if self.packets_sent is None or self.k is None:
+            return None
+        return max(0.0, 1.0 - self.packets_sent / (self.k + 1))
 
     def to_dict(self) -> dict:
         return {"vehicle": self.vehicle, "alive": self.alive, "lost": self.lost,
@@ -121,7 +131,9 @@ class VehicleStatus:
                 "gamma_dot": self.gamma_dot, "e_norm_m": self.e_norm_m, "heard": list(self.heard),
                 "ages_s": {str(j): a for j, a in sorted(self.ages_s.items())},
                 "overruns": self.overruns, "late_ms": self.late_ms,
-                "telemetry_age_s": self.telemetry_age_s}
+                "telemetry_age_s": self.telemetry_age_s, "estimator": self.estimator,
+                "transmit_mode": self.transmit_mode, "packets_sent": self.packets_sent,
+                "packets_saved": self.packets_saved}
 
 
 @dataclass(frozen=True)
@@ -173,7 +185,7 @@ class FleetStatus:
             + (f" at t = {self.coordination_t_s:.1f} s" if self.coordination_t_s is not None else ""))
         table = Table(show_lines=False)
         for col in ("id", "agent", "plant", "k", "t s", "gamma", "rate 1/s", "|e| m", "heard (age s)",
-                    "silent (age s)", "overruns"):
+                    "silent (age s)", "tx (saved)", "overruns"):
             table.add_column(col, no_wrap=True, justify="left" if col in (
                 "agent", "plant", "heard (age s)", "silent (age s)") else "right")
         for v in self.vehicles:
@@ -183,9 +195,14 @@ class FleetStatus:
                 return " ".join(f"{j} ({v.ages_s[j]:.2f})" if j in v.ages_s else str(j) for j in ids) or "-"
 
             silent = [j for j in sorted(v.ages_s) if j not in v.heard]
+            tx = "-" if v.packets_sent is None else (
+                f"{v.transmit_mode or '?'} {v.packets_sent} ({_fmt(v.packets_saved, '.0%')})")
             table.add_row(str(v.vehicle), agent, yes(v.plant_alive), _fmt(v.k, "d"), _fmt(v.t_s, ".1f"),
                           _fmt(v.gamma, ".4f"), _fmt(v.gamma_dot, ".4f"), _fmt(v.e_norm_m, ".3f"),
-                          ages(v.heard), ages(silent), _fmt(v.overruns, "d"))
+                          ages(v.heard), ages(silent), tx, _fmt(v.overruns, "d"))
+        estimators = sorted({v.estimator for v in self.vehicles if v.estimator})
+        if estimators:
+            head.append(f"\nneighbour estimator: {', '.join(estimators)}")
         return Group(head, table)
 
 
@@ -236,7 +253,9 @@ class FleetWatch:
                    "heard": tuple(int(j) for j in msg.get("heard") or ()),
                    "ages_s": {int(j): float(a) for j, a in (msg.get("ages_s") or {}).items()},
                    "overruns": msg.get("overruns") if isinstance(msg.get("overruns"), int) else None,
-                   "late_ms": _num(msg.get("late_ms"))}
+                   "late_ms": _num(msg.get("late_ms")),
+                   "estimator": _str(msg.get("estimator")), "transmit_mode": _str(msg.get("transmit_mode")),
+                   "packets_sent": _int(msg.get("packets_sent"))}
         except (TypeError, ValueError, AttributeError):
             return
         self._telemetry[vid] = msg
@@ -275,7 +294,9 @@ class FleetWatch:
                 plant_alive=vid in plants, k=msg.get("k"), t_s=msg.get("t_s"), gamma=msg.get("gamma"),
                 gamma_dot=msg.get("gamma_dot"), e_norm_m=msg.get("e_norm_m"), heard=msg.get("heard", ()),
                 ages_s=dict(msg.get("ages_s", {})), overruns=msg.get("overruns"), late_ms=msg.get("late_ms"),
-                telemetry_age_s=(now - self._received_at[vid]) if vid in self._received_at else None))
+                telemetry_age_s=(now - self._received_at[vid]) if vid in self._received_at else None,
+                estimator=msg.get("estimator"), transmit_mode=msg.get("transmit_mode"),
+                packets_sent=msg.get("packets_sent")))
         netem = keys.alive(self.fleet, "netem") in tokens
         links: dict = {}
         links_error = None if netem else "netem is not running"
@@ -337,6 +358,14 @@ def _role_id(key: str, fleet: str, role: str) -> int | None:
     if key.startswith(prefix) and key[len(prefix):].isdigit():
         return int(key[len(prefix):])
     return None
+
+
+def _str(value) -> str | None:
+    return value if isinstance(value, str) and len(value) <= 32 else None
+
+
+def _int(value) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
 
 def _num(value) -> float | None:
