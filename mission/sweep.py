@@ -96,5 +96,5 @@ def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
     ax.set_ylabel("coordination error, last 25 % (max |γ_i − γ_j|) [-]")
     ax.set_title(title)
     ax.grid(True, which="both", lw=0.3)
-    ax.legend(loc="center right", fontsize="small")
+    ax.legend(loc="lower right", fontsize="small")
     return _save(fig, path)
