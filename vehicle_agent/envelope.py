@@ -60,10 +60,12 @@ class Envelope:
                     e_norm_m: np.ndarray) -> Divergence | None:
         """Every vehicle at once: gamma (N,), e_norm_m (N,), ``values`` name -> (N, ...) arrays
         that must stay finite."""
-        for name, arr in (("gamma", gamma), ("e_norm", e_norm_m), *values.items()):
-            bad = ~np.isfinite(np.asarray(arr, dtype=float).reshape(len(ids), -1)).all(axis=1)
-            if bad.any():
-                return Divergence(t_s, int(ids[int(np.argmax(bad))]), f"{name} is not finite")
+        named = (("gamma", gamma), ("e_norm", e_norm_m), *values.items())
+        if not math.isfinite(sum(float(np.sum(arr)) for _, arr in named)):   # cheap first look
+            for name, arr in named:
+                bad = ~np.isfinite(np.asarray(arr, dtype=float).reshape(len(ids), -1)).all(axis=1)
+                if bad.any():
+                    return Divergence(t_s, int(ids[int(np.argmax(bad))]), f"{name} is not finite")
         hi, lo = int(np.argmax(gamma)), int(np.argmin(gamma))
         spread = float(gamma[hi] - gamma[lo])
         if spread > self.gamma_spread_max:

@@ -85,10 +85,10 @@ def bench_costs(ns=(1, 3, 10, 100, 1000)) -> list[dict]:
         t_fast = _best(lambda: [fast_step(x, u, 0.1, 10, params) for _ in range(reps)], 3) / reps / (10 * n)
         reps_np = max(2, int(200 / n))
         t_np = _best(lambda: [step(x, u, 0.1, 10, params) for _ in range(reps_np)], 3) / reps_np / (10 * n)
-        nbr_sum, nbr_n = np.full(n, 80.0), np.ones(n)
+        nbr_at, nbr_n = 80.0 + np.array([0.0, 0.025, 0.05]) * np.ones((n, 1)), np.ones(n)
 
         def control():
-            gd, _, _ = cc_step(gamma, np.zeros(n), nbr_sum, nbr_n * 0.5, nbr_n, 0.5, cc, 0.1)
+            gd, _, _ = cc_step(gamma, np.zeros(n), nbr_at, nbr_n, 0.5, cc, 0.1)
             p, R, v, w = unpack(x)
             pf_control(p, R, v, w, paths.eval(gamma), 0.5, 0.0, 0.0, gd, params, gains)
 

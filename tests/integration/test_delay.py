@@ -156,3 +156,15 @@ def test_divergence_as_processes_stops_every_process(tmp_path, launch):
     m = run_.metrics()
     assert m["diverged"] and 5.0 < m["diverged"]["t_s"] < 60.0
     assert (run_.out / "errors.png").exists()
+
+
+def test_six_second_delay_as_processes_equals_simulate_and_converges(tmp_path, launch):
+    """The whole paper mission with links always up and 6 s of delay, as 9 processes."""
+    sc = write_scenario(tmp_path, "paper_noloss", "delay6",
+                        link={"model": "always", "delay": {"fixed_s": 6.0}})
+    run_ = launch(sc, "delay6")
+    assert run_.wait(300) == 0, run_.log()[-3000:]
+    setup = MissionSetup.build(load_scenario(sc))
+    sim = write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
+    _assert_close(sim, run_.metrics())
+    assert sim["coordination_error"] < 1e-3 and sim["diverged"] is None
