@@ -112,8 +112,24 @@ def router(
         _fail(f"router: {exc}")
 
 
-ClockOpt = typer.Option("lockstep", "--clock", help="lockstep | realtime")
-ScaleOpt = typer.Option(1.0, "--time-scale", help="realtime: mission seconds per wall second")
+ClockOpt = typer.Option(None, "--clock", help="lockstep | realtime (default: the scenario's clock.mode)")
+ScaleOpt = typer.Option(None, "--time-scale", help="realtime: mission seconds per wall second (default: the scenario's clock.time_scale)")
+
+
+def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple[str, float]:
+    """The clock of a run: the command line's, else the scenario file's ``clock:`` block;
+    ConfigError naming the option if it is not usable."""
+    from cpf.errors import ConfigError
+
+    import math
+
+    clock = scenario.clock.mode if clock is None else clock
+    time_scale = scenario.clock.time_scale if time_scale is None else time_scale
+    if clock not in ("lockstep", "realtime"):
+        raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
+    if not (math.isfinite(time_scale) and time_scale > 0):
+        raise ConfigError(f"--time-scale {time_scale}: must be a finite number > 0")
+    return clock, float(time_scale)
 ConnectOpt = typer.Option(None, "--connect", help="router endpoint(s) (default $CPF_ZENOH_CONNECT or tcp/127.0.0.1:7447)")
 ZConfigOpt = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 configuration file")
 FleetOpt = typer.Option(None, "--fleet", help="fleet name in the key expressions (default: the scenario name)")
@@ -124,11 +140,12 @@ def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zeno
     from cpf.proc import Runtime
     from cpf.scenario import load_scenario
 
-    if clock not in ("lockstep", "realtime"):
-        raise typer.BadParameter(f"--clock {clock!r}: expected lockstep or realtime")
-    if not time_scale > 0:
-        raise typer.BadParameter(f"--time-scale {time_scale}: must be > 0")
-    name = fleet or (load_scenario(scenario).name if scenario else "fleet")
+    sc = load_scenario(scenario) if scenario else None
+    if sc is not None:
+        clock, time_scale = clock_choice(sc, clock, time_scale)
+    elif clock is None or time_scale is None:
+        clock, time_scale = clock or "lockstep", time_scale or 1.0
+    name = fleet or (sc.name if sc else "fleet")
     return Runtime(keys.fleet_name(name), clock, float(time_scale),
                    tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
 
@@ -338,8 +355,13 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd")) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
+    from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
 
+    try:        # the clock is checked before anything starts
+        clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
     _serve(lambda stop: launch_mission(scenario, out, clock=clock, time_scale=time_scale,
                                        listen=listen, stop=stop, views=views))
 

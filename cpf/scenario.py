@@ -3,8 +3,11 @@
 Unknown keys and bad values are refused with the key and the reason (``ScenarioError``). Keys
 (see ``deploy/scenarios/paper.yaml`` for a complete example)::
 
-    extends:      another scenario file (relative path) whose keys this one overrides
-                  (mappings merge key by key, everything else is replaced)
+    extends:      another scenario file (relative path) whose keys this one overrides:
+                  mappings merge key by key at every depth (``link: {delay: {fixed_s: 1}}``
+                  keeps the base's link model and adds the delay); lists and values are
+                  replaced; a link with another ``model`` (a path with another ``type``) drops
+                  the base's model parameters and keeps its delay, overrides, channel and mac
     name, duration_s, seed
     clock:        {mode: lockstep|realtime, time_scale}
     rates:        {control_hz, plant_hz}
@@ -433,8 +436,22 @@ def parse_scenario(raw: Any, *, source: str = "scenario", base_dir: str | Path =
         raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC)}") from None
 
 
+# A mapping tagged by one of these keys describes one variant (a link model, a path type);
+# when an override names another variant, the base's variant-specific keys go, and only the
+# keys that are not the variant's (below) carry over and merge.
+_VARIANT_TAGS = ("model", "type")
+_NOT_VARIANT_KEYS = frozenset({"delay", "overrides", "channel", "mac"})
+
+
 def _merge(base: dict, override: dict) -> dict:
+    """``override`` on top of ``base``: mappings merge key by key, at every depth; anything
+    else (numbers, strings, lists) is replaced. A mapping whose tag (``model`` or ``type``)
+    changes starts from the base's untagged sections only (``delay``, ``overrides``, ``channel``,
+    ``mac`` of a link), so a new link model does not inherit the old one's parameters."""
     out = dict(base)
+    for tag in _VARIANT_TAGS:
+        if tag in override and tag in base and override[tag] != base[tag]:
+            out = {k: v for k, v in base.items() if k in _NOT_VARIANT_KEYS}
     for key, value in override.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
             out[key] = _merge(out[key], value)
@@ -466,10 +483,6 @@ def _read_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     base_path = (path.parent / base).resolve()
     if base_path in seen:
         raise ScenarioError(f"scenario {path}: extends: {base} extends itself")
-    if "link" in raw:          # a new link model replaces the base's, it does not merge into it
-        base_raw = _read_raw(base_path, seen + (base_path,))
-        base_raw.pop("link", None)
-        return _merge(base_raw, raw)
     return _merge(_read_raw(base_path, seen + (base_path,)), raw)
 
 

@@ -72,7 +72,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
         return 1
     rec = read_recording(mcap_path)
-    ts = series_from_recording(rec, scenario=scenario)
+    ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max)
     diverged = divergence_from_recording(rec, scenario=scenario)
     metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged))
     print(f"coordination_error = {_g(metrics['coordination_error'])}, "

@@ -43,7 +43,7 @@ class Recording:
     scenario_resolved: dict | None
     started_unix: float | None
     schemas: dict[str, str]                 # topic -> schema name
-    messages: dict[str, list[dict]]
+    messages: dict[str, list[dict]]         # JSON channels decoded; others: {"not_decoded": enc}
     log_time_ns: dict[str, list[int]]
     truncated: bool
     notes: list[str] = field(default_factory=list)
@@ -83,6 +83,7 @@ def read_recording(path: str | Path) -> Recording:
             raise ConfigError(f"recording {path}: not an MCAP file (bad magic {magic[:8]!r})")
         f.seek(0)
         topics: dict[int, str] = {}
+        encodings: dict[int, str] = {}          # channel id -> message encoding
         schema_names: dict[int, str] = {}
         schemas: dict[str, str] = {}
         messages: dict[str, list[dict]] = {}
@@ -110,11 +111,14 @@ def read_recording(path: str | Path) -> Recording:
                 if topic is None:
                     notes.append(f"message on unknown channel {rec.channel_id} skipped")
                     continue
-                messages[topic].append(_decode(rec.data))
+                encoding = encodings.get(rec.channel_id, "json")
+                messages[topic].append(_decode(rec.data) if encoding == "json"
+                                       else {"not_decoded": encoding})
                 times[topic].append(rec.log_time)
             elif isinstance(rec, Schema):
                 schema_names[rec.id] = rec.name
             elif isinstance(rec, Channel):
+                encodings[rec.id] = rec.message_encoding
                 if rec.id not in topics:
                     topics[rec.id] = rec.topic
                     messages.setdefault(rec.topic, [])
@@ -195,12 +199,22 @@ _SCALARS = ("gamma", "gamma_dot", "z", "V")
 _VECTORS = ("p_ned_m", "rpy_rad", "v_body_m_s", "omega_body_rad_s", "e_body_m", "u_cmd")
 
 
+def _states_by_control_tick(states: dict[int, dict], dt_s: float) -> bool:
+    """True when the plant's state k is the state at t_k = k dt (lockstep), False when states
+    are numbered by plant sub-steps (realtime)."""
+    return all(isinstance(m.get("t_s"), (int, float)) and abs(m["t_s"] - k * dt_s) < 1e-6
+               for k, m in states.items())
+
+
 def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
-                          notes: list[str] | None = None) -> MissionSeries:
+                          notes: list[str] | None = None,
+                          u_max: np.ndarray | None = None) -> MissionSeries:
     """The MissionSeries of a recorded run, from the agents' telemetry of ticks 0..K-1 (every
     vehicle present; the series stops before the first tick some vehicle lacks) and the plants'
-    state messages (the state of tick k+1 carries u_applied of tick k; u_cmd where it is
-    absent). What was incomplete is appended to ``notes``."""
+    state messages (in lockstep the state of tick k+1 carries u_applied of tick k; in realtime,
+    whose states come at the plant rate, u_applied of tick k is the command clipped to the
+    vehicle's limits ``u_max`` (tau_u [N], tau_q, tau_r [N m])); u_cmd where it is absent.
+    What was incomplete is appended to ``notes``."""
     notes = notes if notes is not None else []
     notes.extend(rec.notes)
     sc = scenario or recording_scenario(rec)
@@ -246,8 +260,19 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
                     dtype=bool).reshape(K, n)
 
     u_applied = arrays["u_cmd"].copy()
+    dt = 1.0 / sc.rates.control_hz
     for i, vid in enumerate(ids):
         states, _ = _valid_by_tick(rec.messages.get(keys.state(fleet, vid), []))
+        if not _states_by_control_tick(states, dt):
+            # realtime: states come at the plant rate, each with what acted over its own
+            # sub-step, under whichever command the plant held then; saturation of tick k is
+            # the vehicle's limits applied to the command of tick k.
+            if u_max is not None:
+                u_applied[:, i] = np.clip(arrays["u_cmd"][:, i], -u_max, u_max)
+            else:
+                notes.append(f"vehicle {vid}: realtime states and no vehicle limits: "
+                             f"saturation not known (u_cmd used)")
+            continue
         missing = 0
         for k in range(K):
             u = states.get(k + 1, {}).get("u_applied")

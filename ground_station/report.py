@@ -137,9 +137,12 @@ def report_section(rec: Recording, scenario: Scenario, fleet: str, ts: MissionSe
     meets = None if measured is None or guaranteed is None else bool(measured >= guaranteed)
     counts = dict(sorted(rec.counts.items()))
     by_kind: Counter = Counter()
-    invalid = {}
+    invalid, not_decoded = {}, {}
     for topic, msgs in rec.messages.items():
         by_kind[_channel_kind(fleet, topic)] += len(msgs)
+        if msgs and "not_decoded" in msgs[0]:
+            not_decoded[topic] = f"{msgs[0]['not_decoded']}, {rec.schemas.get(topic) or 'no schema'}"
+            continue
         bad = sum(1 for m in msgs if m.get("valid") is False)
         if bad:
             invalid[topic] = bad
@@ -164,6 +167,7 @@ def report_section(rec: Recording, scenario: Scenario, fleet: str, ts: MissionSe
             "messages_by_kind": dict(sorted(by_kind.items())),
             "messages_by_channel": counts,
             "invalid_messages": invalid,
+            "not_decoded_channels": not_decoded,
         },
         "link_events": link_event_counts(rec, fleet),
         "vehicle_file": str(vehicle_file),
@@ -293,6 +297,10 @@ def render_markdown(metrics: dict) -> str:
     if rec["invalid_messages"]:
         out += ["", "Invalid (undecodable) messages: " + ", ".join(
             f"`{t}` × {n}" for t, n in rec["invalid_messages"].items())]
+    if rec["not_decoded_channels"]:
+        out += ["", "Not decoded by the report (views for Foxglove and other tools, each in its "
+                "own schema encoding): " + ", ".join(
+                    f"`{t}` ({enc})" for t, enc in rec["not_decoded_channels"].items())]
 
     out += ["", "## Notes", ""]
     out += [f"- {n}" for n in r["notes"]] or ["- none: the recording is complete and every tick "
@@ -319,10 +327,10 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
         scenario = recording_scenario(rec)
         fleet = rec.fleet or keys.fleet_name(scenario.name)
         notes: list[str] = []
-        ts = series_from_recording(rec, scenario=scenario, notes=notes)
+        params, vehicle_file, vehicle_source = vehicle_params(scenario, notes)
+        ts = series_from_recording(rec, scenario=scenario, notes=notes, u_max=params.u_max)
         if rec.truncated:
             notes.insert(0, _truncation_note(rec, scenario, ts))
-        params, vehicle_file, vehicle_source = vehicle_params(scenario, notes)
         metrics = simulate_metrics(ts, scenario, params,
                                    divergence_from_recording(rec, scenario=scenario))
     except GraphError as exc:

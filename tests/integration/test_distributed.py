@@ -80,13 +80,36 @@ def test_blackout_keeps_paths_at_v_L_and_reconverges(tmp_path, launch):
 
 
 def test_realtime_run_at_time_scale_10_converges(tmp_path, launch):
+    """The scenario's clock block alone makes the launcher run realtime at x10; its report
+    (saturation times, channels) agrees with the lockstep run's numbers."""
+    from ground_station.report import make_report
+
     # plant state published at 20 Hz of mission time (200 Hz of wall time at x10)
-    sc = write_scenario(tmp_path, "paper", "realtime", duration_s=100, rates={"state_hz": 20})
-    run_ = launch(sc, "rt", "--clock", "realtime", "--time-scale", "10")
+    sc = write_scenario(tmp_path, "paper", "realtime", duration_s=100, rates={"state_hz": 20},
+                        clock={"mode": "realtime", "time_scale": 10})
+    run_ = launch(sc, "rt")
     assert run_.wait(120) == 0, run_.log()[-3000:]
+    assert "--clock realtime --time-scale 10.0" in run_.log()
     m = run_.metrics()
     assert m["coordination_error"] < 1e-2, m["coordination_error"]
     assert m["speed_error"] < 2e-2
+    sim = _simulate(sc, tmp_path)
+    report = make_report(run_.out / "run.mcap", tmp_path / "report").metrics
+    for vid, v in sim["vehicles"].items():
+        assert v["saturation_time_s"] == m["vehicles"][vid]["saturation_time_s"] == 0.0
+        assert report["vehicles"][vid]["saturation_time_s"] == 0.0
+    rec = report["report"]["recording"]
+    assert rec["invalid_messages"] == {}
+    assert any("foxglove.PoseInFrame" in enc for enc in rec["not_decoded_channels"].values())
+
+
+def test_command_line_clock_overrides_the_scenario(tmp_path, launch):
+    sc = write_scenario(tmp_path, "paper", "rt-over", duration_s=5,
+                        clock={"mode": "realtime", "time_scale": 10})
+    run_ = launch(sc, "rt-over", "--clock", "lockstep")
+    assert run_.wait(120) == 0, run_.log()[-3000:]
+    assert "--clock lockstep --time-scale 10.0" in run_.log()
+    _assert_close(_simulate(sc, tmp_path), run_.metrics())
 
 
 def _garbage(fleet: str, n: int):

@@ -70,3 +70,37 @@ def test_unreadable_and_non_yaml(tmp_path):
     bad.write_text("name: [unclosed\n")
     with pytest.raises(ScenarioError, match="not valid YAML"):
         load_scenario(bad)
+
+
+def _extending(tmp_path, **keys) -> Path:
+    path = tmp_path / "child.yaml"
+    path.write_text(yaml.safe_dump({"extends": str(SCENARIOS / "paper.yaml"), "name": "child", **keys}))
+    return path
+
+
+def test_extends_merges_link_key_by_key(tmp_path):
+    """A delay on top of the paper keeps its periodic model (it used to fail on the tag)."""
+    sc = load_scenario(_extending(tmp_path, link={"delay": {"fixed_s": 1.0}}))
+    assert (sc.link.default.model, sc.link.default.period_s, sc.link.default.phase_s) == ("periodic", 10.0, 2.5)
+    assert sc.link.delay.fixed_s == 1.0
+    sc = load_scenario(_extending(tmp_path, link={"period_s": 20}))
+    assert (sc.link.default.period_s, sc.link.default.down_fraction) == (20.0, 0.75)
+
+
+def test_extends_with_another_link_model_drops_the_old_parameters_keeps_the_delay(tmp_path):
+    base = tmp_path / "base.yaml"
+    base.write_text(yaml.safe_dump({"extends": str(SCENARIOS / "paper.yaml"), "name": "base",
+                                    "link": {"delay": {"fixed_s": 0.5}}}))
+    child = tmp_path / "child2.yaml"
+    child.write_text(yaml.safe_dump({"extends": str(base), "name": "c",
+                                     "link": {"model": "bernoulli", "loss_prob": 0.3}}))
+    sc = load_scenario(child)
+    assert sc.link.default.model == "bernoulli" and sc.link.default.loss_prob == 0.3
+    assert sc.link.delay.fixed_s == 0.5
+
+
+def test_extends_merges_nested_coordination_and_replaces_lists(tmp_path):
+    sc = load_scenario(_extending(tmp_path, coordination={"transmit": {"mode": "event"}},
+                                  graph={"edges": [[1, 3]]}))
+    assert (sc.coordination.v_L, sc.coordination.transmit.mode) == (0.5, "event")
+    assert sc.graph.edges == ((1, 3),)
