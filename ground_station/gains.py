@@ -217,6 +217,12 @@ class Eq14:
     valid: bool
     lambda_c_X: float
     lambda_d_X: float
+    why: str = ""          # why it is not a certificate ("" when valid)
+
+
+X_CONDITION_MAX = 1e8
+"""A certificate whose X = diag(I, x I) has a condition number past this is numerically
+meaningless (its eigenvalue checks and the rates it gives are rounding noise)."""
 
 
 def eq14(sp: Spectra, a1: float, a2: float) -> Eq14:
@@ -226,13 +232,20 @@ def eq14(sp: Spectra, a1: float, a2: float) -> Eq14:
     lambda_c = lam_p * (a1 + 2 * a2) / (2 * a1 * a2)
     nan = float("nan")
     if not 2 * a1 * a2 > lam_p:
-        return Eq14(lambda_c, nan, nan, lam_p, False, nan, nan)
+        return Eq14(lambda_c, nan, nan, lam_p, False, nan, nan,
+                    f"2 a1 a2 = {2 * a1 * a2:.3g} is not above lambda_p = {lam_p:.3g}")
     x = a1**2 * a2 * (sp.lam_c_max + sp.lam_c_min) / ((a1 + 2 * a2) * (2 * a1 * a2 - lam_p))
     lambda_d = math.sqrt((a1 + a2) ** 2 + x) - (a1 + a2)
+    if not (1.0 / X_CONDITION_MAX < x < X_CONDITION_MAX):
+        return Eq14(lambda_c, lambda_d, x, lam_p, False, nan, nan,
+                    f"x = {x:.3g} makes X = diag(I, x I) numerically singular (condition number "
+                    f"past {X_CONDITION_MAX:.0e}): 2 a1 a2 - lambda_p = {2 * a1 * a2 - lam_p:.3g} "
+                    f"is rounding noise")
     X = _block_X(len(sp.ids), x)
     lc_X, ld_X = certified_rates(sp.ids, sp.edges, a1, a2, X)
-    valid = x > 0 and check_13(sp.ids, sp.edges, a1, a2, X, lambda_c, lambda_d)
-    return Eq14(lambda_c, lambda_d, x, lam_p, bool(valid), lc_X, ld_X)
+    valid = check_13(sp.ids, sp.edges, a1, a2, X, lambda_c, lambda_d)
+    why = "" if valid else f"(13) fails with these numbers (X certifies only lambda_c = {lc_X:.3g})"
+    return Eq14(lambda_c, lambda_d, x, lam_p, bool(valid), lc_X, ld_X, why)
 
 
 # ----------------------------------------------------------------------------- Lemma 4
@@ -445,11 +458,13 @@ class Certificate:
             "subsets": {"connected": self.n_connected, "disconnected": self.n_disconnected},
             "eq14": {"lambda_c": e.lambda_c, "lambda_d": e.lambda_d, "x": e.x,
                      "lambda_p": e.lambda_p, "valid": e.valid, "lambda_c_X": e.lambda_c_X,
-                     "lambda_d_X": e.lambda_d_X, "lemma4_bound": self.bound_eq14},
+                     "lambda_d_X": e.lambda_d_X,
+                     "lemma4_bound": self.bound_eq14 if e.valid else None, "why_not": e.why or None},
             "alpha": self.alpha,
             "lemma4_eq14": self.lemma4_eq14,
             "lmi": None,
             "lemma4_lmi": self.lemma4_lmi,
+            "verdict": self.verdict(),
         }
         if self.lmi is not None:
             r = self.lmi
@@ -477,9 +492,7 @@ class Certificate:
             lines.append(f"  certificate valid (X certifies lambda_c >= {_g(e.lambda_c_X)}, "
                          f"lambda_d <= {_g(e.lambda_d_X)})")
         else:
-            lines.append("  certificate NOT valid: (13) fails with these numbers"
-                         + (f" (X certifies only lambda_c = {_g(e.lambda_c_X)})"
-                            if math.isfinite(e.lambda_c_X) else " (2 a1 a2 <= lambda_p)"))
+            lines.append(f"  no certificate: {e.why}")
         lines += _lemma4_lines(self.bound_eq14, e.valid, self.alpha, self.lemma4_eq14)
         if self.lmi is not None:
             r = self.lmi
@@ -491,7 +504,53 @@ class Certificate:
                 f"  X verified by eigenvalues: {'yes' if r.verified else 'NO'}",
             ]
             lines += _lemma4_lines(r.bound, r.verified, self.alpha, self.lemma4_lmi)
+        lines.append(self.verdict_line())
         return "\n".join(lines)
+
+    def verdict(self) -> dict:
+        """{certificate: "eq14" | "lmi" | None, lemma4_bound, holds (None without alpha or
+        certificate), text}."""
+        back = self.backing()
+        bound = None if back is None else lemma4_bound(back[1], back[2])
+        holds = None if back is None or self.alpha is None else bool(self.alpha < bound)
+        return {"certificate": None if back is None else back[0], "lemma4_bound": bound,
+                "holds": holds, "text": self.verdict_line()}
+
+    def backing(self) -> tuple[str, float, float] | None:
+        """The certificate the verdict rests on: ("eq14" | "lmi", lambda_c, lambda_d) [1/s],
+        eq. (14) when it is valid, else the LMIs (13) when they were solved and verified."""
+        if self.eq14.valid:
+            return "eq14", self.eq14.lambda_c, self.eq14.lambda_d
+        if self.lmi is not None and self.lmi.verified:
+            return "lmi", self.lmi.lambda_c, self.lmi.lambda_d
+        return None
+
+    def verdict_line(self) -> str:
+        """One verdict for the graph and gains (Lemma 4 is sufficient, not necessary)."""
+        back = self.backing()
+        if back is None:
+            tried = "eq. (14)" + (" and the LMIs (13)" if self.lmi is not None else
+                                  " (try --lmi for the LMIs (13))")
+            return f"verdict: no certificate from {tried}: Lemma 4 says nothing about this graph"
+        name = CERTIFICATE_NAMES[back[0]]
+        bound = lemma4_bound(back[1], back[2])
+        if self.alpha is None:
+            return f"verdict ({name}): Lemma 4 guarantees convergence for alpha < {bound:.3g}"
+        if self.alpha < bound:
+            return (f"verdict ({name}): alpha = {self.alpha:.3g} < {bound:.3g}: Lemma 4 "
+                    f"guarantees exponential convergence")
+        return (f"verdict ({name}): alpha = {self.alpha:.3g} >= {bound:.3g}: Lemma 4 gives no "
+                f"guarantee (it is sufficient, not necessary: the fleet may still converge)")
+
+
+CERTIFICATE_NAMES = {"eq14": "eq. (14)", "lmi": "LMIs (13)"}
+
+
+def mission_certificate(edges, a1: float, a2: float, ids=None) -> Certificate:
+    """The certificate of a mission's graph and gains: eq. (14), and the LMIs (13) only when
+    eq. (14) gives none (they cost SDP solves)."""
+    cert = certify(edges, a1, a2, ids=ids)
+    return cert if cert.eq14.valid else certify(edges, a1, a2, ids=ids, lmi=True)
 
 
 def _g(v) -> str:
@@ -501,7 +560,7 @@ def _g(v) -> str:
 
 
 def _lemma4_lines(bound, valid, alpha, verdict) -> list[str]:
-    lines = [f"  Lemma 4 bound: lambda_c/(lambda_c+lambda_d) = {_g(bound)}"]
+    lines = [f"  Lemma 4 bound: lambda_c/(lambda_c+lambda_d) = {_g(bound) if valid else 'n/a (no certificate)'}"]
     if verdict is None:
         return lines
     if verdict["holds"]:

@@ -139,14 +139,18 @@ def decay_rate(err: np.ndarray, t_s: np.ndarray, period_ticks: int | None = None
 def compute_metrics(
     ts: MissionSeries,
     *,
-    lambda_c: float,
-    lambda_d: float,
+    lambda_c: float | None,
+    lambda_d: float | None,
     e_norm_expected_m: float | None = None,
     diverged: dict | None = None,
+    certificate: str | None = "eq14",
 ) -> dict:
     """Metrics of a mission as a JSON-ready dict (plain floats, bools, str, lists, None).
 
-    ``lambda_c``, ``lambda_d`` [1/s] are the Lemma 3 certificate rates of the run's gains;
+    ``lambda_c``, ``lambda_d`` [1/s] are the Lemma 3 certificate rates of the run's gains, and
+    ``certificate`` which certificate gives them ("eq14" or "lmi"); None for both when neither
+    certifies the graph (then ``lemma4_*`` and ``decay_rate_guaranteed`` are None: Lemma 4 is
+    sufficient, not necessary, and says nothing);
     ``e_norm_expected_m`` [m] is the theoretical steady ‖e‖ (e.g. |Mδ|/k_e), if known.
 
     Keys: ``vehicles`` {id: e_norm, e_norm_final, path_distance [m], saturation_time_s,
@@ -196,8 +200,9 @@ def compute_metrics(
     period = outage_period_ticks(connected)
     rate = decay_rate(disagreement_norm(gamma), t_s, period) if N >= 2 else None
 
-    lam = (1.0 - alpha) * lambda_c - alpha * lambda_d
-    bound = lambda_c / (lambda_c + lambda_d)
+    certified = lambda_c is not None and lambda_d is not None
+    lam = (1.0 - alpha) * lambda_c - alpha * lambda_d if certified else math.nan
+    bound = lambda_c / (lambda_c + lambda_d) if certified else math.nan
 
     rel_error = None
     if e_norm_expected_m is not None:
@@ -218,9 +223,10 @@ def compute_metrics(
         "decay_rate_measured": None if rate is None else _f(rate),
         "decay_rate_guaranteed": _f(lam / 2.0),
         "lemma4_bound": _f(bound),
-        "lemma4_holds": bool(alpha < bound),
-        "lambda_c": _f(lambda_c),
-        "lambda_d": _f(lambda_d),
+        "lemma4_holds": bool(alpha < bound) if certified else None,
+        "lemma4_certificate": certificate if certified else None,
+        "lambda_c": _f(lambda_c) if certified else None,
+        "lambda_d": _f(lambda_d) if certified else None,
         "e_norm_expected": None if e_norm_expected_m is None else _f(e_norm_expected_m),
         "e_norm_rel_error": rel_error,
         "packets_sent_total": int(sent.sum()),

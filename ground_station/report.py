@@ -4,7 +4,8 @@ The scenario is the one embedded in the recording (ground_station.recorder), nev
 file. DIR receives:
 
 - ``metrics.json``: exactly the keys and values ``cpf simulate`` writes (mission.outputs) —
-  λ_c, λ_d from eq. (14) (ground_station.gains.certify over the scenario's graph and gains),
+  λ_c, λ_d from eq. (14), or from the LMIs (13) when eq. (14) gives no certificate
+  (ground_station.gains.mission_certificate over the scenario's graph and gains),
   ``e_norm_expected`` = |M_11 δ_1| / k_e — plus one key ``report`` with what only a recording
   has (see :func:`report_section`);
 - ``timeseries.npz`` (cpf.timeseries), ``trajectories.png`` and ``errors.png``
@@ -37,7 +38,7 @@ from cpf.scenario import Scenario
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
 from ground_station.figures import plot_errors, plot_trajectories
-from ground_station.gains import certify
+from ground_station.gains import CERTIFICATE_NAMES, mission_certificate
 from ground_station.link_figure import plot_links
 from ground_station.metrics import compute_metrics
 from ground_station.recording import (Recording, divergence_from_recording, read_recording,
@@ -88,8 +89,10 @@ def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParam
     from mission.outputs import coordination_config
 
     edges = normalize_edges(scenario.graph.edges)
-    cert = certify(edges, scenario.coordination.a1, scenario.coordination.a2, ids=scenario.ids)
-    metrics = compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
+    back = mission_certificate(edges, scenario.coordination.a1, scenario.coordination.a2,
+                               ids=scenario.ids).backing()
+    metrics = compute_metrics(ts, lambda_c=back and back[1], lambda_d=back and back[2],
+                              certificate=back and back[0],
                               e_norm_expected_m=expected_e_norm_m(scenario, params),
                               diverged=diverged)
     metrics.update(coordination_config(scenario))
@@ -238,7 +241,8 @@ def render_markdown(metrics: dict) -> str:
                        ("speed_error", r"speed error max \|γ̇_i − v_L\| (tail) [1/s]"),
                        ("e_norm_expected", r"expected steady ‖e‖ = \|M_11 δ_1\|/k_e [m]"),
                        ("e_norm_rel_error", "worst relative deviation of ‖e‖ from it [-]"),
-                       ("lambda_c", "λ_c, eq. (14) [1/s]"), ("lambda_d", "λ_d, eq. (14) [1/s]"),
+                       ("lambda_c", f"λ_c, {CERTIFICATE_NAMES.get(metrics.get('lemma4_certificate'), 'no certificate')} [1/s]"),
+                       ("lambda_d", f"λ_d, {CERTIFICATE_NAMES.get(metrics.get('lemma4_certificate'), 'no certificate')} [1/s]"),
                        ("duration_s", "duration [s]"), ("control_hz", "control rate [Hz]")]:
         out.append(f"| {label} | {_g(metrics[key], 6)} |")
 
@@ -258,13 +262,21 @@ def render_markdown(metrics: dict) -> str:
                 "(the run stopped there; the series ends before it)"]
 
     holds = r["lemma4_holds"]
+    cert = CERTIFICATE_NAMES.get(metrics.get("lemma4_certificate"), None)
+    if holds is None:
+        lemma4 = ("- Lemma 4: no certificate for this graph and these gains (neither eq. (14) nor "
+                  "the LMIs (13)): it says nothing here (it is sufficient, not necessary)")
+    else:
+        lemma4 = (f"- Lemma 4, certificate {cert}: bound λ_c/(λ_c + λ_d) = {_g(r['lemma4_bound'])}: "
+                  f"condition α̂ < bound " + ("HOLDS: exponential convergence is guaranteed" if holds
+                                              else "does not hold: no guarantee (Lemma 4 is "
+                                                   "sufficient, not necessary)"))
     out += ["", "## Connectivity (eq. 5) and Lemma 4", "",
             f"- α̂ = {_g(r['alpha_measured'])} (fraction of the run with the graph of links "
             f"heard both ways disconnected)",
             f"- T0 = {_g(r['T0_measured'])} s (smallest T0 for which eq. (5) holds with α = α̂)",
             f"- outage period: {_g(metrics['outage_period_s'])} s",
-            f"- Lemma 4 bound λ_c/(λ_c + λ_d) = {_g(r['lemma4_bound'])}: condition α̂ < bound "
-            f"{'HOLDS' if holds else 'DOES NOT HOLD'}"]
+            lemma4]
     ev = r["link_events"]
     if ev["delivered"] or ev["dropped"]:
         out += ["", "Packets routed by netem (link events):", "",
@@ -373,8 +385,10 @@ def report_main(mcap_path: str | Path, out_dir: str | Path, *, allow_truncated: 
           f"{r['recording']['messages_total']} messages, {r['ticks_in_series']} of "
           f"{r['ticks_planned']} ticks)")
     print(f"alpha_measured = {_g(r['alpha_measured'])}, T0_measured = {_g(r['T0_measured'])} s, "
-          f"Lemma 4 {'holds' if r['lemma4_holds'] else 'does not hold'} "
-          f"(bound {_g(r['lemma4_bound'])}); coordination_error = "
+          + ("no Lemma 4 certificate" if r["lemma4_holds"] is None else
+             f"Lemma 4 ({CERTIFICATE_NAMES[res.metrics['lemma4_certificate']]}) "
+             f"{'holds' if r['lemma4_holds'] else 'does not hold'} (bound {_g(r['lemma4_bound'])})")
+          + "; coordination_error = "
           f"{_g(res.metrics['coordination_error'], 3)}; packets saved "
           f"{_g(res.metrics['packets_saved_fraction'], 3)} ({res.metrics['estimator']}, "
           f"{(res.metrics.get('transmit') or {}).get('mode', 'periodic')})")

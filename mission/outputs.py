@@ -11,7 +11,7 @@ import numpy as np
 from cpf.scenario import Scenario, load_scenario
 from cpf.timeseries import MissionSeries
 from ground_station.figures import plot_errors, plot_trajectories
-from ground_station.gains import certify
+from ground_station.gains import mission_certificate
 from ground_station.metrics import compute_metrics
 from mission.simulate import MissionSetup, run_mission
 from vehicle_agent.envelope import Divergence
@@ -28,8 +28,10 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics."""
     out_dir.mkdir(parents=True, exist_ok=True)
     sc = setup.scenario
-    cert = certify(setup.edges, sc.coordination.a1, sc.coordination.a2, ids=sc.ids)
-    metrics = compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
+    back = mission_certificate(setup.edges, sc.coordination.a1, sc.coordination.a2,
+                               ids=sc.ids).backing()
+    metrics = compute_metrics(ts, lambda_c=back and back[1], lambda_d=back and back[2],
+                              certificate=back and back[0],
                               e_norm_expected_m=expected_e_norm_m(setup),
                               diverged=None if diverged is None else diverged.as_dict())
     metrics.update(coordination_config(sc))

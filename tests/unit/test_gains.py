@@ -236,7 +236,8 @@ def test_certificate_text_and_dict_for_the_paper_case():
     assert "Lemma 4 holds: alpha = 0.75 < 0.894" in text
     d = json.loads(json.dumps(c.to_dict(), allow_nan=False))
     assert set(d) == {"ids", "edges", "a1", "a2", "spectra", "subsets", "eq14", "alpha",
-                      "lemma4_eq14", "lmi", "lemma4_lmi"}
+                      "lemma4_eq14", "lmi", "lemma4_lmi", "verdict"}
+    assert d["verdict"]["certificate"] == "eq14" and d["verdict"]["holds"] is True
     assert d["edges"] == [[1, 2], [2, 3]]
     assert d["subsets"] == {"connected": 1, "disconnected": 3}
     assert d["eq14"]["valid"] is True
@@ -260,4 +261,30 @@ def test_certificate_lmi_rescues_gains_eq14_cannot_certify():
     assert d["lmi"]["full_X"] is True and len(d["lmi"]["X"]) == 5
     assert d["lemma4_eq14"]["lemma4_bound"] is None  # no valid certificate: no bound
     assert d["lmi"]["lemma4_bound"] >= 0.999
-    assert "certificate NOT valid" in c.to_text()
+    assert "no certificate: (13) fails" in c.to_text()
+    assert d["verdict"]["certificate"] == "lmi" and d["verdict"]["holds"] is True
+
+
+def test_a_numerically_meaningless_eq14_certificate_is_no_certificate():
+    """Two vehicles, a1 = 1, a2 = 0.5: 2 a1 a2 - lambda_p is rounding noise, x ~ 9e15."""
+    cert = certify("1-2", 1.0, 0.5, alpha=0.75)
+    assert not cert.eq14.valid and "numerically singular" in cert.eq14.why
+    assert cert.backing() is None
+    v = cert.verdict()
+    assert v["certificate"] is None and v["holds"] is None and "no certificate" in v["text"]
+    assert cert.to_dict()["eq14"]["lemma4_bound"] is None
+    assert "n/a (no certificate)" in cert.to_text()
+
+
+def test_one_verdict_backed_by_the_lmis_when_eq14_gives_none():
+    """Path graph, a2 = 0.5: eq. (14) is not valid, the LMIs certify with a bound near 1;
+    the mission's certificate (what metrics and reports use) is the LMIs'."""
+    from ground_station.gains import mission_certificate
+
+    plain = certify("1-2,2-3", 1.0, 0.5, alpha=0.75)
+    assert not plain.eq14.valid and plain.verdict()["certificate"] is None
+    cert = mission_certificate("1-2,2-3", 1.0, 0.5)
+    kind, lc, ld = cert.backing()
+    assert kind == "lmi" and lemma4_bound(lc, ld) > 0.99
+    paper = mission_certificate("1-2,2-3", 1.0, 1.6)
+    assert paper.backing()[0] == "eq14" and paper.lmi is None       # no SDP when (14) suffices
