@@ -443,6 +443,15 @@ _VARIANT_TAGS = ("model", "type")
 _NOT_VARIANT_KEYS = frozenset({"delay", "overrides", "channel", "mac"})
 
 
+def parse_link(raw: Any, *, source: str = "link") -> LinkSpec:
+    """Validate a ``link:`` mapping alone (live link control); ScenarioError with the key and
+    the reason in one line, as for a scenario file."""
+    try:
+        return LinkSpec.model_validate(raw)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC)}") from None
+
+
 def _merge(base: dict, override: dict) -> dict:
     """``override`` on top of ``base``: mappings merge key by key, at every depth; anything
     else (numbers, strings, lists) is replaced. A mapping whose tag (``model`` or ``type``)

@@ -279,10 +279,11 @@ LINK_EVENT_SCHEMA = {
 
 EVENT_SCHEMA = {
     "title": "cpf.VehicleEvent",
-    "description": "A vehicle's mission event: it left the mission's envelope (diverged).",
+    "description": "A vehicle's mission event: it finished the mission, or it left the "
+                   "mission's envelope (diverged).",
     "type": "object",
     "properties": {"t_s": _num("mission time [s]"), "vehicle": {"type": "integer"},
-                   "event": {"type": "string", "enum": ["diverged"]},
+                   "event": {"type": "string", "enum": ["finished", "diverged"]},
                    "what": {"type": "string", "description": "the quantity and its limit"}},
     "required": ["t_s", "vehicle", "event", "what"],
 }

@@ -24,6 +24,7 @@ import sys
 from collections.abc import Iterable
 
 from cpf import keys
+from cpf.scenario import parse_link
 from ground_station.status import (FleetNotRunning, ask_links, discover_fleet, endpoints,
                                    no_fleet_message, open_session)
 
@@ -89,7 +90,9 @@ def build_request(op: str, *, edge: str | None = None, model: str | None = None,
         if not model:
             raise ValueError("links set: give the model (always, periodic, bernoulli, "
                              "gilbert_elliott, scripted) and its KEY=VALUE parameters")
-        return {"op": op, "model": {"model": model, **parse_params(params)}}
+        spec = {"model": model, **parse_params(params)}
+        parse_link(spec, source=f"links set {model}")       # refused here, in one line
+        return {"op": op, "model": spec}
     return {"op": op}
 
 

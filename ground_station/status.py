@@ -114,6 +114,7 @@ class VehicleStatus:
     overruns: int | None = None      # realtime deadlines missed so far
     late_ms: float | None = None     # realtime: wall-clock lateness of tick k's start [ms]
     telemetry_age_s: float | None = None  # wall seconds since the last telemetry arrived
+    outcome: str | None = None       # "finished" | "diverged" once the agent said so
     estimator: str | None = None     # coordination.estimator the agent runs
     transmit_mode: str | None = None # periodic | event
     packets_sent: int | None = None  # coordination packets sent up to tick k
@@ -131,7 +132,8 @@ class VehicleStatus:
                 "gamma_dot": self.gamma_dot, "e_norm_m": self.e_norm_m, "heard": list(self.heard),
                 "ages_s": {str(j): a for j, a in sorted(self.ages_s.items())},
                 "overruns": self.overruns, "late_ms": self.late_ms,
-                "telemetry_age_s": self.telemetry_age_s, "estimator": self.estimator,
+                "telemetry_age_s": self.telemetry_age_s, "outcome": self.outcome,
+                "estimator": self.estimator,
                 "transmit_mode": self.transmit_mode, "packets_sent": self.packets_sent,
                 "packets_saved": self.packets_saved}
 
@@ -155,6 +157,11 @@ class FleetStatus:
     def vehicle(self, vid: int) -> VehicleStatus:
         return next(v for v in self.vehicles if v.vehicle == vid)
 
+    @property
+    def mission_over(self) -> bool:
+        """Every vehicle's agent has ended the mission (finished or diverged) and left."""
+        return bool(self.vehicles) and all(v.outcome and not v.alive for v in self.vehicles)
+
     def to_dict(self) -> dict:
         return {"fleet": self.fleet, "endpoints": list(self.endpoints),
                 "netem_alive": self.netem_alive, "recorder_alive": self.recorder_alive,
@@ -163,6 +170,7 @@ class FleetStatus:
                 "coordination": {"k": self.coordination_k, "t_s": self.coordination_t_s,
                                  "gamma": {str(v): g for v, g in sorted(self.coordination_gamma.items())},
                                  "max_abs_gamma_diff": self.coordination_error},
+                "mission_over": self.mission_over,
                 "vehicles": {str(v.vehicle): v.to_dict() for v in self.vehicles}}
 
     def renderable(self):
@@ -189,7 +197,14 @@ class FleetStatus:
             table.add_column(col, no_wrap=True, justify="left" if col in (
                 "agent", "plant", "heard (age s)", "silent (age s)") else "right")
         for v in self.vehicles:
-            agent = "[green]alive[/]" if v.alive else ("[red]LOST[/]" if v.lost else "[yellow]absent[/]")
+            if v.alive:
+                agent = "[green]alive[/]"
+            elif v.outcome == "finished":
+                agent = "[blue]finished[/]"
+            elif v.outcome == "diverged":
+                agent = "[red]DIVERGED[/]"
+            else:
+                agent = "[red]LOST[/]" if v.lost else "[yellow]absent[/]"
 
             def ages(ids) -> str:
                 return " ".join(f"{j} ({v.ages_s[j]:.2f})" if j in v.ages_s else str(j) for j in ids) or "-"
@@ -225,7 +240,9 @@ class FleetWatch:
         self._gamma: dict[int, OrderedDict] = {}
         self._liveliness = session.liveliness().declare_subscriber(
             keys.alive(fleet, "**"), self._on_alive, history=True)
+        self._outcome: dict[int, str] = {}
         self.bus.subscribe(keys.telemetry(fleet, "*"), self._on_telemetry)
+        self.bus.subscribe(keys.events(fleet, "*"), self._on_event)
 
     # zenoh thread: record and return
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -266,6 +283,13 @@ class FleetWatch:
             while len(hist) > GAMMA_HISTORY_TICKS:
                 hist.popitem(last=False)
 
+    # owner thread (drained by the bus)
+    def _on_event(self, key: str, payload: bytes) -> None:
+        msg = decode_json(payload)
+        vid = keys.trailing_id(key.rsplit("/", 1)[0])
+        if msg and vid is not None and msg.get("event") in ("finished", "diverged"):
+            self._outcome[vid] = msg["event"]
+
     def listen(self, duration_s: float) -> None:
         """Take in what arrives for duration_s wall seconds."""
         deadline = time.monotonic() + duration_s
@@ -295,6 +319,7 @@ class FleetWatch:
                 gamma_dot=msg.get("gamma_dot"), e_norm_m=msg.get("e_norm_m"), heard=msg.get("heard", ()),
                 ages_s=dict(msg.get("ages_s", {})), overruns=msg.get("overruns"), late_ms=msg.get("late_ms"),
                 telemetry_age_s=(now - self._received_at[vid]) if vid in self._received_at else None,
+                outcome=self._outcome.get(vid),
                 estimator=msg.get("estimator"), transmit_mode=msg.get("transmit_mode"),
                 packets_sent=msg.get("packets_sent")))
         netem = keys.alive(self.fleet, "netem") in tokens
@@ -410,7 +435,10 @@ def status(fleet: str | None, *, connect: Iterable[str] | None, once: bool, as_j
             return 0
         return _live(fleet, connect, as_json, refresh_s, stop, console, listen_s)
     except FleetNotRunning as exc:
-        print(f"cpf: {no_fleet_message(fleet, connect, exc)}", file=sys.stderr, flush=True)
+        message = no_fleet_message(fleet, connect, exc)
+        if as_json:          # a JSON consumer gets JSON, whatever happened
+            console.out(json.dumps({"fleet": fleet, "running": False, "error": message}), highlight=False)
+        print(f"cpf: {message}", file=sys.stderr, flush=True)
         return 2
     except ValueError as exc:
         print(f"cpf: error: {exc}", file=sys.stderr, flush=True)
@@ -431,13 +459,21 @@ def _live(fleet, connect, as_json, refresh_s, stop, console, listen_s) -> int:
                     raise _no_tokens(name)
             if as_json:          # a JSON line per refresh (for piping)
                 while not stop.is_set():
-                    console.out(json.dumps(watch.snapshot().to_dict()), highlight=False)
+                    snap = watch.snapshot()
+                    console.out(json.dumps(snap.to_dict()), highlight=False)
+                    if snap.mission_over:
+                        return 0
                     watch.listen(refresh_s)
                 return 0
             with Live(watch.snapshot().renderable(), console=console, auto_refresh=False) as live:
                 while not stop.is_set():
                     watch.listen(refresh_s)
-                    live.update(watch.snapshot().renderable(), refresh=True)
+                    snap = watch.snapshot()
+                    live.update(snap.renderable(), refresh=True)
+                    if snap.mission_over:
+                        break
+            if not stop.is_set():
+                console.print("mission over: every agent has ended the mission", highlight=False)
             return 0
         finally:
             watch.close()

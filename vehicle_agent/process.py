@@ -173,6 +173,9 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
             if ticker is not None:
                 tel["late_ms"] = late_ms          # wall-clock lateness of this tick's start
             bus.publish(tel_key, encode_json(tel))
+        if not stop.is_set():
+            bus.publish(keys.events(fleet, vehicle), encode_json(
+                {"event": "finished", "t_s": K * dt, "vehicle": vehicle, "what": f"{K} ticks"}))
     return 0
 
 

@@ -189,3 +189,37 @@ def test_links_requests_and_bad_syntax(capsys):
         assert err.count("\n") == 1 and "error:" in err, err
     assert links_command("paper", "show", connect=dead, console=_console()) == 2
     assert "no fleet 'paper' is running" in capsys.readouterr().err
+
+
+def test_status_json_without_a_fleet_is_json(capsys):
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    console = _console()
+    assert status(None, connect=[ep], once=True, as_json=True, console=console) == 2
+    doc = json.loads(console.file.getvalue())
+    assert doc["running"] is False and ep in doc["error"]
+
+
+def test_links_set_with_a_missing_key_is_one_line_naming_it(capsys):
+    dead = [f"tcp/127.0.0.1:{free_port()}"]
+    assert links_command("paper", "set", model="periodic", params=["period_s=10"], connect=dead,
+                         console=_console()) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "down_fraction" in err and "http" not in err, err
+
+
+def test_live_status_says_finished_and_exits_at_the_end_of_the_mission(tmp_path, launch):
+    sc = write_scenario(tmp_path, "paper", "finish", duration_s=20,
+                        clock={"mode": "realtime", "time_scale": 4})
+    run_ = launch(sc, "finish")
+    run_.wait_for_line(r"all \d+ services up", 60)
+    console, codes = _console(), []
+    watcher = threading.Thread(target=lambda: codes.append(status(
+        "finish", connect=[run_.endpoint], once=False, as_json=True, refresh_s=0.2,
+        console=console, listen_s=3.0)))
+    watcher.start()
+    assert run_.wait(120) == 0, run_.log()[-3000:]
+    watcher.join(30)
+    assert not watcher.is_alive() and codes == [0]
+    last = json.loads(console.file.getvalue().strip().splitlines()[-1])
+    assert last["mission_over"] is True
+    assert {v["outcome"] for v in last["vehicles"].values()} == {"finished"}
