@@ -20,9 +20,9 @@ frame shows depth downwards. Topics (the leading "/" keeps them apart from the Z
 
 Poses are drawn at most ``pose_hz`` times per second of mission time per vehicle (default: the
 control rate; PoseDecimator): every state in lockstep, one in ten at a realtime plant rate of
-100 Hz. Message timestamps are the receipt time [ns, Unix epoch] of the message they derive
-from (the MCAP log_time), so the 3-D panel's transform lookups agree with the file's playback
-clock; the mission time t_s stays in the cpf channels.
+100 Hz. Message timestamps are the log time of the message they derive from: its mission time
+from the recording's start [ns, Unix epoch] (the MCAP log_time), so the 3-D panel's transform
+lookups agree with the file's playback clock, which runs at mission pace.
 
 Link state of edge (i, j) at tick k: up iff i heard j and j heard i at tick k (the agents'
 telemetry ``heard`` lists: the definition of MissionSeries.edge_up); netem's ``edge_up`` /

@@ -12,8 +12,10 @@ File layout (MCAP, readable without cpf by any MCAP reader):
   decoded and written as JSON. A payload that does not decode is still recorded, on its own
   channel, as ``{"raw_hex", "valid": false, "reason"}``: the recorder loses nothing, and every
   channel's schema admits that form;
-- log_time = publish_time = wall clock at receipt [ns since the Unix epoch]; the mission time
-  ``t_s`` is in the message itself; sequence = per-channel message counter from 1.
+- log_time = mission time: the recording's start (the mission epoch) plus the message's own
+  ``t_s`` [ns since the Unix epoch] (a message without one: the latest mission time seen), so
+  Foxglove, Rerun and mcap tools replay a lockstep mission at mission pace; publish_time = wall
+  clock at receipt; sequence = per-channel message counter from 1.
 
 Chunks are zstd-compressed (lz4, then none, if unavailable), closed when they exceed
 ``chunk_size`` bytes or are ``flush_interval_s`` old, and written through to the OS at once, so a
@@ -150,6 +152,7 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
 
 
 _ANY_SENDER = frozenset(range(1 << 16))
+MAX_MISSION_S = 1e7     # a t_s past this is not a mission time (the message keeps it; its log time does not)
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")    # opcode, record length, channel, sequence, times
 
@@ -240,9 +243,23 @@ class _Sink:
         self.view_counts: dict[str, int] = {}
         self.dirty = False          # messages not handed to the OS yet
         self.chunk_opened = 0.0     # monotonic time of the first of them [s]
+        self.mission_epoch_ns = time.time_ns()   # log time of mission time 0 (set by header)
+        self.mission_ns = 0         # the latest mission time seen [ns since the epoch]
+
+    def log_time_ns(self, obj: dict | None) -> int:
+        """The MCAP log time of a message: its mission time t_s (from the mission epoch, the
+        recording's start), or for a message without one the latest mission time seen; the
+        wall time of receipt is the publish time."""
+        t_s = obj.get("t_s") if obj is not None else None
+        if isinstance(t_s, (int, float)) and not isinstance(t_s, bool) and 0.0 <= t_s <= MAX_MISSION_S:
+            t_ns = int(round(t_s * 1e9))
+            self.mission_ns = max(self.mission_ns, t_ns)
+            return self.mission_epoch_ns + t_ns
+        return self.mission_epoch_ns + self.mission_ns
 
     def header(self, fleet: str, scenario_path: str | None, text: str | None,
                resolved: dict | None, started_ns: int) -> None:
+        self.mission_epoch_ns = started_ns
         if text is not None:
             self.writer.add_attachment(started_ns, started_ns, SCENARIO_ATTACHMENT,
                                        "application/yaml", text.encode())
@@ -257,8 +274,9 @@ class _Sink:
         self.stream.flush()
 
     def write(self, t_ns: int, key: str,
-              payload: bytes) -> tuple[str, int | None, bytes, dict | None]:
-        """Record one sample; returns (kind, vehicle, recorded JSON, decoded object or None)."""
+              payload: bytes) -> tuple[str, int | None, bytes, dict | None, int]:
+        """Record one sample received at wall time t_ns; returns (kind, vehicle, recorded
+        JSON, decoded object or None, its log time [ns])."""
         chan = self.channels.get(key)
         if chan is None:
             kind, vehicle = classify(self.fleet, key)
@@ -274,9 +292,10 @@ class _Sink:
         cid, kind, vehicle = chan
         self.counts[key] += 1
         data, obj = to_message(kind, vehicle, payload)
-        self.writer.add_message(cid, t_ns, data, t_ns, sequence=self.counts[key])
+        log_ns = self.log_time_ns(obj)
+        self.writer.add_message(cid, log_ns, data, t_ns, sequence=self.counts[key])
         self._touched()
-        return kind, vehicle, data, obj
+        return kind, vehicle, data, obj, log_ns
 
     def write_view(self, msg) -> None:
         """Record one Foxglove message (foxglove_out.FoxgloveMessage) on its own channel."""
@@ -484,9 +503,9 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                     finally:
                         payload.drop()
                 else:
-                    kind, vehicle, data, obj = sink.write(t_ns, key, payload)
+                    kind, vehicle, data, obj, log_ns = sink.write(t_ns, key, payload)
                     if lens is not None and lens.keep_up(inbox.qsize()):
-                        lens.on_record(sink, t_ns, key, kind, vehicle, data, obj)
+                        lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
                 item = inbox.get_nowait()
         except queue.Empty:
             return

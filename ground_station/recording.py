@@ -34,7 +34,8 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 @dataclass(frozen=True, eq=False)
 class Recording:
     """What a recording holds. ``messages[topic]`` are the decoded JSON messages of a channel in
-    file order, ``log_time_ns[topic]`` their receipt times [ns, Unix epoch]."""
+    file order, ``log_time_ns[topic]`` their log times (mission time from the recording's
+    start [ns, Unix epoch]), ``publish_time_ns[topic]`` their receipt times (wall clock)."""
 
     path: Path
     fleet: str | None
@@ -46,6 +47,7 @@ class Recording:
     messages: dict[str, list[dict]]         # JSON channels decoded; others: {"not_decoded": enc}
     log_time_ns: dict[str, list[int]]
     truncated: bool
+    publish_time_ns: dict[str, list[int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -88,6 +90,7 @@ def read_recording(path: str | Path) -> Recording:
         schemas: dict[str, str] = {}
         messages: dict[str, list[dict]] = {}
         times: dict[str, list[int]] = {}
+        published: dict[str, list[int]] = {}
         attachments: dict[str, bytes] = {}
         meta: dict[str, str] = {}
         notes: list[str] = []
@@ -115,6 +118,7 @@ def read_recording(path: str | Path) -> Recording:
                 messages[topic].append(_decode(rec.data) if encoding == "json"
                                        else {"not_decoded": encoding})
                 times[topic].append(rec.log_time)
+                published[topic].append(rec.publish_time)
             elif isinstance(rec, Schema):
                 schema_names[rec.id] = rec.name
             elif isinstance(rec, Channel):
@@ -123,6 +127,7 @@ def read_recording(path: str | Path) -> Recording:
                     topics[rec.id] = rec.topic
                     messages.setdefault(rec.topic, [])
                     times.setdefault(rec.topic, [])
+                    published.setdefault(rec.topic, [])
                 schemas[rec.topic] = schema_names.get(rec.schema_id, "")
             elif isinstance(rec, Attachment):
                 attachments[rec.name] = rec.data
@@ -138,7 +143,7 @@ def read_recording(path: str | Path) -> Recording:
         scenario_text=text.decode() if text is not None else None,
         scenario_resolved=json.loads(resolved) if resolved is not None else None,
         started_unix=float(started) if started else None, schemas=schemas, messages=messages,
-        log_time_ns=times, truncated=not footer, notes=notes)
+        log_time_ns=times, truncated=not footer, notes=notes, publish_time_ns=published)
 
 
 # ---- MissionSeries -----------------------------------------------------------------------

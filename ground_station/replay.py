@@ -1,7 +1,7 @@
 """Replay a recording (``run.mcap``) into Rerun: the same content the recorder's live RerunLog
 writes (ground_station.rerun_out), to an .rrd file and/or a gRPC server.
 
-The cpf channels of the file are fed to RerunLog in receipt order (log_time, ties in file
+The cpf channels of the file are fed to RerunLog in mission-time order (log_time, ties in file
 order); undecodable records and the Foxglove channels are skipped. A file cut short replays what
 it holds (read_recording). A file that is empty, missing or not MCAP raises ConfigError.
 """
@@ -21,7 +21,7 @@ REPLAY_NAME = "replay.rrd"
 
 
 def replay_messages(rec: Recording, fleet: str):
-    """(kind, vehicle, message) of every valid cpf message of a recording, in receipt order."""
+    """(kind, vehicle, message) of every valid cpf message of a recording, in log-time order."""
     prefix = f"cpf/{fleet}/"
     rows = []
     for order, (topic, msgs) in enumerate(rec.messages.items()):

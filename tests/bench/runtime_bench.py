@@ -76,7 +76,7 @@ def _launch(scenario: Path, out: Path, *extra: str) -> float:
 def _telemetry(out: Path, fleet: str):
     from ground_station.recording import read_recording
     rec = read_recording(out / "run.mcap")
-    return {t: (rec.messages[t], rec.log_time_ns[t]) for t in rec.messages if t.endswith("/telemetry")}
+    return {t: (rec.messages[t], rec.publish_time_ns[t]) for t in rec.messages if t.endswith("/telemetry")}
 
 
 def bench_lockstep(views: bool = True) -> dict:

@@ -233,3 +233,23 @@ def test_bad_recordings_raise_one_line_config_error(tmp_path, kind):
     assert {"not_mcap": "not an MCAP", "empty": "empty", "missing": "cannot read",
             "no_scenario": "no scenario"}[kind] in msg
     assert not out.exists()                       # nothing written for a refused file
+
+
+def test_lockstep_recording_times_are_mission_time(run_dir):
+    """MCAP log times are the mission's (epoch + t_s), so tools replay at mission pace; the
+    wall time of receipt is the publish time (a lockstep run is much faster than real time)."""
+    from mcap.reader import make_reader
+
+    log, pub = [], []
+    with open(run_dir / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        started_ns = round(float(next(m for m in reader.iter_metadata()).metadata["started_unix"]) * 1e9)
+        for _, channel, message in reader.iter_messages():
+            if channel.topic.endswith("/telemetry"):
+                t_s = json.loads(message.data)["t_s"]
+                assert abs(message.log_time - started_ns - round(t_s * 1e9)) <= 1000
+                log.append(message.log_time)
+                pub.append(message.publish_time)
+    span_s = (max(log) - min(log)) / 1e9
+    assert span_s == pytest.approx(DURATION_S - 0.1, abs=1e-6)
+    assert (max(pub) - min(pub)) / 1e9 < span_s / 5

@@ -231,7 +231,7 @@ def test_plain_mcap_reader_decodes_every_channel_with_its_schema(recorded):
             assert channel.message_encoding == "json"
             obj = json.loads(message.data)
             assert conforms(obj, json.loads(schema.data)), (channel.topic, obj)
-            assert message.log_time == message.publish_time > 0
+            assert message.publish_time > 0 and message.log_time > 0
             got.setdefault(channel.topic, []).append(obj)
         attachments = {att.name: att.data for att in reader.iter_attachments()}
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
