@@ -14,7 +14,11 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     graph:        {edges: [[i, j], ...]}
     link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted, ...,
                    overrides: [{edge: [i, j], model: ..., ...}],
-                   delay: {fixed_s, bit_rate_bps, propagation, sound_speed_m_s}}
+                   delay: {fixed_s, bit_rate_bps, propagation, sound_speed_m_s},
+                   channel: {frequency_khz, bandwidth_hz, source_level_db, spreading, wind_m_s,
+                             shipping, modulation: bpsk|bfsk, bit_rate_bps, max_range_m},
+                   mac: {type: none|aloha|tdma, slot_s, guard_s, order, half_duplex,
+                         capture_db}}
     path_templates: {name: path spec, ...}
     vehicles:     [{id, path: path spec | {template: name, offset_m: [x, y, z]},
                     initial: {p_ned_m, rpy_deg, v_body_m_s, omega_body_rad_s, gamma}}]
@@ -224,22 +228,80 @@ class DelaySpec(_Strict):
         return 8.0 * size_bytes / self.bit_rate_bps if self.bit_rate_bps else 0.0
 
 
+class ChannelSpec(_Strict):
+    """The physical acoustic channel every packet must also survive (``netem.channel``).
+    Defaults: a WHOI Micro-Modem class link (25 kHz, 5 kHz band, FH-FSK 80 bit/s, 185 dB re
+    uPa @ 1 m) in a calm sea (ns-3's default noise model: wind 1 m/s, no shipping)."""
+
+    frequency_khz: float = Field(default=25.0, gt=0)        # carrier [kHz]
+    bandwidth_hz: float = Field(default=5000.0, gt=0)       # receiver band [Hz]
+    source_level_db: float = 185.0                          # [dB re uPa @ 1 m]
+    spreading: float = Field(default=1.5, gt=0, le=3)       # k of k 10 log10(d)
+    wind_m_s: float = Field(default=1.0, ge=0)              # surface wind [m/s]
+    shipping: float = Field(default=0.0, ge=0, le=1)        # shipping activity [0, 1]
+    modulation: Literal["bpsk", "bfsk"] = "bfsk"
+    bit_rate_bps: float = Field(default=80.0, gt=0)         # also sets the air time
+    max_range_m: float | None = Field(default=None, gt=0)   # hard cut beyond it [m]
+
+
+class MacSpec(_Strict):
+    """Medium access (``netem.mac``): none | aloha | tdma."""
+
+    type: Literal["none", "aloha", "tdma"] = "none"
+    slot_s: float = Field(default=2.0, gt=0)                # tdma slot [s]
+    guard_s: float = Field(default=0.0, ge=0)               # tdma silent tail of a slot [s]
+    order: tuple[int, ...] = ()                             # tdma slot order; default by id
+    half_duplex: bool = True                                # aloha/tdma
+    capture_db: float = Field(default=10.0, ge=0)           # aloha/tdma capture threshold [dB]
+
+
 class LinkSpec(_Strict):
-    """The default link model, per-edge overrides, and the delay of delivered packets."""
+    """The default link model, per-edge overrides, the delay of delivered packets, the
+    physical channel and the medium access."""
 
     default: LinkModelSpec
     overrides: tuple[LinkOverride, ...] = ()
     delay: DelaySpec = DelaySpec()
+    channel: ChannelSpec | None = None
+    mac: MacSpec = MacSpec()
 
     @model_validator(mode="before")
     @classmethod
     def _split(cls, data: Any) -> Any:
         if isinstance(data, dict) and "default" not in data:
             data = dict(data)
-            overrides = data.pop("overrides", ())
-            delay = data.pop("delay", {})
-            return {"default": data, "overrides": overrides, "delay": delay}
+            out = {"overrides": data.pop("overrides", ()), "delay": data.pop("delay", {})}
+            for key in ("channel", "mac"):
+                if key in data:
+                    out[key] = data.pop(key)
+            return {"default": data, **out}
         return data
+
+    @model_validator(mode="after")
+    def _bit_rate(self) -> "LinkSpec":
+        ch, d = self.channel, self.delay
+        if ch is not None and d.bit_rate_bps is not None and d.bit_rate_bps != ch.bit_rate_bps:
+            raise ValueError(f"delay.bit_rate_bps ({d.bit_rate_bps}) differs from "
+                             f"channel.bit_rate_bps ({ch.bit_rate_bps}): give the bit rate once")
+        if self.mac.type == "tdma" and self.mac.guard_s >= self.mac.slot_s:
+            raise ValueError(f"mac.guard_s ({self.mac.guard_s}) must be shorter than mac.slot_s "
+                             f"({self.mac.slot_s})")
+        return self
+
+    def air_time_s(self, size_bytes: int) -> float:
+        """Air time [s]: the delay's bit rate, else the channel's, else none."""
+        if self.delay.bit_rate_bps or self.channel is None:
+            return self.delay.air_time_s(size_bytes)
+        return 8.0 * size_bytes / self.channel.bit_rate_bps
+
+    def mac_interval_s(self, n_vehicles: int, size_bytes: int) -> float:
+        """Longest a modem may hold a packet before sending one [s]: the TDMA cycle, the air
+        time under ALOHA (the modem is busy), 0 without a medium model."""
+        if self.mac.type == "tdma":
+            return self.mac.slot_s * n_vehicles
+        if self.mac.type == "aloha":
+            return self.air_time_s(size_bytes)
+        return 0.0
 
 
 # ---- the rest ---------------------------------------------------------------------------
@@ -346,8 +408,16 @@ class Scenario(_Strict):
         for o in self.link.overrides:
             if tuple(sorted(o.edge)) not in edges:
                 raise ValueError(f"link.overrides: edge {o.edge[0]}-{o.edge[1]} is not in graph.edges")
+        mac = self.link.mac
+        if mac.order and set(mac.order) != known:
+            raise ValueError(f"link.mac.order: {list(mac.order)} must list every vehicle once "
+                             f"(ids {sorted(known)})")
+        if mac.type == "tdma" and self.link.air_time_s(PACKET_SIZE) + mac.guard_s > mac.slot_s + 1e-12:
+            raise ValueError(f"link.mac.slot_s: a {mac.slot_s} s slot does not hold the packet's air "
+                             f"time ({self.link.air_time_s(PACKET_SIZE):.4g} s) plus the guard "
+                             f"({mac.guard_s} s)")
         timeout = self.coordination.neighbour_timeout_s
-        least_delay = self.link.delay.fixed_s + self.link.delay.air_time_s(PACKET_SIZE)
+        least_delay = self.link.delay.fixed_s + self.link.air_time_s(PACKET_SIZE)
         if timeout is not None and timeout <= least_delay:
             raise ValueError(f"coordination.neighbour_timeout_s: {timeout} s is not longer than the "
                              f"link delay ({least_delay:.3g} s): no packet would ever count")
@@ -366,13 +436,15 @@ class Scenario(_Strict):
         """How long a neighbour's last packet keeps it in N_i,p [s]. Default: half a control
         period plus the link's fixed delay and air time (plus 0.2 s, ~300 m of sound, when
         propagation is modelled), so with an ideal link a neighbour counts only while the packet
-        stamped with the current tick got through (the paper's N_i,p(t))."""
+        stamped with the current tick got through (the paper's N_i,p(t)). A medium model adds
+        the longest a modem holds a packet (the TDMA cycle; the air time under ALOHA)."""
         t = self.coordination.neighbour_timeout_s
         if t is not None:
             return t
         d = self.link.delay
-        return (0.5 / self.rates.control_hz + d.fixed_s + d.air_time_s(PACKET_SIZE)
-                + (0.2 if d.propagation else 0.0))
+        return (0.5 / self.rates.control_hz + d.fixed_s + self.link.air_time_s(PACKET_SIZE)
+                + (0.2 if d.propagation else 0.0)
+                + self.link.mac_interval_s(len(self.vehicles), PACKET_SIZE))
 
     @property
     def vehicle_path(self) -> Path:

@@ -247,7 +247,10 @@ LINK_EVENT_SCHEMA = {
         "t_s": _num("mission time [s]"),
         "event": {"type": "string", "enum": ["delivered", "dropped", "edge_up", "edge_down", "control"]},
         "src": {"type": "integer"}, "dst": {"type": "integer"},
-        "reason": {"type": "string"}, "detail": {"type": "string"},
+        "reason": {"type": "string", "description": "why a packet was dropped: cut, model, range, "
+                   "snr, outside_slot, half_duplex, collision"},
+        "delay_s": _num("delay the packet had (delivered) or would have had [s]"),
+        "detail": {"type": "string"},
     },
     "required": ["t_s", "event"],
 }

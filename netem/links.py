@@ -291,6 +291,11 @@ class LinkPlan:
     default_spec: LinkSpec
     overrides: Mapping[Edge, LinkSpec] = field(default_factory=dict)
     seed: int = 0
+    #: the physical channel (``netem.channel.ChannelParams``) every packet must also survive;
+    #: None: no physical channel
+    physical: object | None = None
+    #: medium access (``netem.mac.MacParams``); None: ``none``
+    mac: object | None = None
 
     def __post_init__(self) -> None:
         normalized: dict[Edge, LinkSpec] = {}
@@ -328,4 +333,7 @@ class LinkPlan:
         lines = [f"links (seed {self.seed}): {self.default_spec.describe()}"]
         for (i, j), spec in sorted(self.overrides.items()):
             lines.append(f"  edge {i}-{j}: {spec.describe()}")
+        for extra in (self.physical, self.mac):
+            if extra is not None:
+                lines.append(f"  {extra.describe()}")
         return "\n".join(lines)

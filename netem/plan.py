@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from cpf.scenario import Scenario
 from netem import links
+from netem.channel import ChannelParams
+from netem.mac import MacParams
 
 _MODELS = {
     "always": links.AlwaysUp,
@@ -24,6 +26,17 @@ def spec_from_config(cfg) -> object:
     return _MODELS[model](**data)
 
 
+def physical_from_config(cfg) -> ChannelParams | None:
+    """The physical channel of a scenario's ``link.channel`` (None if absent)."""
+    return None if cfg is None else ChannelParams(**cfg.model_dump())
+
+
+def mac_from_config(cfg) -> MacParams:
+    return MacParams(**cfg.model_dump())
+
+
 def plan_from_scenario(scenario: Scenario) -> links.LinkPlan:
     overrides = {tuple(sorted(o.edge)): spec_from_config(o.spec) for o in scenario.link.overrides}
-    return links.LinkPlan(spec_from_config(scenario.link.default), overrides, scenario.seed)
+    return links.LinkPlan(spec_from_config(scenario.link.default), overrides, scenario.seed,
+                          physical=physical_from_config(scenario.link.channel),
+                          mac=mac_from_config(scenario.link.mac))

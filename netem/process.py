@@ -109,11 +109,12 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
         def flush_events(t_s: float, decisions) -> None:
             """Link events: every packet's fate, then edge_up / edge_down when an edge's state
             (its last packets delivered both ways) changes."""
-            for src, dst, ok in decisions:
-                reason = "" if ok else ("cut" if (src, dst) in relay.cut else "link")
-                bus.publish(links_key, encode_json({"t_s": t_s, "event": "delivered" if ok else "dropped",
-                                                    "src": src, "dst": dst, "reason": reason}))
-                last_ok[(src, dst)] = ok
+            for d in decisions:      # netem.relay.Decision: reason of a loss, send time, delay
+                bus.publish(links_key, encode_json({"t_s": d.t_s, "event": "delivered" if d.ok else "dropped",
+                                                    "src": d.src, "dst": d.dst, "reason": d.reason,
+                                                    "delay_s": d.delay_s}))
+                if d.reason != "outside_slot":       # the modem never sent it: not the edge's state
+                    last_ok[(d.src, d.dst)] = d.ok
             for i, j in edges:
                 if (i, j) in last_ok and (j, i) in last_ok:
                     up = last_ok[(i, j)] and last_ok[(j, i)]
@@ -137,8 +138,8 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                         break                              # every agent is gone
                     continue
                 where = positions.at(max(k - 1, 0)) if positions else None
-                flush_events(k * dt, relay.route(k, where))
-                relay.deliver(k)
+                decisions = relay.route(k, where)
+                flush_events(k * dt, decisions + relay.deliver(k))
                 bus.publish(clock_key, encode_json({"k": k, "t_s": k * dt,
                                                     "delivered": {str(v): relay.delivered_to[v] for v in sc.ids}}))
                 k += 1
@@ -159,7 +160,9 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                 where = positions.latest() if positions else None
                 if positions is None or positions.have(live_agents(), 0):
                     flush_events(t_mission, relay.route(max(t_mission, 0.0) / dt, where))
-                relay.deliver(t_mission / dt)
+                late = relay.deliver(t_mission / dt)       # medium losses are decided on arrival
+                if late:
+                    flush_events(t_mission, late)
                 if t_mission > sc.duration_s + 1.0 and not (live_agents() & seen_alive):
                     break
         print(f"netem: {dict(relay.stats)}", flush=True)

@@ -77,7 +77,7 @@ def test_cut_and_restore_edges():
     _send(bus, 2, 0)
     decisions = relay.route(0)
     relay.deliver(0)
-    assert (2, 1, False) in decisions and (2, 3, True) in decisions
+    assert (2, 1, False, "cut") == decisions[0][:4] and (2, 3, True) == decisions[1][:3]
     assert [k for k, _ in got] == ["cpf/f/acoustic/rx/3/2"]
     relay.restore_edge(1, 2)
     _send(bus, 2, 1)
