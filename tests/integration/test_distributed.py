@@ -191,3 +191,18 @@ def test_delayed_links_in_lockstep_equal_simulate(tmp_path, launch):
     sim = _simulate(sc, tmp_path)
     _assert_close(sim, run_.metrics())
     assert sim["coordination_error"] < 1.0 < 9.0      # coordinating, from gamma12(0) = 9
+
+
+def test_channel_and_tdma_in_lockstep_equal_simulate(tmp_path, launch):
+    """The physical channel (positions from the plants' states), TDMA with half-duplex and
+    collisions, propagation delays: the processes give the in-process numbers to 1e-9."""
+    sc = write_scenario(tmp_path, "paper_tdma", "tdma", duration_s=60, link={
+        "model": "bernoulli", "loss_prob": 0.2,
+        "channel": {"modulation": "bpsk", "bit_rate_bps": 256, "max_range_m": 200},
+        "mac": {"type": "tdma", "slot_s": 2.0, "guard_s": 0.5},
+        "delay": {"fixed_s": 0.1, "propagation": True}})
+    run_ = launch(sc, "tdma")
+    assert run_.wait(120) == 0, run_.log()[-3000:]
+    sim = _simulate(sc, tmp_path)
+    _assert_close(sim, run_.metrics())
+    assert "dropped_outside_slot" in run_.log() and "dropped_link" in run_.log()
