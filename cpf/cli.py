@@ -232,12 +232,25 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
              args: Optional[list[str]] = typer.Argument(None),
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
-             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply")) -> None:
-    """Change the emulated acoustic channel live (through netem's query interface)."""
+             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
+             out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write")) -> None:
+    """Change the emulated acoustic channel live (through netem's query interface), or
+    ``export RUN.mcap --out trace.csv``: a recording's packet fates as a replayable link trace."""
     from cpf import keys
     from ground_station.links import links_command
 
     a = list(args or [])
+    if op == "export":
+        from ground_station.trace_export import export_trace
+
+        if len(a) != 1 or out is None:
+            _fail(ValueError("export: usage: cpf gs links export RUN.mcap --out trace.csv"))
+        try:
+            n = export_trace(a[0], out)
+        except (CpfError, ValueError) as exc:
+            _fail(exc)
+        typer.echo(f"wrote {n} rows to {out}")
+        raise typer.Exit(0)
     try:
         code = links_command(
             keys.fleet_name(fleet) if fleet else None, op, connect=connect,

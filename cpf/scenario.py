@@ -12,7 +12,7 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     controller:   {k_e, delta1_m_s, K_phi_scale, K_z_scale, kappa}
     vehicle_file: path, relative to the file that names it (default: the packaged Sirene file)
     graph:        {edges: [[i, j], ...]}
-    link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted, ...,
+    link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted|trace, ...,
                    overrides: [{edge: [i, j], model: ..., ...}],
                    delay: {fixed_s, bit_rate_bps, propagation, sound_speed_m_s},
                    channel: {frequency_khz, bandwidth_hz, source_level_db, spreading, wind_m_s,
@@ -196,8 +196,15 @@ class ScriptedSpec(_Strict):
     windows: tuple[WindowSpec, ...]
 
 
+class TraceSpec(_Strict):
+    """Replay of a link trace (``cpf.linktrace``: CSV t_s, src, dst, delivered, delay_s)."""
+
+    model: Literal["trace"]
+    file: str          # relative to the scenario file that names it
+
+
 LinkModelSpec = Annotated[
-    Union[AlwaysSpec, PeriodicSpec, BernoulliSpec, GilbertElliottSpec, ScriptedSpec],
+    Union[AlwaysSpec, PeriodicSpec, BernoulliSpec, GilbertElliottSpec, ScriptedSpec, TraceSpec],
     Field(discriminator="model"),
 ]
 
@@ -416,6 +423,12 @@ class Scenario(_Strict):
             raise ValueError(f"link.mac.slot_s: a {mac.slot_s} s slot does not hold the packet's air "
                              f"time ({self.link.air_time_s(PACKET_SIZE):.4g} s) plus the guard "
                              f"({mac.guard_s} s)")
+        specs = [("link", self.link.default)] + [(f"link.overrides[{o.edge[0]}-{o.edge[1]}]", o.spec)
+                                                 for o in self.link.overrides]
+        for where, spec in specs:
+            if isinstance(spec, TraceSpec):
+                from cpf.linktrace import read_trace
+                read_trace(Path(self.base_dir) / spec.file, self.graph.edges, key=f"{where}.file")
         timeout = self.coordination.neighbour_timeout_s
         least_delay = self.link.delay.fixed_s + self.link.air_time_s(PACKET_SIZE)
         if timeout is not None and timeout <= least_delay:
@@ -457,7 +470,7 @@ class Scenario(_Strict):
 
 # Location parts pydantic adds that the file does not have (union tags, synthetic levels).
 _HIDDEN_LOC = frozenset({"default", "spec", "helix", "line", "arc", "lawnmower", "TemplateRef",
-                         "template", "always", "periodic", "bernoulli", "gilbert_elliott", "scripted",
+                         "template", "always", "periodic", "bernoulli", "gilbert_elliott", "scripted", "trace",
                          "function-after[_cross_checks()]"})
 
 
@@ -499,6 +512,10 @@ def _read_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
         raise ScenarioError(f"scenario {path}: vehicle_file: expected a file name")
     if "vehicle_file" in raw and not Path(raw["vehicle_file"]).is_absolute():
         raw["vehicle_file"] = str((path.parent / raw["vehicle_file"]).resolve())
+    link = raw.get("link")
+    for spec in ([link] + list(link.get("overrides") or [])) if isinstance(link, dict) else []:
+        if isinstance(spec, dict) and isinstance(spec.get("file"), str) and not Path(spec["file"]).is_absolute():
+            spec["file"] = str((path.parent / spec["file"]).resolve())   # a trace, relative to its file
     if base is None:
         return raw
     if not isinstance(base, str):

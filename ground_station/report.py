@@ -107,14 +107,17 @@ def _channel_kind(fleet: str, topic: str) -> str:
 def link_event_counts(rec: Recording, fleet: str) -> dict:
     """netem's link events in the recording: packets delivered / dropped per directed link
     "src->dst", and how many events of each other kind (edge_up, edge_down, control)."""
-    delivered, dropped, other = Counter(), Counter(), Counter()
+    delivered, dropped, other, by_reason = Counter(), Counter(), Counter(), Counter()
     for m in rec.messages.get(keys.links(fleet), []):
         event = m.get("event")
         if event in ("delivered", "dropped"):
             (delivered if event == "delivered" else dropped)[f"{m.get('src')}->{m.get('dst')}"] += 1
+            if event == "dropped":
+                by_reason[str(m.get("reason") or "unknown")] += 1
         elif isinstance(event, str):
             other[event] += 1
     return {"delivered": dict(sorted(delivered.items())), "dropped": dict(sorted(dropped.items())),
+            "dropped_by_reason": dict(sorted(by_reason.items())),
             "other_events": dict(sorted(other.items()))}
 
 
@@ -245,6 +248,9 @@ def render_markdown(metrics: dict) -> str:
                 "| link | delivered | dropped |", "|---|---|---|"]
         for link in sorted(set(ev["delivered"]) | set(ev["dropped"])):
             out.append(f"| {link} | {ev['delivered'].get(link, 0)} | {ev['dropped'].get(link, 0)} |")
+    if ev.get("dropped_by_reason"):
+        out += ["", "Packets dropped, by cause: " + ", ".join(
+            f"{k} × {n}" for k, n in ev["dropped_by_reason"].items())]
     if ev["other_events"]:
         out += ["", "Other link events: " + ", ".join(f"{k} × {n}"
                                                      for k, n in ev["other_events"].items())]

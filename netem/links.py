@@ -18,6 +18,7 @@ its spec class. Bad values raise ``cpf.errors.ConfigError`` (a ValueError) namin
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -192,7 +193,28 @@ class Scripted:
         return "scripted: " + ("; ".join(parts) if parts else "no windows")
 
 
-LinkSpec = AlwaysUp | Periodic | Bernoulli | GilbertElliott | Scripted
+@dataclass(frozen=True)
+class Trace:
+    """Replay of a link trace (``cpf.linktrace``): per directed edge, a packet sent at t takes
+    the fate and the delay of that edge's last row at or before t; lost before the first."""
+
+    edges: Mapping[tuple[int, int], object]        # (src, dst) -> cpf.linktrace.EdgeTrace
+    source: str = ""
+
+    def row(self, src: int, dst: int, t_s: float) -> tuple[bool, float] | None:
+        """(delivered, delay [s]) of the row in force at t_s, None if there is none."""
+        tr = self.edges.get((src, dst))
+        if tr is None:
+            return None
+        i = bisect.bisect_right(tr.t_s, t_s + TIME_EPS_S) - 1
+        return None if i < 0 else (tr.delivered[i], tr.delay_s[i])
+
+    def describe(self) -> str:
+        n = sum(len(t.t_s) for t in self.edges.values())
+        return f"trace: {n} rows on {len(self.edges)} directed edges ({self.source})"
+
+
+LinkSpec = AlwaysUp | Periodic | Bernoulli | GilbertElliott | Scripted | Trace
 
 #: Model name (the scenario file's ``model`` key) -> spec class.
 LINK_MODELS: dict[str, type] = {
@@ -201,6 +223,7 @@ LINK_MODELS: dict[str, type] = {
     "bernoulli": Bernoulli,
     "gilbert_elliott": GilbertElliott,
     "scripted": Scripted,
+    "trace": Trace,
 }
 
 TIME_SCHEDULED = (AlwaysUp, Periodic, Scripted)
@@ -254,11 +277,21 @@ class EdgeChannel:
             delivered = bool(self.rng.random() >= spec.loss_prob)
         elif isinstance(spec, GilbertElliott):
             delivered = self._transmit_gilbert_elliott(spec)
+        elif isinstance(spec, Trace):
+            row = spec.row(self.src, self.dst, t_s)
+            delivered = bool(row and row[0])
         else:
             delivered = bool(self.is_up(t_s))
         self.n_sent += 1
         self.n_lost += not delivered
         return delivered
+
+    def trace_delay_s(self, t_s: float) -> float | None:
+        """Trace replay: the recorded delay [s] of a packet sent at t_s (None otherwise)."""
+        if isinstance(self.spec, Trace):
+            row = self.spec.row(self.src, self.dst, t_s)
+            return row[1] if row else 0.0
+        return None
 
     def _transmit_gilbert_elliott(self, spec: GilbertElliott) -> bool:
         # One uniform u per packet. Split it: the loss decision is u < loss; the residual,

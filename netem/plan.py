@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from cpf.scenario import Scenario
+from cpf.linktrace import read_trace
 from netem import links
 from netem.channel import ChannelParams
 from netem.mac import MacParams
@@ -19,6 +20,8 @@ def spec_from_config(cfg) -> object:
     """A netem link-model spec from a scenario link-model entry."""
     data = cfg.model_dump()
     model = data.pop("model")
+    if model == "trace":
+        return links.Trace(read_trace(data["file"], key="link.file"), source=data["file"])
     if model == "scripted":
         return links.Scripted(tuple(
             links.Window(w["start_s"], w["end_s"], tuple(tuple(e) for e in w["edges"]))

@@ -211,7 +211,9 @@ class AcousticRelay:
                     ok, why, snr = self._physical[(src, dst)].transmit(
                         self.distance_m(src, dst, positions), 8 * size)
                     reason = reason or why
-            delay = self.delay_s(src, dst, size, positions)
+            delay = self._channels[(src, dst)].trace_delay_s(t_s)      # a trace: its delay
+            if delay is None:
+                delay = self.delay_s(src, dst, size, positions)
             self._max_delay_s = max(self._max_delay_s, delay)
             ticks = delay / self.dt_s
             due = k + (math.ceil(ticks - 1e-9) if self.quantize else ticks)

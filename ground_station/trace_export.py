@@ -1,0 +1,38 @@
+"""``cpf gs links export RUN.mcap --out trace.csv``: a recorded run's packet fates as a link
+trace (``cpf.linktrace``), which ``link: {model: trace, file: trace.csv}`` replays."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cpf import keys
+from cpf.errors import ConfigError
+from cpf.linktrace import write_trace
+from ground_station.recording import read_recording, recording_scenario
+
+
+def trace_rows(rec) -> list[tuple[float, int, int, bool, float]]:
+    """(t_s, src, dst, delivered, delay_s) of every delivered/dropped link event, in order."""
+    fleet = rec.fleet or keys.fleet_name(recording_scenario(rec).name)
+    rows = []
+    for m in rec.messages.get(keys.links(fleet), []):
+        if m.get("event") not in ("delivered", "dropped"):
+            continue
+        if "delay_s" not in m:
+            raise ConfigError(f"recording {rec.path}: its link events carry no delay_s (recorded "
+                              f"by an older netem); it cannot be exported as a trace")
+        rows.append((float(m["t_s"]), int(m["src"]), int(m["dst"]), m["event"] == "delivered",
+                     float(m["delay_s"])))
+    return rows
+
+
+def export_trace(mcap_path: str | Path, out: str | Path) -> int:
+    """Write the trace of recording ``mcap_path`` to ``out``; returns the number of rows."""
+    rec = read_recording(mcap_path)
+    rows = trace_rows(rec)
+    if not rows:
+        raise ConfigError(f"recording {mcap_path}: no link events to export")
+    try:
+        return write_trace(out, rows)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot write ({exc.strerror})") from None
