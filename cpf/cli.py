@@ -279,6 +279,25 @@ def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
 
 
 @app.command()
+def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
+            out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
+    """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
+    (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
+    from netem.budget import channel_main
+
+    try:
+        b, paths, has = channel_main(scenario, out)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    if not has:
+        typer.echo("the scenario has no link.channel: the budget of the default channel")
+    fmt = lambda r: "not reached" if r is None else f"{r:.0f} m"  # noqa: E731
+    typer.echo(f"PER 10 % at {fmt(b.per10_range_m)}, PER 90 % at {fmt(b.per90_range_m)} "
+               f"({b.bits}-bit packet, {b.air_time_s:.3g} s of air time)")
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+
+
+@app.command()
 def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
            out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
            listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="router endpoint"),
