@@ -283,7 +283,7 @@ def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
             out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
     """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
     (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
-    from netem.budget import channel_main
+    from ground_station.budget import channel_main
 
     try:
         b, paths, has = channel_main(scenario, out)

@@ -236,7 +236,7 @@ class DelaySpec(_Strict):
 
 
 class ChannelSpec(_Strict):
-    """The physical acoustic channel every packet must also survive (``netem.channel``).
+    """The physical acoustic channel every packet must also survive (``cpf.acoustics``, ``netem.channel``).
     Defaults: a WHOI Micro-Modem class link (25 kHz, 5 kHz band, FH-FSK 80 bit/s, 185 dB re
     uPa @ 1 m) in a calm sea (ns-3's default noise model: wind 1 m/s, no shipping)."""
 

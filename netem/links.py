@@ -324,7 +324,7 @@ class LinkPlan:
     default_spec: LinkSpec
     overrides: Mapping[Edge, LinkSpec] = field(default_factory=dict)
     seed: int = 0
-    #: the physical channel (``netem.channel.ChannelParams``) every packet must also survive;
+    #: the physical channel (``cpf.acoustics.ChannelParams``) every packet must also survive;
     #: None: no physical channel
     physical: object | None = None
     #: medium access (``netem.mac.MacParams``); None: ``none``

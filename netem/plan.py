@@ -5,7 +5,7 @@ from __future__ import annotations
 from cpf.scenario import Scenario
 from cpf.linktrace import read_trace
 from netem import links
-from netem.channel import ChannelParams
+from cpf.acoustics import ChannelParams
 from netem.mac import MacParams
 
 _MODELS = {

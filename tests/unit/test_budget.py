@@ -9,8 +9,8 @@ import yaml
 from typer.testing import CliRunner
 
 from cpf.cli import app
-from netem import channel as ch
-from netem.budget import channel_main
+from cpf import acoustics as ch
+from ground_station.budget import channel_main
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 

@@ -10,7 +10,7 @@ from cpf.bus import InMemoryBus
 from cpf.errors import ConfigError
 from cpf.scenario import ChannelSpec
 from cpf.wire import PACKET_SIZE, CoordinationPacket
-from netem import channel as ch
+from cpf import acoustics as ch
 from netem.links import AlwaysUp, Bernoulli, LinkPlan
 from netem.relay import AcousticRelay
 

@@ -7,7 +7,7 @@ from cpf.bus import InMemoryBus
 from cpf.errors import ConfigError
 from cpf.scenario import DelaySpec
 from cpf.wire import PACKET_SIZE, CoordinationPacket
-from netem.channel import ChannelParams
+from cpf.acoustics import ChannelParams
 from netem.links import AlwaysUp, LinkPlan
 from netem.mac import MacParams, latest_slot_start_s, overlaps
 from netem.relay import AcousticRelay

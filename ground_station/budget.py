@@ -18,8 +18,7 @@ import numpy as np
 from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from cpf.wire import PACKET_SIZE
-from netem import channel as ch
-from netem.plan import physical_from_config
+from cpf import acoustics as ch
 
 
 @dataclass(frozen=True)
@@ -101,9 +100,7 @@ def write_budget(b: LinkBudget, out: Path) -> list[Path]:
 def channel_main(scenario_path: str | Path, out: str | Path) -> tuple[LinkBudget, list[Path], bool]:
     """Budget of the scenario's channel; the bool says whether it had one (else the defaults)."""
     sc = load_scenario(scenario_path)
-    params = physical_from_config(sc.link.channel)
-    has = params is not None
-    if params is None:
-        params = ch.ChannelParams()
+    has = sc.link.channel is not None
+    params = ch.ChannelParams(**sc.link.channel.model_dump()) if has else ch.ChannelParams()
     b = link_budget(params)
     return b, write_budget(b, Path(out)), has
