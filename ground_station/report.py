@@ -251,6 +251,9 @@ def render_markdown(metrics: dict) -> str:
     if ev.get("dropped_by_reason"):
         out += ["", "Packets dropped, by cause: " + ", ".join(
             f"{k} × {n}" for k, n in ev["dropped_by_reason"].items())]
+    if r.get("delivery_by_range"):
+        out += ["", "Delivery ratio against range, measured beside the channel model: "
+                "![delivery against range](delivery_range.png)"]
     if ev["other_events"]:
         out += ["", "Other link events: " + ", ".join(f"{k} × {n}"
                                                      for k, n in ev["other_events"].items())]
@@ -334,6 +337,16 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     plot_errors(ts, files["errors.png"])
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
+    if scenario.link.channel is not None:           # the physical channel: measured vs model
+        from cpf.acoustics import ChannelParams
+        from ground_station.delivery_range import delivery_by_range, plot_delivery_by_range
+
+        params = ChannelParams(**scenario.link.channel.model_dump())
+        metrics["report"]["delivery_by_range"] = delivery_by_range(
+            rec, fleet, ts, params, scenario.rates.control_hz)
+        files["delivery_range.png"] = plot_delivery_by_range(
+            metrics["report"]["delivery_by_range"], params, out_dir / "delivery_range.png")
+        files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
     files["report.md"].write_text(render_markdown(metrics))
     return ReportResult(out_dir=out_dir, metrics=metrics, files=files, notes=tuple(notes),
                         truncated=rec.truncated, series=ts)

@@ -10,6 +10,7 @@ due into the receivers' inboxes before they compute tick k.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 from collections import Counter
@@ -266,7 +267,10 @@ class AcousticRelay:
         self.cut -= {(i, j), (j, i)}
 
     def set_plan(self, plan: LinkPlan) -> None:
-        """Replace the link model (new channels, seeded as the plan says)."""
+        """Replace the link model (new channels, seeded as the plan says); the physical channel
+        and the medium access stay the scenario's."""
+        if plan.physical is None and plan.mac is None:
+            plan = dataclasses.replace(plan, physical=self.physical, mac=self.mac)
         self.plan = plan
         self._channels = {(s, d): plan.channel(s, d) for s, ds in self._neighbours.items() for d in ds}
 
