@@ -6,6 +6,14 @@ netem process). Tick semantics: at the end of tick k-1 every agent broadcasts ga
 state it has just integrated to; ``route(k)`` decides each packet's fate with the link model at
 t_k and schedules it for the start of tick ``k + delay_ticks``; ``deliver(k)`` publishes what is
 due into the receivers' inboxes before they compute tick k.
+
+A packet must survive the link model (per edge, ``netem.links``), the physical channel if the
+plan has one (``netem.channel``: range and SNR from the distance at send time) and the medium
+(``netem.mac``). With a medium model (aloha, tdma) each modem holds the newest packet its agent
+gave it and transmits it when the medium lets it (a superseded one is an ``outside_slot`` loss);
+an arrival's half-duplex and collision fate is decided in ``deliver``, when it is due and every
+transmission that could overlap it has been made. Every decision is a ``Decision`` with the
+reason of a loss, and ``stats`` counts them (``dropped_link`` is the link model's).
 """
 
 from __future__ import annotations
