@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from cpf import keys
-import numpy as np
 
 from cpf.bus import Bus
 from cpf.scenario import DelaySpec
@@ -146,13 +145,15 @@ class AcousticRelay:
     def distance_m(self, src: int, dst: int, positions) -> float:
         if positions is None or src not in positions or dst not in positions:
             raise ValueError("propagation delay and the physical channel need both vehicles' positions")
-        return float(np.linalg.norm(np.asarray(positions[src]) - np.asarray(positions[dst])))
+        return math.dist(positions[src], positions[dst])
 
-    def delay_s(self, src: int, dst: int, size: int, positions) -> float:
+    def delay_s(self, src: int, dst: int, size: int, positions, distance_m: float | None = None) -> float:
         """Delay of one packet [s]; positions: vehicle id -> NED position [m] (propagation)."""
         d = self.delay.fixed_s + self.air_time_s(size)
         if self.delay.propagation:
-            d += self.distance_m(src, dst, positions) / self.delay.sound_speed_m_s
+            if distance_m is None:
+                distance_m = self.distance_m(src, dst, positions)
+            d += distance_m / self.delay.sound_speed_m_s
         return d
 
     @property
@@ -204,6 +205,7 @@ class AcousticRelay:
         size = len(payload)
         air_s = self.air_time_s(size)
         medium = self.mac.active
+        needs_distance = self.needs_positions
         if medium:
             self._busy_until[src] = t_s + air_s
             self._transmissions.setdefault(src, []).append((t_s, t_s + air_s))
@@ -211,23 +213,23 @@ class AcousticRelay:
         for dst in self._neighbours[src]:
             self.stats["sent"] += 1
             reason, snr = "", None
+            dist = self.distance_m(src, dst, positions) if needs_distance else None
             if (src, dst) in self.cut:
                 reason = "cut"
             else:
                 if not self._channels[(src, dst)].transmit(t_s):
                     reason = "model"
                 if self.physical is not None:
-                    ok, why, snr = self._physical[(src, dst)].transmit(
-                        self.distance_m(src, dst, positions), 8 * size)
+                    _, why, snr = self._physical[(src, dst)].transmit(dist, 8 * size)
                     reason = reason or why
             delay = self._channels[(src, dst)].trace_delay_s(t_s)      # a trace: its delay
             if delay is None:
-                delay = self.delay_s(src, dst, size, positions)
+                delay = self.delay_s(src, dst, size, positions, dist)
             self._max_delay_s = max(self._max_delay_s, delay)
             ticks = delay / self.dt_s
             due = k + (math.ceil(ticks - 1e-9) if self.quantize else ticks)
             if medium and reason not in ("cut", "range"):
-                prop = delay - self.delay.fixed_s - air_s
+                prop = max(delay - self.delay.fixed_s - air_s, 0.0)
                 rx = _Arrival(src, dst, t_s, t_s + prop, t_s + prop + air_s, snr, delay)
                 self._arrivals.setdefault(dst, []).append(rx)     # it occupies the medium
                 if not reason:

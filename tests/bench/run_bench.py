@@ -114,7 +114,8 @@ NOTES = """## Where the remaining time goes
 """
 
 
-def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> str:
+def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
+                 relay: list[str] | None = None) -> str:
     r1000 = next(r for r in rows if r["n"] == 1000)
     ls, lat, rec = runtime["lockstep"], runtime["latency"], runtime["recorder"]
     lsn, recn = runtime["lockstep_noviews"], runtime["recorder_noviews"]
@@ -194,6 +195,7 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> 
         f"{met(rec['fleet_recorded'] == rec['fleet_sent'])} |",
         "",
     ]
+    lines += relay or []
     text = "\n".join(lines) + "\n" + NOTES
     path.write_text(text)
     return text
@@ -210,7 +212,9 @@ def main() -> None:
     runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
                "recorder": rb.bench_recorder(), "recorder_noviews": rb.bench_recorder(views=False)}
-    print(write_report(args.out, mission, rows, runtime))
+    from tests.bench.relay_bench import bench_relay, relay_section
+
+    print(write_report(args.out, mission, rows, runtime, relay_section(bench_relay())))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 import mission.simulate as simulate
 from cpf.scenario import load_scenario

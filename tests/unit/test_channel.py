@@ -71,17 +71,15 @@ def test_non_positive_frequency_bandwidth_or_rate_is_refused(key):
         ch.ChannelParams(**{key: 0.0})
 
 
-def _relay(plan, positions_2_m=(0.0, 0.0, 0.0)):
+def _relay(plan):
     bus = InMemoryBus()
-    got = []
-    bus.subscribe("cpf/f/acoustic/rx/*/*", lambda k, p: got.append(CoordinationPacket))
     relay = AcousticRelay(bus, "f", ((1, 2),), plan, 0.1)
-    return bus, relay, got
+    return bus, relay
 
 
 def _run(plan, n, distance_m):
     """n packets 1 -> 2 at a fixed range; the list of decisions on edge 1 -> 2."""
-    bus, relay, _ = _relay(plan)
+    bus, relay = _relay(plan)
     positions = {1: (0.0, 0.0, 0.0), 2: (distance_m, 0.0, 0.0)}
     out = []
     for k in range(n):
@@ -130,6 +128,6 @@ def test_max_range_cuts_and_is_counted_as_range():
 
 
 def test_the_channel_bit_rate_sets_the_air_time():
-    _, relay, _ = _relay(LinkPlan(AlwaysUp(), {}, 0, physical=ch.ChannelParams(bit_rate_bps=248.0)))
+    _, relay = _relay(LinkPlan(AlwaysUp(), {}, 0, physical=ch.ChannelParams(bit_rate_bps=248.0)))
     assert relay.air_time_s(PACKET_SIZE) == pytest.approx(1.0)
     assert relay.needs_positions
