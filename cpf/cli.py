@@ -246,10 +246,11 @@ def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set 
         if len(a) != 1 or out is None:
             _fail(ValueError("export: usage: cpf gs links export RUN.mcap --out trace.csv"))
         try:
-            n = export_trace(a[0], out)
+            n, timeout_s = export_trace(a[0], out)
         except (CpfError, ValueError) as exc:
             _fail(exc)
-        typer.echo(f"wrote {n} rows to {out}")
+        typer.echo(f"wrote {n} rows to {out}; replay with link: {{model: trace, file: {out.name}}} "
+                   f"and coordination.neighbour_timeout_s: {timeout_s!r} (the run's)")
         raise typer.Exit(0)
     try:
         code = links_command(

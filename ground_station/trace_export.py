@@ -26,13 +26,16 @@ def trace_rows(rec) -> list[tuple[float, int, int, bool, float]]:
     return rows
 
 
-def export_trace(mcap_path: str | Path, out: str | Path) -> int:
-    """Write the trace of recording ``mcap_path`` to ``out``; returns the number of rows."""
+def export_trace(mcap_path: str | Path, out: str | Path) -> tuple[int, float]:
+    """Write the trace of recording ``mcap_path`` to ``out``; returns the number of rows and
+    the run's neighbour timeout [s] (a replay must use it: with delays or a medium model the
+    replaying scenario's default would differ)."""
     rec = read_recording(mcap_path)
     rows = trace_rows(rec)
     if not rows:
         raise ConfigError(f"recording {mcap_path}: no link events to export")
     try:
-        return write_trace(out, rows)
+        n = write_trace(out, rows)
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot write ({exc.strerror})") from None
+    return n, recording_scenario(rec).neighbour_timeout_s

@@ -91,7 +91,7 @@ class AcousticRelay:
         self._physical = ({(s, d): make_physical_channel(self.physical, self.plan.seed, s, d)
                            for s, d in self._channels} if self.physical is not None else {})
         self._slot_index = {vid: i for i, vid in enumerate(self.mac.slot_order(list(self._neighbours)))}
-        self._held: dict[int, bytes] = {}               # newest packet each modem holds
+        self._held: dict[int, tuple] = {}               # newest (packet, t_s given) each modem holds
         self._busy_until: dict[int, float] = {}         # aloha: end of the current transmission
         self._last_slot: dict[int, float] = {}          # tdma: start of the last slot used
         self._transmissions: dict[int, list] = {}       # src -> [(start, end)] it transmitted
@@ -174,15 +174,16 @@ class AcousticRelay:
         out = []
         for src, payload in self._sent:          # the modem holds the newest packet
             if src in self._held:
-                out += self._lose_all(src, "outside_slot", t_s)
-            self._held[src] = payload
+                out += self._lose_all(src, "outside_slot", self._held[src][1])
+            self._held[src] = (payload, t_s)
         self._sent.clear()
         for src in sorted(self._held):
-            if self._may_transmit(src, t_s, len(self._held[src])):
-                out += self._transmit(k, t_s, src, self._held.pop(src), positions)
+            if self._may_transmit(src, t_s, len(self._held[src][0])):
+                out += self._transmit(k, t_s, src, self._held.pop(src)[0], positions)
         return out
 
     def _lose_all(self, src: int, reason: str, t_s: float) -> list[Decision]:
+        """Every neighbour loses the packet ``src`` was given at t_s."""
         out = []
         for dst in self._neighbours[src]:
             self.stats["sent"] += 1

@@ -75,9 +75,10 @@ def _capture_decisions(monkeypatch):
 
     def make(*args, **kwargs):
         relay = real(*args, **kwargs)
-        route = relay.route
+        route, deliver = relay.route, relay.deliver
         relay.decisions = []
         relay.route = lambda k, positions=None: relay.decisions.extend(route(k, positions)) or []
+        relay.deliver = lambda k: relay.decisions.extend(deliver(k)) or []
         relays.append(relay)
         return relay
 
@@ -101,6 +102,34 @@ def test_a_mission_replayed_from_its_trace_has_identical_deliveries_and_metrics(
     m2 = write_outputs(setup2, run(setup2), tmp_path / "b")
     d2 = relays[1].decisions
     assert [d[:4] for d in d2] == [d[:4] for d in d1] and any(not d.ok for d in d1)
+    assert relays[1].delivered_to == relays[0].delivered_to
+    assert m2 == m1
+
+
+def test_a_tdma_run_over_the_channel_replays_from_its_trace(tmp_path, monkeypatch):
+    """Agents send every tick: the trace of a TDMA run over the physical channel (superseded
+    packets lost, slot packets delivered after their air time and propagation) replayed with
+    no medium model and the run's neighbour timeout gives the same deliveries and metrics."""
+    base = tmp_path / "tdma.yaml"
+    base.write_text(yaml.safe_dump({"extends": str(SCENARIOS / "paper_tdma.yaml"), "name": "tdma",
+                                    "duration_s": 60}))
+    sc = load_scenario(base)
+    relays = _capture_decisions(monkeypatch)
+    setup = MissionSetup.build(sc)
+    m1 = write_outputs(setup, run(setup), tmp_path / "a")
+    d1 = relays[0].decisions
+    assert {d.reason for d in d1} == {"", "outside_slot"}
+    write_trace(tmp_path / "trace.csv", [(d.t_s, d.src, d.dst, d.ok, d.delay_s) for d in d1])
+    replay = tmp_path / "replay.yaml"
+    replay.write_text(yaml.safe_dump({
+        "extends": str(base), "link": {"model": "trace", "file": "trace.csv"},
+        "coordination": {"v_L": 0.5, "a1": 1.0, "a2": 1.6, "neighbour_timeout_s": sc.neighbour_timeout_s}}))
+    setup2 = MissionSetup.build(load_scenario(replay))
+    m2 = write_outputs(setup2, run(setup2), tmp_path / "b")
+    # the fates (the replay's losses are the trace's: reason 'model'), bar the last tick's,
+    # which arrive after the end
+    fates = lambda ds: sorted((d.t_s, d.src, d.dst, d.ok) for d in ds if d.t_s < 60.0 - 1e-9)  # noqa: E731
+    assert fates(relays[1].decisions) == fates(d1)
     assert relays[1].delivered_to == relays[0].delivered_to
     assert m2 == m1
 
