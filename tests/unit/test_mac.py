@@ -155,3 +155,40 @@ def test_no_medium_model_is_todays_relay():
     _run(relay, bus, lambda k: (1, 2), 50)
     assert relay.stats["delivered"] == 100 and relay.stats["sent"] == 100
     assert PACKET_SIZE == 31
+
+
+def _relay_prop(mac, bit_rate_bps):
+    bus = InMemoryBus()
+    got = []
+    bus.subscribe("cpf/f/acoustic/rx/*/*", lambda k, p: got.append(k))
+    relay = AcousticRelay(bus, "f", ALL, LinkPlan(AlwaysUp(), {}, 0, mac=mac), DT,
+                          delay=DelaySpec(bit_rate_bps=bit_rate_bps, propagation=True))
+    return bus, relay, got
+
+
+def test_the_guard_time_absorbs_propagation_and_a_full_slot_does_not():
+    """Vehicles 600 m apart (0.4 s of sound): 1 s packets in 2 s slots never overlap; 1.9 s
+    packets spill into the next slot and collide or meet a transmitting modem."""
+    positions = {1: (0.0, 0.0, 0.0), 2: (600.0, 0.0, 0.0), 3: (300.0, 519.6152422706632, 0.0)}
+    bus, relay, got = _relay_prop(MacParams(type="tdma", slot_s=2.0, guard_s=0.5), 248.0)
+    _run(relay, bus, lambda k: (1, 2, 3), 300, positions)
+    assert relay.stats["dropped_collision"] == relay.stats["dropped_half_duplex"] == 0
+    assert relay.stats["delivered"] == 3 * 2 * 5
+    bus, relay, got = _relay_prop(MacParams(type="tdma", slot_s=2.0), 248.0 / 1.9)
+    _run(relay, bus, lambda k: (1, 2, 3), 300, positions)
+    assert relay.stats["dropped_half_duplex"] > 0 and relay.stats["delivered"] < 3 * 2 * 5
+
+
+def test_realtime_tdma_sends_at_the_first_route_after_the_slot_start():
+    bus, relay, got = _relay(MacParams(type="tdma", slot_s=2.0), edges=((1, 2),))
+    relay.quantize = False
+    for t in (0.013, 0.517, 1.9, 2.004, 2.3, 3.999, 4.001):
+        _send(bus, 1, int(t * 10))
+        _send(bus, 2, int(t * 10))
+        relay.route(t / DT)
+        relay.deliver(t / DT)
+    relay.deliver(100.0)
+    sent = sorted((src, round(_decode_t(p), 1)) for src, _, p in got)
+    # 1's slots start at 0 and 4 s: sent at 0.013 (the first route in it) and 4.001;
+    # 2's at 2 s: sent at 2.004; the packets in between are superseded
+    assert sent == [(1, 0.0), (1, 4.0), (2, 2.0)]

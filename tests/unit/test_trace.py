@@ -179,3 +179,13 @@ def test_a_tdma_slot_too_short_for_the_air_time_is_refused(tmp_path):
         load_scenario(sc)
     with pytest.raises(ConfigError):
         read_trace(tmp_path / "none.csv")
+
+
+def test_unknown_channel_and_mac_keys_are_refused(tmp_path):
+    sc = tmp_path / "s.yaml"
+    for link, key in (({"model": "always", "channel": {"frequency_hz": 25000}}, "link.channel.frequency_hz"),
+                      ({"model": "always", "mac": {"type": "csma"}}, "link.mac.type"),
+                      ({"model": "always", "mac": {"type": "tdma", "order": [1, 2]}}, "link.mac.order")):
+        sc.write_text(yaml.safe_dump({"extends": str(SCENARIOS / "paper.yaml"), "link": link}))
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            load_scenario(sc)
