@@ -367,6 +367,6 @@ class LinkPlan:
         for (i, j), spec in sorted(self.overrides.items()):
             lines.append(f"  edge {i}-{j}: {spec.describe()}")
         for extra in (self.physical, self.mac):
-            if extra is not None:
+            if extra is not None and getattr(extra, "active", True):   # 'mac: none' says nothing
                 lines.append(f"  {extra.describe()}")
         return "\n".join(lines)
