@@ -314,12 +314,26 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
              args: Optional[list[str]] = typer.Argument(None),
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
-             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply")) -> None:
-    """Change the emulated acoustic channel live (through netem's query interface)."""
+             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
+             out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write")) -> None:
+    """Change the emulated acoustic channel live (through netem's query interface), or
+    ``export RUN.mcap --out trace.csv``: a recording's packet fates as a replayable link trace."""
     from cpf import keys
     from ground_station.links import links_command
 
     a = list(args or [])
+    if op == "export":
+        from ground_station.trace_export import export_trace
+
+        if len(a) != 1 or out is None:
+            _fail(ValueError("export: usage: cpf gs links export RUN.mcap --out trace.csv"))
+        try:
+            n, timeout_s = export_trace(a[0], out)
+        except (CpfError, ValueError) as exc:
+            _fail(exc)
+        typer.echo(f"wrote {n} rows to {out}; replay with link: {{model: trace, file: {out.name}}} "
+                   f"and coordination.neighbour_timeout_s: {timeout_s!r} (the run's)")
+        raise typer.Exit(0)
     try:
         code = links_command(
             keys.fleet_name(fleet) if fleet else None, op, connect=connect,
@@ -345,6 +359,25 @@ def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
+
+
+@app.command()
+def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
+            out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
+    """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
+    (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
+    from ground_station.budget import channel_main
+
+    try:
+        b, paths, has = channel_main(scenario, out)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    if not has:
+        typer.echo("the scenario has no link.channel: the budget of the default channel")
+    fmt = lambda r: "not reached" if r is None else f"{r:.0f} m"  # noqa: E731
+    typer.echo(f"PER 10 % at {fmt(b.per10_range_m)}, PER 90 % at {fmt(b.per90_range_m)} "
+               f"({b.bits}-bit packet, {b.air_time_s:.3g} s of air time)")
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
 
 
 @app.command()

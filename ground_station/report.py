@@ -117,14 +117,17 @@ def _channel_kind(fleet: str, topic: str) -> str:
 def link_event_counts(rec: Recording, fleet: str) -> dict:
     """netem's link events in the recording: packets delivered / dropped per directed link
     "src->dst", and how many events of each other kind (edge_up, edge_down, control)."""
-    delivered, dropped, other = Counter(), Counter(), Counter()
+    delivered, dropped, other, by_reason = Counter(), Counter(), Counter(), Counter()
     for m in rec.messages.get(keys.links(fleet), []):
         event = m.get("event")
         if event in ("delivered", "dropped"):
             (delivered if event == "delivered" else dropped)[f"{m.get('src')}->{m.get('dst')}"] += 1
+            if event == "dropped":
+                by_reason[str(m.get("reason") or "unknown")] += 1
         elif isinstance(event, str):
             other[event] += 1
     return {"delivered": dict(sorted(delivered.items())), "dropped": dict(sorted(dropped.items())),
+            "dropped_by_reason": dict(sorted(by_reason.items())),
             "other_events": dict(sorted(other.items()))}
 
 
@@ -283,6 +286,12 @@ def render_markdown(metrics: dict) -> str:
                 "| link | delivered | dropped |", "|---|---|---|"]
         for link in sorted(set(ev["delivered"]) | set(ev["dropped"])):
             out.append(f"| {link} | {ev['delivered'].get(link, 0)} | {ev['dropped'].get(link, 0)} |")
+    if ev.get("dropped_by_reason"):
+        out += ["", "Packets dropped, by cause: " + ", ".join(
+            f"{k} × {n}" for k, n in ev["dropped_by_reason"].items())]
+    if r.get("delivery_by_range"):
+        out += ["", "Delivery ratio against range, measured beside the channel model: "
+                "![delivery against range](delivery_range.png)"]
     if ev["other_events"]:
         out += ["", "Other link events: " + ", ".join(f"{k} × {n}"
                                                      for k, n in ev["other_events"].items())]
@@ -371,6 +380,16 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     plot_errors(ts, files["errors.png"])
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
+    if scenario.link.channel is not None:           # the physical channel: measured vs model
+        from cpf.acoustics import ChannelParams
+        from ground_station.delivery_range import delivery_by_range, plot_delivery_by_range
+
+        params = ChannelParams(**scenario.link.channel.model_dump())
+        metrics["report"]["delivery_by_range"] = delivery_by_range(
+            rec, fleet, ts, params, scenario.rates.control_hz)
+        files["delivery_range.png"] = plot_delivery_by_range(
+            metrics["report"]["delivery_by_range"], params, out_dir / "delivery_range.png")
+        files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
     files["report.md"].write_text(render_markdown(metrics))
     return ReportResult(out_dir=out_dir, metrics=metrics, files=files, notes=tuple(notes),
                         truncated=rec.truncated, series=ts)
