@@ -34,7 +34,8 @@ def _windows(err, control_hz, window_s):
 def test_paper_mission_under_tdma_with_the_range_model_converges(tmp_path, monkeypatch):
     """Three 2 s slots, half-duplex, Micro-Modem class channel at tens of metres: every slot gets
     through (no SNR, collision or half-duplex loss), and the coordination error decays in every
-    50 s window to under 3 % of where it started; the vehicles follow their paths."""
+    50 s window (until it reaches the numerical floor, 1e-10) to under 3 % of where it started;
+    the vehicles follow their paths."""
     setup, ts, m, relay = _run("paper_tdma", tmp_path, monkeypatch)
     stats = relay.stats
     assert stats["dropped_collision"] == stats["dropped_half_duplex"] == 0
@@ -45,7 +46,8 @@ def test_paper_mission_under_tdma_with_the_range_model_converges(tmp_path, monke
     g = ts.gamma
     err = np.abs(g[:, :-1] - g[:, 1:]).max(axis=1)
     w = _windows(err, 10, 50.0)
-    assert all(b < a for a, b in zip(w, w[1:])), w
+    above_floor = [x for x in w if x > 1e-10]
+    assert all(b < a for a, b in zip(above_floor, above_floor[1:])), w
     assert w[-1] < 0.03 * w[0]
     assert m["decay_rate_measured"] > 0.005
     for v in m["vehicles"].values():
