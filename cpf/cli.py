@@ -132,10 +132,22 @@ def _serve(run) -> None:
 @app.command()
 def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: str = ClockOpt,
           time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
-          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt) -> None:
-    """Serve one vehicle's Sirene plant over Zenoh."""
+          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
+          mavlink: Optional[str] = typer.Option(None, "--mavlink", help="serve it as a MAVLink 2 vehicle on ENDPOINT (udpin:HOST:PORT, udpout:HOST:PORT, tcp:..., serial) instead of Zenoh"),
+          signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
+          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
+          origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
+          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE")) -> None:
+    """Serve one vehicle's Sirene plant over Zenoh (or, with --mavlink, over MAVLink 2)."""
     from sim_backend.process import run_plant
 
+    if mavlink:
+        from sim_backend.mavlink_vehicle import run_mavlink_plant
+
+        return _serve(lambda stop: run_mavlink_plant(
+            str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
+            signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
+            origin=origin, tlog=str(tlog) if tlog else None))
     _serve(lambda stop: run_plant(str(scenario), vehicle,
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
 

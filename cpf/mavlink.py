@@ -1,0 +1,342 @@
+"""MAVLink 2 shared by the MAVLink vehicle (``sim_backend.mavlink_vehicle``) and the agent's
+MAVLink backend (``vehicle_agent.backend_mavlink``): links, signing, and the conventions that
+map our state and command onto the common dialect. The one place these conventions live.
+
+Conventions (MAVLink common dialect, pymavlink 2.4.50):
+
+- System id = vehicle id, component ``MAV_COMP_ID_AUTOPILOT1`` (1) for the vehicle; the agent
+  is the vehicle's controller (companion computer), system id ``controller_sysid`` (default
+  255, ArduPilot's SYSID_MYGCS default), component ``MAV_COMP_ID_ONBOARD_COMPUTER`` (191).
+- State: ``ODOMETRY`` with frame_id ``MAV_FRAME_LOCAL_NED``, child_frame_id
+  ``MAV_FRAME_BODY_FRD``: x, y, z = p_ned_m; q = q_wxyz (body -> NED); vx, vy, vz =
+  v_body_m_s; rollspeed, pitchspeed, yawspeed = omega_body_rad_s; time_usec = vehicle time
+  since boot [us] (lockstep: k dt exactly). Every field is float32: a received state is the
+  vehicle's float64 state rounded to float32 (``x_from_odometry``).
+- Command: ``SET_ACTUATOR_CONTROL_TARGET``, group_mlx 0 (PX4's flight-control group), each
+  control in [-1, 1] normalised by the vehicle file's limits: controls[1] = tau_q / tau_q_max
+  (pitch), controls[2] = tau_r / tau_r_max (yaw), controls[3] = tau_u / tau_u_max (surge; our
+  "throttle"); controls[0] (roll) is unactuated and must be 0 (anything else is ignored);
+  controls[4:8] unused. ``ACTUATOR_CONTROL_TARGET`` reports what acted, the same way.
+- Signing: MAVLink 2 signing (SHA-256, 48-bit signature, 10 us timestamps since
+  2015-01-01), the key a 32-byte file. Incoming signatures are checked here
+  (``SignatureGate``), not by pymavlink, so a refusal is counted by reason (unsigned,
+  bad_signature, replay) and a forged timestamp cannot move a stream's replay window.
+
+Endpoints, as pymavlink names them: ``udpin:HOST:PORT`` (bind; reply to every peer that sent
+an accepted message), ``udpout:HOST:PORT`` (send there; ``udp:`` is ``udpin:``), and anything
+else (``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, a serial device ``/dev/ttyUSB0[,BAUD]``) is
+opened by ``pymavlink.mavutil`` and used as a byte stream.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import select
+import socket
+import time
+from collections import Counter
+from collections.abc import Iterable
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")     # before any pymavlink import: MAVLink 2 framing
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from cpf.errors import ConfigError  # noqa: E402
+
+VEHICLE_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
+CONTROLLER_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+DEFAULT_CONTROLLER_SYSID = 255
+
+CTRL_ROLL, CTRL_PITCH, CTRL_YAW, CTRL_SURGE = 0, 1, 2, 3
+SIGNING_KEY_BYTES = 32
+_SIGNING_EPOCH_UNIX_S = 1420070400.0          # 2015-01-01T00:00:00Z
+_REPLAY_WINDOW_TICKS = 60 * 100_000          # a new stream may start 1 min behind us [10 us]
+
+
+class SigningKeyError(ConfigError):
+    """The signing key file is unreadable or not 32 bytes."""
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32 raw bytes of a MAVLink 2 signing key file."""
+    path = Path(path)
+    try:
+        key = path.read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"--signing-key {path}: cannot read ({exc.strerror})") from None
+    if len(key) != SIGNING_KEY_BYTES:
+        raise SigningKeyError(f"--signing-key {path}: expected {SIGNING_KEY_BYTES} bytes, "
+                              f"got {len(key)}")
+    return key
+
+
+def signing_timestamp(unix_s: float | None = None) -> int:
+    """MAVLink 2 signing timestamp: units of 10 us since 2015-01-01 GMT."""
+    unix_s = time.time() if unix_s is None else unix_s
+    return int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+def new_mav(sysid: int, compid: int, key: bytes | None = None, link_id: int = 0) -> mavlink.MAVLink:
+    """A pymavlink MAVLink 2 encoder (and robust parser) for one side of a link; with a key it
+    signs what it packs."""
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.robust_parsing = True
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = link_id
+        mav.signing.timestamp = signing_timestamp()
+    return mav
+
+
+class SignatureGate:
+    """Checks the signature of each received frame with the key; counts refusals by reason.
+
+    ``check(msg)`` is None for an accepted frame, else the reason: ``unsigned``,
+    ``bad_signature`` or ``replay`` (a timestamp not newer than the last accepted one of its
+    stream (link id, system, component), or a new stream more than a minute behind).
+    """
+
+    def __init__(self, key: bytes) -> None:
+        if len(key) != SIGNING_KEY_BYTES:
+            raise SigningKeyError(f"signing key: expected {SIGNING_KEY_BYTES} bytes")
+        self.key = key
+        self.timestamp = signing_timestamp()
+        self.streams: dict[tuple[int, int, int], int] = {}
+
+    def check(self, msg: mavlink.MAVLink_message) -> str | None:
+        buf = bytes(msg.get_msgbuf())
+        header = msg.get_header()
+        if buf[0] != mavlink.PROTOCOL_MARKER_V2 or not header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED:
+            return "unsigned"
+        if hashlib.sha256(self.key + buf[:-6]).digest()[:6] != buf[-6:]:
+            return "bad_signature"
+        link_id, ts = buf[-13], int.from_bytes(buf[-12:-6], "little")
+        stream = (link_id, header.srcSystem, header.srcComponent)
+        last = self.streams.get(stream)
+        if (last is not None and ts <= last) or (last is None and ts + _REPLAY_WINDOW_TICKS < self.timestamp):
+            return "replay"
+        self.streams[stream] = ts
+        self.timestamp = max(self.timestamp, ts)
+        return None
+
+
+class Receiver:
+    """Parses datagrams (or stream chunks) into messages; counts and drops what is malformed
+    or, with a key, not correctly signed. Never raises on bad input."""
+
+    def __init__(self, key: bytes | None = None, per_datagram: bool = True,
+                 rejected: Counter | None = None) -> None:
+        self.parser = new_mav(0, 0)
+        self.gate = SignatureGate(key) if key is not None else None
+        self.per_datagram = per_datagram
+        self.rejected: Counter = Counter() if rejected is None else rejected
+        self.accepted = 0
+
+    def feed(self, data: bytes) -> list[mavlink.MAVLink_message]:
+        p = self.parser
+        if self.per_datagram:   # a datagram holds whole frames: no leftovers from the last one
+            p.buf, p.buf_index, p.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
+        try:
+            msgs = p.parse_buffer(data) or []
+        except Exception:       # noqa: BLE001 - pymavlink may raise on pathological input
+            self.rejected["parse_error"] += 1
+            return []
+        if self.per_datagram and p.buf_len() > 0:
+            self.rejected["truncated"] += 1
+        out = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                self.rejected["bad_crc" if "CRC" in str(getattr(m, "reason", "")) else "bad_frame"] += 1
+                continue
+            if kind.startswith("UNKNOWN") or m.get_msgId() < 0:
+                self.rejected["unknown_id"] += 1
+                continue
+            if self.gate is not None:
+                reason = self.gate.check(m)
+                if reason is not None:
+                    self.rejected[reason] += 1
+                    continue
+            self.accepted += 1
+            out.append(m)
+        return out
+
+
+# -- links ------------------------------------------------------------------------------------
+
+class UdpLink:
+    """``udpin:HOST:PORT`` or ``udpout:HOST:PORT``; ``recv`` returns (datagram, address)."""
+
+    MAX_PEERS = 8
+
+    def __init__(self, endpoint: str) -> None:
+        kind, _, rest = endpoint.partition(":")
+        host, _, port = rest.rpartition(":")
+        if kind not in ("udpin", "udpout", "udp") or not host or not port.isdigit():
+            raise ConfigError(f"--mavlink {endpoint!r}: expected udpin:HOST:PORT or udpout:HOST:PORT")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        except OSError:  # pragma: no cover - the kernel caps it; best effort
+            pass
+        self.peers: list[tuple[str, int]] = []
+        self.listening = kind in ("udpin", "udp")
+        try:
+            if self.listening:
+                self.sock.bind((host, int(port)))
+            else:
+                self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
+                self.peers = [(host, int(port))]
+        except OSError as exc:
+            self.sock.close()
+            raise ConfigError(f"--mavlink {endpoint}: {exc.strerror}") from None
+        self.sock.setblocking(False)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def poll(self, timeout_s: float) -> list[tuple[bytes, object]]:
+        """Wait up to timeout_s [s] of wall time for data; return everything queued."""
+        if timeout_s > 0:
+            select.select([self.sock], [], [], timeout_s)
+        out = []
+        while len(out) < 4096:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:         # e.g. ICMP port unreachable surfaced as ECONNREFUSED
+                continue
+            out.append((data, addr))
+        return out
+
+    def heard_from(self, addr) -> bool:
+        """A peer sent an accepted message: reply to it from now on (udpin). True if new."""
+        if self.listening and addr not in self.peers:
+            self.peers.append(addr)
+            del self.peers[:-self.MAX_PEERS]
+            return True
+        return False
+
+    def send(self, data: bytes) -> None:
+        for peer in self.peers:
+            try:
+                self.sock.sendto(data, peer)
+            except OSError:
+                pass                # a vanished peer or a full buffer: MAVLink is lossy
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class StreamLink:
+    """TCP or serial through ``pymavlink.mavutil``, used as a byte stream."""
+
+    def __init__(self, endpoint: str) -> None:
+        from pymavlink import mavutil
+
+        try:
+            self.conn = mavutil.mavlink_connection(endpoint, autoreconnect=True)
+        except Exception as exc:  # noqa: BLE001 - mavutil raises many kinds
+            raise ConfigError(f"--mavlink {endpoint}: cannot open ({exc})") from None
+        self.listening = False
+
+    def fileno(self) -> int:
+        return self.conn.fd
+
+    def poll(self, timeout_s: float) -> list[tuple[bytes, object]]:
+        if timeout_s > 0:
+            try:
+                select.select([self.conn.fd], [], [], timeout_s)
+            except (OSError, ValueError, TypeError):
+                pass
+        try:
+            data = self.conn.recv(65535)
+        except Exception:  # noqa: BLE001
+            data = b""
+        return [(bytes(data), None)] if data else []
+
+    def heard_from(self, addr) -> bool:
+        return False
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.conn.write(data)
+        except Exception:  # noqa: BLE001
+            pass
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def open_link(endpoint: str) -> UdpLink | StreamLink:
+    if endpoint.split(":", 1)[0] in ("udpin", "udpout", "udp"):
+        return UdpLink(endpoint)
+    return StreamLink(endpoint)
+
+
+def receiver_for(link: UdpLink | StreamLink, key: bytes | None,
+                 rejected: Counter | None = None) -> Receiver:
+    return Receiver(key, per_datagram=isinstance(link, UdpLink), rejected=rejected)
+
+
+class TlogWriter:
+    """A ``.tlog`` as MAVProxy writes it (what pymavlink's ``mavlogdump.py`` reads): per
+    frame, the Unix time [us] as a big-endian uint64, then the frame's bytes."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.file = open(path, "ab")
+        self.frames = 0
+
+    def write(self, frame: bytes, unix_s: float | None = None) -> None:
+        t_us = int((time.time() if unix_s is None else unix_s) * 1e6)
+        self.file.write(t_us.to_bytes(8, "big") + bytes(frame))
+        self.frames += 1
+
+    def close(self) -> None:
+        self.file.close()
+
+
+# -- state and command conventions -----------------------------------------------------------
+
+def controls_from_u(u: np.ndarray, u_max: np.ndarray) -> list[float]:
+    """(tau_u [N], tau_q, tau_r [N m]) -> the 8 normalised controls, clipped to [-1, 1]."""
+    c = np.clip(np.asarray(u, dtype=float) / u_max, -1.0, 1.0)
+    out = [0.0] * 8
+    out[CTRL_SURGE], out[CTRL_PITCH], out[CTRL_YAW] = float(c[0]), float(c[1]), float(c[2])
+    return out
+
+
+def u_from_controls(controls: Iterable[float], u_max: np.ndarray) -> np.ndarray:
+    """The 8 normalised controls (as received, float32) -> (tau_u, tau_q, tau_r)."""
+    c = list(controls)
+    return np.array([c[CTRL_SURGE], c[CTRL_PITCH], c[CTRL_YAW]], dtype=float) * u_max
+
+
+def odometry_fields(x: np.ndarray) -> dict:
+    """The ODOMETRY fields of one state x (13,) (float64; packing rounds them to float32)."""
+    return dict(x=x[0], y=x[1], z=x[2], q=[float(a) for a in x[3:7]], vx=x[7], vy=x[8],
+                vz=x[9], rollspeed=x[10], pitchspeed=x[11], yawspeed=x[12])
+
+
+def x_from_odometry(msg) -> np.ndarray:
+    """ODOMETRY (LOCAL_NED / BODY_FRD) -> x (13,) [p_ned_m, q_wxyz, v_body_m_s,
+    omega_body_rad_s]; the float32 quaternion is renormalised."""
+    q = np.array(msg.q, dtype=float)
+    n = float(np.linalg.norm(q))
+    q = q / n if n > 0 else np.array([1.0, 0.0, 0.0, 0.0])
+    return np.array([msg.x, msg.y, msg.z, *q, msg.vx, msg.vy, msg.vz, msg.rollspeed,
+                     msg.pitchspeed, msg.yawspeed], dtype=float)
+
+
+def usec(t_s: float) -> int:
+    """Time [s] -> integer microseconds (the time_usec of a tick: round(k dt 1e6))."""
+    return int(round(t_s * 1e6))

@@ -1,0 +1,296 @@
+"""The agent's MAVLink backend: flies a MAVLink 2 vehicle (``cpf plant --mavlink`` or a real
+autopilot speaking the conventions of ``cpf.mavlink``) behind the ``PlantBackend`` seam.
+
+What it does, as a companion computer would: waits for the vehicle's HEARTBEAT, sets the
+ODOMETRY and ACTUATOR_CONTROL_TARGET streams to the control rate (MAV_CMD_SET_MESSAGE_INTERVAL),
+arms (MAV_CMD_COMPONENT_ARM_DISARM, retried until COMMAND_ACK ACCEPTED), sends its own
+HEARTBEAT at 1 Hz of link time, and sends each command as SET_ACTUATOR_CONTROL_TARGET. Its
+state is ODOMETRY, in the 13-number layout of ``vehicle_agent.backend`` (float32 fields, the
+quaternion renormalised); ``u_applied`` is the vehicle's ACTUATOR_CONTROL_TARGET of the same
+time. ``alive()`` is false once no state or no heartbeat has come for ``stale_after_s``; while
+so, commands are not sent (counted in ``stats['suppressed']``) and the transition is logged
+and counted; when messages return it resumes, re-arming if the vehicle disarmed itself.
+
+Link time (heartbeats, staleness): realtime, wall time x ``time_scale`` (the vehicle's own
+time base); lockstep, wall time.
+
+Lockstep (handshake in ``sim_backend.mavlink_vehicle``): ``wait_state(k, ...)`` returns the
+ODOMETRY whose time_usec is round(k dt 1e6); while it waits for tick k >= 1 it re-sends the
+setpoint of tick k - 1 every ``retry_s`` of wall time (the vehicle repeats its answer to a
+repeated setpoint without stepping), so a lost datagram costs a retry, not the mission.
+
+One receiver thread per backend (started by the constructor, stopped and joined by
+``close()``; use it in a ``with``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter, OrderedDict
+from collections.abc import Callable
+
+import numpy as np
+
+from cpf import mavlink as cm
+from vehicle_agent.backend import PlantState
+
+mav = cm.mavlink
+
+
+class MavlinkBackendError(RuntimeError):
+    """The vehicle did not answer (no heartbeat, arming refused) within the time given."""
+
+
+class MavlinkBackend:
+    """``PlantBackend`` over MAVLink 2 to one vehicle (system id ``vehicle_id``)."""
+
+    def __init__(self, endpoint: str, vehicle_id: int, u_max: np.ndarray, dt_control_s: float, *,
+                 lockstep: bool, time_scale: float = 1.0,
+                 sysid: int = cm.DEFAULT_CONTROLLER_SYSID, compid: int = cm.CONTROLLER_COMPID,
+                 signing_key: bytes | None = None, stale_after_s: float | None = None,
+                 retry_s: float = 0.25, log: Callable[[str], None] | None = None,
+                 tlog: cm.TlogWriter | None = None) -> None:
+        self.vid = int(vehicle_id)
+        self.u_max = np.asarray(u_max, dtype=float)
+        self.dt = float(dt_control_s)
+        self.lockstep = lockstep
+        self.time_scale = 1.0 if lockstep else float(time_scale)
+        self.stale_after_s = (stale_after_s if stale_after_s is not None
+                              else (2.0 if lockstep else max(0.5, 5 * self.dt)))
+        self.retry_s = retry_s
+        self.log = log or (lambda text: print(f"agent {self.vid}: {text}", flush=True))
+        self.tlog = tlog
+        self.link = cm.open_link(endpoint)
+        self.mav = cm.new_mav(sysid, compid, signing_key)
+        self.receiver = cm.receiver_for(self.link, signing_key)
+        self.stats: Counter = Counter()
+        self._lock = threading.Lock()           # the encoder and the link's send side
+        self._cond = threading.Condition()
+        self._states: OrderedDict[int, PlantState] = OrderedDict()
+        self._latest: PlantState | None = None
+        self._applied: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._acks: dict[int, int] = {}
+        self._t0 = time.monotonic()
+        self._t_state = self._t_hb = -1e9
+        self._alive = False
+        self._armed_seen: bool | None = None
+        self._want_armed = False
+        self._last_arm_try = -1e9
+        self._samples = 0
+        self._last_setpoint: tuple[int, bytes] | None = None
+        self.statustexts: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-backend-{vehicle_id}",
+                                        daemon=True)
+        self._thread.start()
+
+    # -- context ---------------------------------------------------------------------------------
+    def __enter__(self) -> MavlinkBackend:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def link_now(self) -> float:
+        """Link time [s] (see the module docstring)."""
+        return (time.monotonic() - self._t0) * self.time_scale
+
+    # -- set-up ----------------------------------------------------------------------------------
+    def connect(self, timeout_s: float, stop: threading.Event | None = None, *, arm: bool = True) -> None:
+        """Wait for the vehicle's heartbeat, set the stream rates, arm. MavlinkBackendError on
+        timeout [s, wall]; returns early (unarmed) if stop is set."""
+        stop = stop or threading.Event()
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._armed_seen is None:
+                if stop.is_set():
+                    return
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise MavlinkBackendError(f"no heartbeat from vehicle {self.vid} in {timeout_s:g} s")
+                self._cond.wait(min(left, 0.1))
+        for msgid in (mav.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET, mav.MAVLINK_MSG_ID_ODOMETRY):
+            self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, cm.usec(self.dt),
+                         timeout_s=max(0.1, deadline - time.monotonic()), stop=stop)
+        if arm:
+            self._want_armed = True
+            result = self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1,
+                                  timeout_s=max(0.1, deadline - time.monotonic()), stop=stop)
+            if result != mav.MAV_RESULT_ACCEPTED and not stop.is_set():
+                raise MavlinkBackendError(f"vehicle {self.vid} refused to arm (result {result})")
+
+    def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, *, timeout_s: float = 2.0,
+                stop: threading.Event | None = None, retry_s: float = 0.3) -> int | None:
+        """COMMAND_LONG to the vehicle, re-sent every retry_s [s] until its COMMAND_ACK (the
+        result) or timeout_s [s, wall] (None)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            self._acks.pop(cmd, None)
+        confirmation = 0
+        while True:
+            self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID, cmd,
+                                                        confirmation, p1, p2, 0, 0, 0, 0, 0))
+            confirmation = min(255, confirmation + 1)
+            resend = time.monotonic() + retry_s
+            with self._cond:
+                while cmd not in self._acks:
+                    now = time.monotonic()
+                    if now >= deadline or (stop is not None and stop.is_set()):
+                        return None
+                    if now >= resend:
+                        break
+                    self._cond.wait(min(resend, deadline) - now)
+                else:
+                    return self._acks.pop(cmd)
+
+    # -- the PlantBackend protocol ---------------------------------------------------------------
+    def wait_state(self, k: int, timeout_s: float, stop: threading.Event) -> PlantState | None:
+        deadline = time.monotonic() + timeout_s
+        next_retry = time.monotonic() + self.retry_s
+        with self._cond:
+            while k not in self._states:
+                now = time.monotonic()
+                if now >= deadline or stop.is_set():
+                    return None
+                if now >= next_retry:
+                    next_retry = now + self.retry_s
+                    last = self._last_setpoint
+                    if last is not None and last[0] == k - 1:
+                        self.stats["setpoint_retries"] += 1
+                        self._send_raw(last[1])
+                self._cond.wait(min(deadline, next_retry, now + 0.1) - now)
+            return self._states[k]
+
+    def latest_state(self) -> PlantState | None:
+        with self._cond:
+            return self._latest
+
+    def send_command(self, k: int, t_s: float, u: np.ndarray) -> None:
+        u = np.asarray(u, dtype=float).reshape(3)
+        if not np.all(np.isfinite(u)):
+            self.stats["non_finite_command"] += 1
+            return
+        if not self.alive():
+            self.stats["suppressed"] += 1
+            return
+        t_us = cm.usec(k * self.dt) if self.lockstep else cm.usec(t_s)
+        msg = mav.MAVLink_set_actuator_control_target_message(
+            t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
+        buf = self._send(msg)
+        self._last_setpoint = (k, buf)
+        self.stats["setpoints"] += 1
+
+    def alive(self) -> bool:
+        now = self.link_now()
+        return now - self._t_state <= self.stale_after_s and now - self._t_hb <= max(3.0, self.stale_after_s)
+
+    def close(self) -> None:
+        if self._stop.is_set():
+            return
+        if self._want_armed and self.alive():
+            self._want_armed = False
+            self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID,
+                                                        mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                        0, 0, 0, 0, 0, 0, 0))
+        self._stop.set()
+        self._thread.join(5.0)
+        self.link.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+    # -- internals -------------------------------------------------------------------------------
+    def _send(self, msg) -> bytes:
+        with self._lock:
+            buf = msg.pack(self.mav)
+        self._send_raw(buf)
+        return buf
+
+    def _send_raw(self, buf: bytes) -> None:
+        with self._lock:
+            self.link.send(buf)
+            if self.tlog is not None:
+                self.tlog.write(buf)
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        while not self._stop.is_set():
+            now = self.link_now()
+            if now >= next_hb:
+                next_hb = now + 1.0
+                self._send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                         mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                         mav.MAV_STATE_ACTIVE, 3))
+            for data, addr in self.link.poll(min(0.05, max(0.0, (next_hb - now) / self.time_scale))):
+                msgs = self.receiver.feed(data)
+                if msgs:
+                    self.link.heard_from(addr)
+                for m in msgs:
+                    if m.get_srcSystem() != self.vid or m.get_srcComponent() != cm.VEHICLE_COMPID:
+                        self.stats["other_source"] += 1
+                        continue
+                    if self.tlog is not None:
+                        with self._lock:
+                            self.tlog.write(m.get_msgbuf())
+                    self._on_message(m)
+            self._watch_link()
+
+    def _on_message(self, m) -> None:
+        kind = m.get_type()
+        now = self.link_now()
+        if kind == "HEARTBEAT":
+            armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            with self._cond:
+                self._t_hb = now
+                self._armed_seen = armed
+                self._cond.notify_all()
+            if not armed and self._want_armed and now - self._last_arm_try >= 1.0:
+                self._last_arm_try = now             # the vehicle disarmed itself: re-arm
+                self.stats["rearm"] += 1
+                self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID,
+                                                            mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                            1, 0, 0, 0, 0, 0, 0))
+        elif kind == "ACTUATOR_CONTROL_TARGET" and m.group_mlx == 0:
+            with self._cond:
+                self._applied[m.time_usec] = cm.u_from_controls(m.controls, self.u_max)
+                while len(self._applied) > 8:
+                    self._applied.popitem(last=False)
+        elif kind == "ODOMETRY":
+            if m.frame_id != mav.MAV_FRAME_LOCAL_NED or m.child_frame_id != mav.MAV_FRAME_BODY_FRD:
+                self.stats["odometry_wrong_frame"] += 1
+                return
+            x = cm.x_from_odometry(m)
+            if not np.all(np.isfinite(x)):
+                self.stats["odometry_non_finite"] += 1
+                return
+            t_s = m.time_usec * 1e-6
+            with self._cond:
+                u_app = self._applied.get(m.time_usec, np.zeros(3))
+                if self.lockstep:
+                    k = int(round(t_s / self.dt))
+                else:
+                    k = self._samples
+                    self._samples += 1
+                state = PlantState(k, t_s, x, u_app)
+                self._states[k] = state
+                while len(self._states) > 8:
+                    self._states.popitem(last=False)
+                self._latest = state
+                self._t_state = now
+                self._cond.notify_all()
+        elif kind == "COMMAND_ACK":
+            with self._cond:
+                self._acks[m.command] = m.result
+                self._cond.notify_all()
+        elif kind == "STATUSTEXT":
+            text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else str(m.text)
+            self.statustexts.append(text)
+            self.log(f"vehicle says: {text}")
+
+    def _watch_link(self) -> None:
+        alive = self.alive()
+        if alive != self._alive:
+            self._alive = alive
+            self.stats["link_up" if alive else "link_lost"] += 1
+            if self._t_state > -1e9:
+                self.log(f"vehicle {self.vid} link {'back' if alive else 'lost (stale)'}")
