@@ -520,7 +520,8 @@ class VehicleServer:
             self.datagrams += 1
             msgs = self.receiver.feed(data)
             if msgs and self.link.heard_from(addr):       # a new peer: introduce ourselves
-                self.send([self.core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)])
+                self.send([self.core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)]
+                          + (self.core.handshake() if self.core.lockstep else []))
             for m in msgs:
                 if self.tlog is not None:
                     self.tlog.write(m.get_msgbuf())

@@ -50,7 +50,8 @@ class MavlinkBackend:
                  sysid: int = cm.DEFAULT_CONTROLLER_SYSID, compid: int = cm.CONTROLLER_COMPID,
                  signing_key: bytes | None = None, stale_after_s: float | None = None,
                  retry_s: float = 0.25, log: Callable[[str], None] | None = None,
-                 tlog: cm.TlogWriter | None = None) -> None:
+                 tlog: cm.TlogWriter | None = None,
+                 on_message: Callable[[object], None] | None = None) -> None:
         self.vid = int(vehicle_id)
         self.u_max = np.asarray(u_max, dtype=float)
         self.dt = float(dt_control_s)
@@ -61,6 +62,7 @@ class MavlinkBackend:
         self.retry_s = retry_s
         self.log = log or (lambda text: print(f"agent {self.vid}: {text}", flush=True))
         self.tlog = tlog
+        self.on_message = on_message            # every message from the vehicle (recorders)
         self.link = cm.open_link(endpoint)
         self.mav = cm.new_mav(sysid, compid, signing_key)
         self.receiver = cm.receiver_for(self.link, signing_key)
@@ -71,6 +73,7 @@ class MavlinkBackend:
         self._latest: PlantState | None = None
         self._applied: OrderedDict[int, np.ndarray] = OrderedDict()
         self._acks: dict[int, int] = {}
+        self._params: dict[str, float] = {}
         self._t0 = time.monotonic()
         self._t_state = self._t_hb = -1e9
         self._alive = False
@@ -98,8 +101,8 @@ class MavlinkBackend:
 
     # -- set-up ----------------------------------------------------------------------------------
     def connect(self, timeout_s: float, stop: threading.Event | None = None, *, arm: bool = True) -> None:
-        """Wait for the vehicle's heartbeat, set the stream rates, arm. MavlinkBackendError on
-        timeout [s, wall]; returns early (unarmed) if stop is set."""
+        """Wait for the vehicle's heartbeat, set the stream rates, arm, wait for a first state.
+        MavlinkBackendError on timeout [s, wall]; returns early if stop is set."""
         stop = stop or threading.Event()
         deadline = time.monotonic() + timeout_s
         with self._cond:
@@ -119,6 +122,12 @@ class MavlinkBackend:
                                   timeout_s=max(0.1, deadline - time.monotonic()), stop=stop)
             if result != mav.MAV_RESULT_ACCEPTED and not stop.is_set():
                 raise MavlinkBackendError(f"vehicle {self.vid} refused to arm (result {result})")
+        with self._cond:                              # and a first state
+            while self._latest is None and not stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise MavlinkBackendError(f"no ODOMETRY from vehicle {self.vid} in {timeout_s:g} s")
+                self._cond.wait(min(left, 0.1))
 
     def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, *, timeout_s: float = 2.0,
                 stop: threading.Event | None = None, retry_s: float = 0.3) -> int | None:
@@ -143,6 +152,22 @@ class MavlinkBackend:
                     self._cond.wait(min(resend, deadline) - now)
                 else:
                     return self._acks.pop(cmd)
+
+    def set_param(self, name: str, value: float, *, timeout_s: float = 2.0) -> float | None:
+        """PARAM_SET on the vehicle, re-sent until its PARAM_VALUE; the value it now holds
+        (None on timeout [s, wall])."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            self._params.pop(name, None)
+        while time.monotonic() < deadline:
+            self._send(mav.MAVLink_param_set_message(self.vid, cm.VEHICLE_COMPID, name.encode(),
+                                                     float(value), mav.MAV_PARAM_TYPE_REAL32))
+            with self._cond:
+                self._cond.wait_for(lambda: name in self._params,
+                                    min(0.3, max(0.0, deadline - time.monotonic())))
+                if name in self._params:
+                    return self._params[name]
+        return None
 
     # -- the PlantBackend protocol ---------------------------------------------------------------
     def wait_state(self, k: int, timeout_s: float, stop: threading.Event) -> PlantState | None:
@@ -233,6 +258,8 @@ class MavlinkBackend:
                         with self._lock:
                             self.tlog.write(m.get_msgbuf())
                     self._on_message(m)
+                    if self.on_message is not None:
+                        self.on_message(m)
             self._watch_link()
 
     def _on_message(self, m) -> None:
@@ -281,6 +308,10 @@ class MavlinkBackend:
         elif kind == "COMMAND_ACK":
             with self._cond:
                 self._acks[m.command] = m.result
+                self._cond.notify_all()
+        elif kind == "PARAM_VALUE":
+            with self._cond:
+                self._params[str(m.param_id)] = float(m.param_value)
                 self._cond.notify_all()
         elif kind == "STATUSTEXT":
             text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else str(m.text)
