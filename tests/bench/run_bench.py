@@ -194,6 +194,9 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> 
         f"{met(rec['fleet_recorded'] == rec['fleet_sent'])} |",
         "",
     ]
+    if "mavlink" in runtime:
+        from tests.bench import mavlink_bench as mb
+        lines += mb.report_lines(*runtime["mavlink"])
     text = "\n".join(lines) + "\n" + NOTES
     path.write_text(text)
     return text
@@ -210,6 +213,8 @@ def main() -> None:
     runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
                "recorder": rb.bench_recorder(), "recorder_noviews": rb.bench_recorder(views=False)}
+    from tests.bench import mavlink_bench as mb
+    runtime["mavlink"] = (mb.bench_round_trip(), mb.bench_lockstep_loop())
     print(write_report(args.out, mission, rows, runtime))
 
 

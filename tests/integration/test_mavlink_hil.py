@@ -420,3 +420,18 @@ def _tlog_frames(data: bytes) -> int:
             i += 8 + data[i + 1]
         n += 1
     return n
+
+
+def test_tcp_link_through_mavutil(stop):
+    """The same vehicle and backend over TCP (``tcpin:`` / ``tcp:``, pymavlink's names)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with serve_vehicle(PAPER, 1, f"tcpin:127.0.0.1:{port}", lockstep=True) as server, \
+            MavlinkBackend(f"tcp:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=True) as be:
+        be.connect(WAIT_S, stop)
+        for k in range(30):
+            st = be.wait_state(k, WAIT_S, stop)
+            assert st is not None and st.k == k
+            be.send_command(k, st.t_s, np.array([1000.0, 0.0, 0.0]))
+        assert wait_for(lambda: server.core.k == 30) and dict(server.core.rejected) == {}
