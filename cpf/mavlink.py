@@ -208,7 +208,7 @@ class UdpLink:
         if timeout_s > 0:
             select.select([self.sock], [], [], timeout_s)
         out = []
-        while len(out) < 4096:
+        for _ in range(4096):
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):

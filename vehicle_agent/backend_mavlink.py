@@ -210,14 +210,17 @@ class MavlinkBackend:
         now = self.link_now()
         return now - self._t_state <= self.stale_after_s and now - self._t_hb <= max(3.0, self.stale_after_s)
 
-    def close(self) -> None:
+    def close(self, disarm: bool = True) -> None:
+        """Stop commanding, disarm the vehicle (unless disarm is False: then it sees what it
+        sees of a dead controller, its failsafes act), stop the thread, close the link."""
         if self._stop.is_set():
             return
-        if self._want_armed and self.alive():
+        if disarm and self._want_armed and self.alive():
             self._want_armed = False
             self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID,
                                                         mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                                         0, 0, 0, 0, 0, 0, 0))
+        self._want_armed = False
         self._stop.set()
         self._thread.join(5.0)
         self.link.close()
@@ -325,3 +328,15 @@ class MavlinkBackend:
             self.stats["link_up" if alive else "link_lost"] += 1
             if self._t_state > -1e9:
                 self.log(f"vehicle {self.vid} link {'back' if alive else 'lost (stale)'}")
+
+
+def open_mavlink_backend(scenario, params, vehicle: int, endpoint: str, *, clock: str,
+                         time_scale: float = 1.0, signing_key_path: str | None = None,
+                         tlog_path: str | None = None, **kwargs) -> MavlinkBackend:
+    """The backend for vehicle ``vehicle`` of a validated scenario (its control rate), its
+    vehicle file's limits, the clock mode; the key read from a 32-byte file. Not connected:
+    call ``connect`` (then use it in a ``with``)."""
+    key = cm.load_signing_key(signing_key_path) if signing_key_path else None
+    return MavlinkBackend(endpoint, vehicle, params.u_max, 1.0 / scenario.rates.control_hz,
+                          lockstep=clock == "lockstep", time_scale=time_scale, signing_key=key,
+                          tlog=cm.TlogWriter(tlog_path) if tlog_path else None, **kwargs)

@@ -230,7 +230,7 @@ def test_failsafe_window_statustext_resume_and_restart(stop):
                             on_message=record)
         try:
             be.connect(WAIT_S, stop)
-            assert be.set_param("FS_GCS_TIMEOUT", 1.5) == pytest.approx(1.5)
+            assert be.set_param("FS_GCS_TIMEOUT", 2.5) == pytest.approx(2.5)
             assert be.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL,
                               mav.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET, 10_000) == mav.MAV_RESULT_ACCEPTED
             timeout = server.core.values["COM_OF_LOSS_T"]
@@ -252,10 +252,7 @@ def test_failsafe_window_statustext_resume_and_restart(stop):
             assert wait_for(lambda: seen[-1][1][3] == np.float32(0.15))
             assert be.alive() and server.core.armed
         finally:
-            be._want_armed = False                   # die like a killed agent: no disarm, no
-            be._stop.set()                           # heartbeats from now on
-            be._thread.join(5.0)
-            be.link.close()
+            be.close(disarm=False)                   # gone like a killed agent: no heartbeats
         assert wait_for(lambda: not server.core.armed)
         assert any("no controller heartbeat" in s and "disarmed" in s for s in server.core.statustexts)
         with MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=False) as be2:
@@ -435,3 +432,95 @@ def test_tcp_link_through_mavutil(stop):
             assert st is not None and st.k == k
             be.send_command(k, st.t_s, np.array([1000.0, 0.0, 0.0]))
         assert wait_for(lambda: server.core.k == 30) and dict(server.core.rejected) == {}
+
+
+def test_stale_link_stops_commanding_and_resumes_with_rearm(stop):
+    """The vehicle goes away (its process ends): alive() turns false, commands are suppressed
+    and counted, the loss is logged; a vehicle on the same port comes back: alive() again, the
+    backend re-arms it (it booted disarmed) and its setpoints are taken."""
+    port = udp_port()
+    logged: list[str] = []
+    be = MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=False,
+                        log=logged.append, stale_after_s=0.5)
+    try:
+        with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=False, run_to_end=False):
+            be.connect(WAIT_S, stop)
+            assert be.alive()
+        assert wait_for(lambda: not be.alive())
+        be.send_command(0, 0.0, np.array([100.0, 0.0, 0.0]))
+        assert be.stats["suppressed"] == 1
+        assert wait_for(lambda: be.stats["link_lost"] == 1 and any("link lost" in t for t in logged))
+        with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=False, run_to_end=False) as again:
+            assert wait_for(be.alive) and wait_for(lambda: again.core.armed)
+            assert be.stats["rearm"] >= 1 and any("link back" in t for t in logged[1:])
+            be.send_command(1, 0.1, np.array([100.0, 0.0, 0.0]))
+            assert wait_for(lambda: again.core.setpoints == 1)
+    finally:
+        be.close()
+
+
+class LossyRelay:
+    """A UDP relay between the backend and the vehicle that drops datagrams at random (seeded)
+    both ways; a thread owned by the context."""
+
+    def __init__(self, vehicle_port: int, drop: float, seed: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.vehicle = ("127.0.0.1", vehicle_port)
+        self.rng = np.random.default_rng(seed)
+        self.drop = drop
+        self.dropped = 0
+        self.client = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(5.0)
+        self.sock.close()
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            if self.rng.random() < self.drop:
+                self.dropped += 1
+                continue
+            if addr == self.vehicle:
+                if self.client is not None:
+                    self.sock.sendto(data, self.client)
+            else:
+                self.client = addr
+                self.sock.sendto(data, self.vehicle)
+
+
+def test_lockstep_survives_datagram_loss_with_the_same_states(stop):
+    """15 % of datagrams lost both ways: the backend re-sends the last setpoint, the vehicle
+    repeats its answer without stepping, and the states are exactly those of the lossless
+    in-process plant."""
+    port = udp_port()
+    x_ref = initial_state(load_scenario(PAPER))[0:1]
+    u = np.array([1200.0, 150.0, -150.0])
+    with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=True) as server, \
+            LossyRelay(port, 0.15, seed=9) as relay, \
+            MavlinkBackend(f"udpout:127.0.0.1:{relay.port}", 1, PARAMS.u_max, DT, lockstep=True,
+                           retry_s=0.05) as be:
+        be.connect(WAIT_S, stop)
+        for k in range(60):
+            st = be.wait_state(k, WAIT_S, stop)
+            assert st is not None
+            be.send_command(k, st.t_s, u)
+            x_ref, _ = fast_step(x_ref, quantised(u)[None, :], DT, 10, PARAMS)
+        st = be.wait_state(60, WAIT_S, stop)
+        expect = np.float32(x_ref[0]).astype(float)
+        expect[3:7] /= np.linalg.norm(expect[3:7])
+        np.testing.assert_allclose(st.x, expect, rtol=0, atol=1e-12)
+        assert server.core.k == 60 and relay.dropped > 0 and be.stats["setpoint_retries"] > 0
