@@ -524,3 +524,39 @@ def test_lockstep_survives_datagram_loss_with_the_same_states(stop):
         expect[3:7] /= np.linalg.norm(expect[3:7])
         np.testing.assert_allclose(st.x, expect, rtol=0, atol=1e-12)
         assert server.core.k == 60 and relay.dropped > 0 and be.stats["setpoint_retries"] > 0
+
+
+def test_realtime_closed_loop_at_a_time_scale(stop):
+    """Realtime x5 (vehicle and backend on scaled wall time): the agent's loop on deadlines
+    t0 + k dt reads latest_state, runs control_tick and sends; the path-following error falls
+    as in lockstep. Asserts convergence, not timing."""
+    from cpf.clock import RealtimeClock, Ticker
+
+    scale = 5.0
+    sc = load_scenario(PAPER)
+    paths = build_paths(sc)
+    own = FleetPaths((paths.paths[0],))
+    gpf, gcc = pf_gains(sc, PARAMS), cc_gains(sc)
+    x0 = initial_state(sc)[0:1]
+    gamma = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
+    z, zero = 0.0, np.zeros(1)
+    port = udp_port()
+    e = []
+    with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=False, time_scale=scale,
+                       run_to_end=False) as server, \
+            MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=False,
+                           time_scale=scale) as be:
+        be.connect(WAIT_S, stop)
+        ticker = Ticker(RealtimeClock(scale), DT)
+        for k in range(200):                                 # 20 s of mission, 4 s of wall
+            ticker.wait_next()
+            st = be.latest_state()
+            p, R, v, w = unpack(st.x[None, :])
+            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero, zero, zero,
+                               own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
+            be.send_command(k, k * DT, res.u_cmd[0])
+            gamma, z = float(res.gamma_next[0]), float(res.z_next[0])
+            e.append(float(np.linalg.norm(res.pf.e[0])))
+        assert server.core.armed and server.core.setpoints >= 190
+    print(f"e_norm {e[0]:.3f} -> {e[-1]:.3f} m")
+    assert e[-1] < 0.5 * e[0] and e[-1] < 4.0
