@@ -36,7 +36,7 @@ import select
 import socket
 import time
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")     # before any pymavlink import: MAVLink 2 framing
@@ -79,6 +79,15 @@ def signing_timestamp(unix_s: float | None = None) -> int:
     return int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000)
 
 
+def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink,
+         unix_time: Callable[[], float] = time.time) -> bytes:
+    """msg as a frame; a signing encoder's timestamp is kept at least the wall clock's (the
+    spec's advice: a receiver opening a new stream refuses timestamps a minute behind its own)."""
+    if mav.signing.sign_outgoing:
+        mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp(unix_time()))
+    return msg.pack(mav)
+
+
 def new_mav(sysid: int, compid: int, key: bytes | None = None, link_id: int = 0) -> mavlink.MAVLink:
     """A pymavlink MAVLink 2 encoder (and robust parser) for one side of a link; with a key it
     signs what it packs."""
@@ -100,11 +109,12 @@ class SignatureGate:
     stream (link id, system, component), or a new stream more than a minute behind).
     """
 
-    def __init__(self, key: bytes) -> None:
+    def __init__(self, key: bytes, unix_time: Callable[[], float] = time.time) -> None:
         if len(key) != SIGNING_KEY_BYTES:
             raise SigningKeyError(f"signing key: expected {SIGNING_KEY_BYTES} bytes")
         self.key = key
-        self.timestamp = signing_timestamp()
+        self.unix_time = unix_time
+        self.timestamp = signing_timestamp(unix_time())
         self.streams: dict[tuple[int, int, int], int] = {}
 
     def check(self, msg: mavlink.MAVLink_message) -> str | None:
@@ -116,6 +126,7 @@ class SignatureGate:
             return "bad_signature"
         link_id, ts = buf[-13], int.from_bytes(buf[-12:-6], "little")
         stream = (link_id, header.srcSystem, header.srcComponent)
+        self.timestamp = max(self.timestamp, signing_timestamp(self.unix_time()))
         last = self.streams.get(stream)
         if (last is not None and ts <= last) or (last is None and ts + _REPLAY_WINDOW_TICKS < self.timestamp):
             return "replay"

@@ -324,7 +324,8 @@ class VehicleCore:
             return ack(mav.MAV_RESULT_DENIED)
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             msgid, iv_us = _as_int(msg.param1), msg.param2
-            if msgid not in self.interval_s or not math.isfinite(iv_us) or (iv_us < 0 and iv_us != -1):
+            if (msgid not in self.interval_s or not math.isfinite(iv_us) or (iv_us < 0 and iv_us != -1)
+                    or iv_us > 2**31 - 1):                # MESSAGE_INTERVAL's int32 [us]
                 return ack(mav.MAV_RESULT_DENIED)
             if iv_us == 0:
                 iv = self._default_interval(msgid)
@@ -503,11 +504,16 @@ class VehicleServer:
         self.wall = wall
         self.datagrams = 0                 # datagrams (or stream chunks) received
         self.sent = 0
+        self.overruns = 0                  # realtime plant ticks started a period late
         self._last_hb_wall = -1e9
 
     def send(self, msgs: list) -> None:
         for m in msgs:
-            buf = m.pack(self.mav)
+            try:
+                buf = cm.pack(m, self.mav)
+            except Exception:  # noqa: BLE001 - a field out of its type's range: drop, count
+                self.core.rejected["unpackable_reply"] += 1
+                continue
             self.link.send(buf)
             self.sent += 1
             if self.tlog is not None:
@@ -541,6 +547,8 @@ class VehicleServer:
                 pending += self.link.poll(min(left, 0.05) if left > 0 else 0.0)
                 if left <= 0 or stop.is_set():
                     break
+            if self.wall() > boot + (t_j + self.plant_dt_s) / self.time_scale:
+                self.overruns += 1
             self.ingest(pending, t_j)
             self.send(core.failsafes(t_j))
             self.send(core.due(t_j))
@@ -648,5 +656,5 @@ def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock:
     finally:
         server.close()
         print(f"plant {vehicle}: tick {core.k}, {core.setpoints} setpoints, "
-              f"refused {dict(core.rejected)}", flush=True)
+              f"{server.overruns} overruns, refused {dict(core.rejected)}", flush=True)
     return 0

@@ -230,7 +230,7 @@ class MavlinkBackend:
     # -- internals -------------------------------------------------------------------------------
     def _send(self, msg) -> bytes:
         with self._lock:
-            buf = msg.pack(self.mav)
+            buf = cm.pack(msg, self.mav)
         self._send_raw(buf)
         return buf
 

@@ -194,6 +194,9 @@ def test_commands_intervals_and_requests(realtime_core):
                                            mav.MAVLINK_MSG_ID_HEARTBEAT, -1, 0, 0, 0, 0, 0)
     core.handle(wire(off), 1.0)
     assert not any(m.get_type() == "HEARTBEAT" for _, m in fly(core, 1.0, 3.0, 0.01))
+    huge = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, odo,
+                                            3e38, 0, 0, 0, 0, 0)
+    assert core.handle(wire(huge), 3.0)[0].result == mav.MAV_RESULT_DENIED
     req = mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0,
                                            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
     assert types(core.handle(wire(req, sysid=42), 3.0)) == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
