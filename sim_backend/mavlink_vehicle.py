@@ -152,7 +152,6 @@ STREAM_DEFAULT_HZ = {           # order: ACTUATOR_CONTROL_TARGET, then ODOMETRY,
 }
 HANDSHAKE = (mav.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET, mav.MAVLINK_MSG_ID_ODOMETRY)
 REQUESTABLE = set(STREAM_DEFAULT_HZ) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
-COMMANDING = {"SET_ACTUATOR_CONTROL_TARGET", "MANUAL_CONTROL", "PARAM_SET"}
 INT16_MAX = 32767
 
 
@@ -367,12 +366,12 @@ class VehicleCore:
         return mav.MAVLink_param_value_message(name.encode(), self.values[name], kind,
                                                len(PARAMS), list(PARAMS).index(name))
 
-    def _disarm(self, why: str) -> list:
+    def _disarm(self, why: str, severity: int = mav.MAV_SEVERITY_INFO) -> list:
         if not self.armed:
             return []
         self.armed, self.sp_failsafe = False, False
         self.u_hold = np.zeros(3)
-        return [self._text(mav.MAV_SEVERITY_CRITICAL if "failsafe" in why else mav.MAV_SEVERITY_INFO, why)]
+        return [self._text(severity, why)]
 
     def failsafes(self, t_link: float) -> list:
         """Check the failsafes at t_link; return the STATUSTEXTs of what tripped."""
@@ -382,7 +381,8 @@ class VehicleCore:
         gcs_timeout = self.values["FS_GCS_TIMEOUT"]
         if self.values["FS_GCS_ENABLE"] > 0 and t_link - self.t_last_gcs > gcs_timeout:
             if self.values["FS_GCS_ENABLE"] == 2:
-                return self._disarm(f"failsafe: no controller heartbeat {gcs_timeout:g} s: disarmed")
+                return self._disarm(f"failsafe: no controller heartbeat {gcs_timeout:g} s: disarmed",
+                                    mav.MAV_SEVERITY_CRITICAL)
             if not self.gcs_warned:
                 self.gcs_warned = True
                 out.append(self._text(mav.MAV_SEVERITY_WARNING,

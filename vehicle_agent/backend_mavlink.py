@@ -51,7 +51,9 @@ class MavlinkBackend:
                  signing_key: bytes | None = None, stale_after_s: float | None = None,
                  retry_s: float = 0.25, log: Callable[[str], None] | None = None,
                  tlog: cm.TlogWriter | None = None,
-                 on_message: Callable[[object], None] | None = None) -> None:
+                 on_message: Callable[[object], None] | None = None,
+                 wall: Callable[[], float] = time.monotonic) -> None:
+        self._wall = wall                        # wall clock for waits and link time [s]
         self.vid = int(vehicle_id)
         self.u_max = np.asarray(u_max, dtype=float)
         self.dt = float(dt_control_s)
@@ -74,7 +76,7 @@ class MavlinkBackend:
         self._applied: OrderedDict[int, np.ndarray] = OrderedDict()
         self._acks: dict[int, int] = {}
         self._params: dict[str, float] = {}
-        self._t0 = time.monotonic()
+        self._t0 = self._wall()
         self._t_state = self._t_hb = -1e9
         self._alive = False
         self._armed_seen: bool | None = None
@@ -97,34 +99,34 @@ class MavlinkBackend:
 
     def link_now(self) -> float:
         """Link time [s] (see the module docstring)."""
-        return (time.monotonic() - self._t0) * self.time_scale
+        return (self._wall() - self._t0) * self.time_scale
 
     # -- set-up ----------------------------------------------------------------------------------
     def connect(self, timeout_s: float, stop: threading.Event | None = None, *, arm: bool = True) -> None:
         """Wait for the vehicle's heartbeat, set the stream rates, arm, wait for a first state.
         MavlinkBackendError on timeout [s, wall]; returns early if stop is set."""
         stop = stop or threading.Event()
-        deadline = time.monotonic() + timeout_s
+        deadline = self._wall() + timeout_s
         with self._cond:
             while self._armed_seen is None:
                 if stop.is_set():
                     return
-                left = deadline - time.monotonic()
+                left = deadline - self._wall()
                 if left <= 0:
                     raise MavlinkBackendError(f"no heartbeat from vehicle {self.vid} in {timeout_s:g} s")
                 self._cond.wait(min(left, 0.1))
         for msgid in (mav.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET, mav.MAVLINK_MSG_ID_ODOMETRY):
             self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, cm.usec(self.dt),
-                         timeout_s=max(0.1, deadline - time.monotonic()), stop=stop)
+                         timeout_s=max(0.1, deadline - self._wall()), stop=stop)
         if arm:
             self._want_armed = True
             result = self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1,
-                                  timeout_s=max(0.1, deadline - time.monotonic()), stop=stop)
+                                  timeout_s=max(0.1, deadline - self._wall()), stop=stop)
             if result != mav.MAV_RESULT_ACCEPTED and not stop.is_set():
                 raise MavlinkBackendError(f"vehicle {self.vid} refused to arm (result {result})")
         with self._cond:                              # and a first state
             while self._latest is None and not stop.is_set():
-                left = deadline - time.monotonic()
+                left = deadline - self._wall()
                 if left <= 0:
                     raise MavlinkBackendError(f"no ODOMETRY from vehicle {self.vid} in {timeout_s:g} s")
                 self._cond.wait(min(left, 0.1))
@@ -133,7 +135,7 @@ class MavlinkBackend:
                 stop: threading.Event | None = None, retry_s: float = 0.3) -> int | None:
         """COMMAND_LONG to the vehicle, re-sent every retry_s [s] until its COMMAND_ACK (the
         result) or timeout_s [s, wall] (None)."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self._wall() + timeout_s
         with self._cond:
             self._acks.pop(cmd, None)
         confirmation = 0
@@ -141,10 +143,10 @@ class MavlinkBackend:
             self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID, cmd,
                                                         confirmation, p1, p2, 0, 0, 0, 0, 0))
             confirmation = min(255, confirmation + 1)
-            resend = time.monotonic() + retry_s
+            resend = self._wall() + retry_s
             with self._cond:
                 while cmd not in self._acks:
-                    now = time.monotonic()
+                    now = self._wall()
                     if now >= deadline or (stop is not None and stop.is_set()):
                         return None
                     if now >= resend:
@@ -156,26 +158,26 @@ class MavlinkBackend:
     def set_param(self, name: str, value: float, *, timeout_s: float = 2.0) -> float | None:
         """PARAM_SET on the vehicle, re-sent until its PARAM_VALUE; the value it now holds
         (None on timeout [s, wall])."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self._wall() + timeout_s
         with self._cond:
             self._params.pop(name, None)
-        while time.monotonic() < deadline:
+        while self._wall() < deadline:
             self._send(mav.MAVLink_param_set_message(self.vid, cm.VEHICLE_COMPID, name.encode(),
                                                      float(value), mav.MAV_PARAM_TYPE_REAL32))
             with self._cond:
                 self._cond.wait_for(lambda: name in self._params,
-                                    min(0.3, max(0.0, deadline - time.monotonic())))
+                                    min(0.3, max(0.0, deadline - self._wall())))
                 if name in self._params:
                     return self._params[name]
         return None
 
     # -- the PlantBackend protocol ---------------------------------------------------------------
     def wait_state(self, k: int, timeout_s: float, stop: threading.Event) -> PlantState | None:
-        deadline = time.monotonic() + timeout_s
-        next_retry = time.monotonic() + self.retry_s
+        deadline = self._wall() + timeout_s
+        next_retry = self._wall() + self.retry_s
         with self._cond:
             while k not in self._states:
-                now = time.monotonic()
+                now = self._wall()
                 if now >= deadline or stop.is_set():
                     return None
                 if now >= next_retry:
