@@ -6,15 +6,21 @@
   plant rate: from sending a distinct setpoint to the first state whose u_applied carries it
   (includes waiting for the next plant tick, up to one plant period).
 - ``bench_lockstep_loop``: one vehicle of the paper mission flown by ``control_tick`` over
-  MAVLink in lockstep for the whole mission (vehicle thread and backend in one process, so
-  they share one interpreter); real-time factor = mission seconds / wall seconds.
+  MAVLink in lockstep for the whole mission (the vehicle a ``cpf plant --mavlink`` process, the
+  loop and its backend in this one); real-time factor = mission seconds / wall seconds.
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +35,26 @@ def _udp_port() -> int:
         return s.getsockname()[1]
 
 
+@contextmanager
+def _vehicle_process(port: int, clock: str) -> Iterator[None]:
+    """``cpf plant paper.yaml --vehicle 1 --mavlink udpin:127.0.0.1:PORT`` as a child process,
+    stopped (SIGTERM, then SIGKILL) on every path."""
+    proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "plant", PAPER, "--vehicle", "1",
+                             "--clock", clock, "--mavlink", f"udpin:127.0.0.1:{port}"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        yield
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+
 def _pcts(samples_s: list[float]) -> dict:
     a = np.array(samples_s) * 1e3
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)), "n": len(a)}
@@ -37,17 +63,16 @@ def _pcts(samples_s: list[float]) -> dict:
 def bench_round_trip(n: int = 2000) -> dict:
     from cpf import mavlink as cm
     from cpf.vehicle import load_vehicle_file
-    from sim_backend.mavlink_vehicle import serve_vehicle
     from vehicle_agent.backend_mavlink import MavlinkBackend
 
     params = load_vehicle_file(ROOT / "deploy" / "vehicles" / "sirene.yaml")
     stop = threading.Event()
     out = {}
     port = _udp_port()
-    with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=True, run_to_end=False), \
+    with _vehicle_process(port, "lockstep"), \
             MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, params.u_max, 0.1, lockstep=True,
                            log=lambda _t: None) as be:
-        be.connect(10.0, stop)
+        be.connect(60.0, stop)
         st = be.wait_state(0, 10.0, stop)
         rtt = []
         for k in range(n):
@@ -58,10 +83,10 @@ def bench_round_trip(n: int = 2000) -> dict:
         out["lockstep"] = _pcts(rtt)
 
     port = _udp_port()
-    with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=False, run_to_end=False), \
+    with _vehicle_process(port, "realtime"), \
             MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, params.u_max, 0.1, lockstep=False,
                            log=lambda _t: None) as be:
-        be.connect(10.0, stop)
+        be.connect(60.0, stop)
         for msgid in (cm.mavlink.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET, cm.mavlink.MAVLINK_MSG_ID_ODOMETRY):
             be.command(cm.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 10_000)
         rtt = []
@@ -83,7 +108,6 @@ def bench_lockstep_loop() -> dict:
     from cpf.paths import FleetPaths, build_paths
     from cpf.scenario import load_scenario
     from cpf.vehicle import load_vehicle_file
-    from sim_backend.mavlink_vehicle import serve_vehicle
     from sim_backend.plant import unpack
     from sim_backend.setup import initial_state
     from vehicle_agent.backend_mavlink import MavlinkBackend
@@ -103,10 +127,10 @@ def bench_lockstep_loop() -> dict:
     z, zero = 0.0, np.zeros(1)
     stop = threading.Event()
     port = _udp_port()
-    with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=True), \
+    with _vehicle_process(port, "lockstep"), \
             MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, params.u_max, dt, lockstep=True,
                            log=lambda _t: None) as be:
-        be.connect(10.0, stop)
+        be.connect(60.0, stop)
         t0 = time.perf_counter()
         for k in range(K):
             st = be.wait_state(k, 10.0, stop)
@@ -135,7 +159,7 @@ def report_lines(rt: dict, loop: dict) -> list[str]:
         f"| the same, realtime ×1, ODOMETRY at the plant rate (includes the wait for the next "
         f"10 ms plant tick) | p50 {rt1['p50_ms']:.2f} ms, p99 {rt1['p99_ms']:.2f} ms ({rt1['n']}) | — | |",
         f"| one vehicle's PF + CC loop over MAVLink, lockstep, the paper's 400 s (vehicle and "
-        f"backend in one process) | {loop['wall_s']:.2f} s = {loop['rtf']:.0f}× real time, "
+        f"the loop in two processes) | {loop['wall_s']:.2f} s = {loop['rtf']:.0f}× real time, "
         f"final ‖e‖ {loop['e_norm_final']:.2f} m | ≥ 20× | {met(loop['rtf'] >= 20)} |",
         "",
     ]
