@@ -25,7 +25,8 @@ input: x surge, r yaw, s pitch when bit 0 of enabled_extensions is set; each in 
 of the limit; y and z are unactuated here). Anything that commands (arming, setpoints,
 PARAM_SET, SET_MESSAGE_INTERVAL) is taken only from the controller's system id (SYSID_MYGCS)
 and setpoints only while armed; every refused or malformed message is counted by reason in
-``rejected`` (SYS_STATUS errors_comm is their total) and dropped.
+``rejected`` and dropped (SYS_STATUS errors_comm is their total; errors_count1..4: malformed
+frames, signing refusals, wrong or other system id, refused setpoints).
 
 Failsafes, timed in link time (below): no accepted setpoint for COM_OF_LOSS_T (default 1 s, as
 PX4) -> thrust and torque zero, a STATUSTEXT and system status CRITICAL; the next valid

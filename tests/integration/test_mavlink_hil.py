@@ -111,14 +111,17 @@ def quantised(u: np.ndarray) -> np.ndarray:
     return cm.u_from_controls(np.float32(cm.controls_from_u(u, PARAMS.u_max)), PARAMS.u_max)
 
 
-def test_backend_lockstep_equals_plant_in_process(stop):
+def test_backend_lockstep_equals_plant_in_process(stop, tmp_path):
     """Constant-then-varying commands over MAVLink in lockstep: every state the backend gets is
     the in-process fast_step state rounded to float32 (the ODOMETRY fields), u_applied is the
-    command as it travelled, and tick k's state is the one wait_state(k) returns."""
+    command as it travelled, and tick k's state is the one wait_state(k) returns. The
+    backend's .tlog holds every frame it sent and took."""
     port = udp_port()
     x_ref = initial_state(load_scenario(PAPER))[0:1]
+    tlog = tmp_path / "agent1.tlog"
     with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=True) as server, \
-            MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=True) as be:
+            MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=True,
+                           tlog=cm.TlogWriter(tlog)) as be:
         be.connect(WAIT_S, stop)
         assert be.alive()
         u_prev = np.zeros(3)
@@ -137,6 +140,14 @@ def test_backend_lockstep_equals_plant_in_process(stop):
         assert be.wait_state(120, WAIT_S, stop) is not None
         assert server.core.k == 120 and dict(server.core.rejected) == {}
         assert np.linalg.norm(x_ref[0, :3] - initial_state(load_scenario(PAPER))[0, :3]) > 5.0
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    kinds = []
+    while (m := log.recv_match()) is not None:
+        kinds.append(m.get_type())
+    assert kinds.count("SET_ACTUATOR_CONTROL_TARGET") == 120 and kinds.count("ODOMETRY") >= 121
+    assert len(kinds) == _tlog_frames(tlog.read_bytes()) and "BAD_DATA" not in kinds
 
 
 def test_backend_closed_loop_with_control_tick(stop):
