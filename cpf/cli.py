@@ -47,13 +47,34 @@ def simulate(
                     scenario, out, lambda k, K: bar.update(task, completed=k, total=K))
     except (CpfError, ValueError) as exc:
         _fail(exc)
-    typer.echo(f"coordination_error = {metrics['coordination_error']:.3g}, "
-               f"speed_error = {metrics['speed_error']:.3g}")
+    typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
+               f"speed_error = {_g(metrics['speed_error'])}, "
+               f"packets saved = {_g(metrics['packets_saved_fraction'])}")
     for vid, m in metrics["vehicles"].items():
-        typer.echo(f"vehicle {vid}: e_norm = {m['e_norm']:.4f} m, "
-                   f"path_distance = {m['path_distance']:.4f} m")
+        typer.echo(f"vehicle {vid}: e_norm = {_g(m['e_norm'], '.4f')} m, "
+                   f"path_distance = {_g(m['path_distance'], '.4f')} m, "
+                   f"packets sent = {m['packets_sent']}")
     typer.echo(f"wrote {out}/metrics.json, {out}/timeseries.npz, "
                f"{out}/trajectories.png, {out}/errors.png")
+    _exit_if_diverged(metrics)
+
+
+def _g(x, fmt: str = ".3g") -> str:
+    """A metric for a one-line summary (None: not finite, e.g. after a divergence)."""
+    return "n/a" if x is None else format(x, fmt)
+
+
+EXIT_DIVERGED = 3
+
+
+def _exit_if_diverged(metrics: dict) -> None:
+    """A mission that left its envelope: one line on stderr naming vehicle, time and
+    quantity, exit code 3 (its outputs are written)."""
+    d = metrics.get("diverged")
+    if d:
+        typer.echo(f"cpf: diverged at t = {d['t_s']:.2f} s: vehicle {d['vehicle']}: {d['what']}",
+                   err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
 
 @app.command()
@@ -172,6 +193,50 @@ def netem(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
 
     _serve(lambda stop: run_netem(str(scenario),
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
+
+
+sweep_app = typer.Typer(no_args_is_help=True, help="Parameter sweeps of in-process missions.")
+app.add_typer(sweep_app, name="sweep")
+
+
+@sweep_app.command("delay")
+def sweep_delay(
+    scenario: Path = typer.Argument(..., help="scenario YAML file (links always up to see the delay alone)"),
+    out: Path = typer.Option(Path("out/delay_sweep"), "--out", help="output directory"),
+    delays: str = typer.Option("0:8:0.5", "--delays", help="START:STOP:STEP or a comma list [s]"),
+    estimators: str = typer.Option("symmetric,reference_rate,reported_rate,hold", "--estimators",
+                                   help="comma list of coordination.estimator values"),
+) -> None:
+    """Coordination error against a fixed acoustic delay, one curve per estimator:
+    DIR/delay_sweep.png and DIR/delay_sweep.json."""
+    from mission.sweep import delay_sweep
+
+    try:
+        values = _parse_delays(delays)
+        rows = delay_sweep(scenario, out, delays_s=values,
+                           estimators=tuple(e.strip() for e in estimators.split(",") if e.strip()))
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    for r in rows:
+        verdict = (f"diverged at {r['diverged']['t_s']:.1f} s" if r["diverged"]
+                   else f"coordination_error = {_g(r['coordination_error'])}")
+        typer.echo(f"{r['estimator']:>15}  delay {r['delay_s']:5.2f} s: {verdict}")
+    typer.echo(f"wrote {out}/delay_sweep.png, {out}/delay_sweep.json")
+
+
+def _parse_delays(text: str) -> tuple[float, ...]:
+    """``0:8:0.5`` (inclusive of STOP) or ``0,1,3``; ValueError naming --delays otherwise."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if not step > 0 or stop < start or (stop - start) / step > 1000:
+                raise ValueError
+            import numpy as np
+            return tuple(float(v) for v in np.arange(start, stop + step / 2, step))
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--delays {text!r}: expected START:STOP:STEP (at most 1000 steps) "
+                         f"or a comma list of seconds") from None
 
 
 gs_app = typer.Typer(no_args_is_help=True, help="Ground station: recording, status, links, reports.")
