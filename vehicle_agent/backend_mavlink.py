@@ -68,6 +68,8 @@ class MavlinkBackend:
         self.link = cm.open_link(endpoint)
         self.mav = cm.new_mav(sysid, compid, signing_key)
         self.receiver = cm.receiver_for(self.link, signing_key)
+        self.decoder = self.receiver            # .rejected by reason, as the Zenoh plant's
+        self._connected = False
         self.stats: Counter = Counter()
         self._lock = threading.Lock()           # the encoder and the link's send side
         self._cond = threading.Condition()
@@ -130,6 +132,15 @@ class MavlinkBackend:
                 if left <= 0:
                     raise MavlinkBackendError(f"no ODOMETRY from vehicle {self.vid} in {timeout_s:g} s")
                 self._cond.wait(min(left, 0.1))
+        self._connected = not stop.is_set()
+
+    def first_state(self, timeout_s: float, stop: threading.Event) -> PlantState | None:
+        """The oldest state kept (lockstep: tick 0), connecting first if ``connect`` was not
+        called; None on stop (MavlinkBackendError if the vehicle does not answer)."""
+        if not self._connected:
+            self.connect(timeout_s, stop)
+        with self._cond:
+            return self._states[min(self._states)] if self._states else None
 
     def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, *, timeout_s: float = 2.0,
                 stop: threading.Event | None = None, retry_s: float = 0.3) -> int | None:

@@ -108,7 +108,7 @@ def bench_lockstep_loop() -> dict:
     from cpf.paths import FleetPaths, build_paths
     from cpf.scenario import load_scenario
     from cpf.vehicle import load_vehicle_file
-    from sim_backend.plant import unpack
+    from cpf.state import unpack
     from sim_backend.setup import initial_state
     from vehicle_agent.backend_mavlink import MavlinkBackend
     from vehicle_agent.control import control_tick, warm_up
@@ -124,7 +124,7 @@ def bench_lockstep_loop() -> dict:
     K = int(round(sc.duration_s * sc.rates.control_hz))
     x0 = initial_state(sc)[0:1]
     gamma = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
-    z, zero = 0.0, np.zeros(1)
+    z, zero, zero3 = 0.0, np.zeros(1), np.zeros((1, 3))
     stop = threading.Event()
     port = _udp_port()
     with _vehicle_process(port, "lockstep"), \
@@ -135,7 +135,7 @@ def bench_lockstep_loop() -> dict:
         for k in range(K):
             st = be.wait_state(k, 10.0, stop)
             p, R, v, w = unpack(st.x[None, :])
-            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero, zero, zero,
+            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
                                own, sc.coordination.v_L, params, gpf, gcc, dt)
             be.send_command(k, st.t_s, res.u_cmd[0])
             gamma, z = float(res.gamma_next[0]), float(res.z_next[0])

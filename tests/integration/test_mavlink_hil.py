@@ -25,7 +25,8 @@ from cpf.paths import FleetPaths, build_paths
 from cpf.scenario import load_scenario
 from cpf.vehicle import load_vehicle_file
 from sim_backend.mavlink_vehicle import serve_vehicle
-from sim_backend.plant import fast_step, unpack
+from cpf.state import unpack
+from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state
 from vehicle_agent.backend_mavlink import MavlinkBackend, MavlinkBackendError
 from vehicle_agent.control import control_tick
@@ -159,11 +160,11 @@ def test_backend_closed_loop_with_control_tick(stop):
     gpf, gcc = pf_gains(sc, PARAMS), cc_gains(sc)
     x0 = initial_state(sc)[0:1]
     gamma0 = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
-    zero = np.zeros(1)
+    zero, zero3 = np.zeros(1), np.zeros((1, 3))
 
     def tick(x, gamma, z):
         p, R, v, w = unpack(x)
-        return control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero, zero, zero,
+        return control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
                             own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
 
     n = 150
@@ -180,7 +181,8 @@ def test_backend_closed_loop_with_control_tick(stop):
     got_e, gamma, z = [], gamma0, 0.0
     with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=True), \
             MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=True) as be:
-        be.connect(WAIT_S, stop)
+        first = be.first_state(WAIT_S, stop)            # connects, as the agent process would
+        assert first.k == 0 and np.allclose(first.x[:3], x0[0, :3]) and be.alive()
         for k in range(n):
             st = be.wait_state(k, WAIT_S, stop)
             res = tick(st.x[None, :], gamma, z)
@@ -550,7 +552,7 @@ def test_realtime_closed_loop_at_a_time_scale(stop):
     gpf, gcc = pf_gains(sc, PARAMS), cc_gains(sc)
     x0 = initial_state(sc)[0:1]
     gamma = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
-    z, zero = 0.0, np.zeros(1)
+    z, zero, zero3 = 0.0, np.zeros(1), np.zeros((1, 3))
     port = udp_port()
     e = []
     with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=False, time_scale=scale,
@@ -563,7 +565,7 @@ def test_realtime_closed_loop_at_a_time_scale(stop):
             ticker.wait_next()
             st = be.latest_state()
             p, R, v, w = unpack(st.x[None, :])
-            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero, zero, zero,
+            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
                                own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
             be.send_command(k, k * DT, res.u_cmd[0])
             gamma, z = float(res.gamma_next[0]), float(res.z_next[0])
