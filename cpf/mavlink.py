@@ -351,3 +351,68 @@ def x_from_odometry(msg) -> np.ndarray:
 def usec(t_s: float) -> int:
     """Time [s] -> integer microseconds (the time_usec of a tick: round(k dt 1e6))."""
     return int(round(t_s * 1e6))
+
+
+# -- MAVLink messages as JSON (for recorders: MCAP channels with a JSON Schema) ----------------
+
+_INT_RANGE = {"uint8_t": (0, 2**8 - 1), "int8_t": (-2**7, 2**7 - 1), "uint16_t": (0, 2**16 - 1),
+              "int16_t": (-2**15, 2**15 - 1), "uint32_t": (0, 2**32 - 1),
+              "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),
+              "int64_t": (-2**63, 2**63 - 1), "uint8_t_mavlink_version": (0, 255)}
+
+
+def message_class(name: str):
+    """The pymavlink class of a common-dialect message name (``"ODOMETRY"``); KeyError if none."""
+    for cls in mavlink.mavlink_map.values():
+        if cls.msgname == name:
+            return cls
+    raise KeyError(f"no MAVLink message {name!r} in the common dialect")
+
+
+def json_schema(name: str) -> dict:
+    """JSON Schema (draft 2020-12) of ``to_json`` of one message type, from the dialect's own
+    metadata: field types and ranges, array lengths, units and enum names in descriptions;
+    non-finite floats are null. Plus the frame's source system and component."""
+    cls = message_class(name)
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    props: dict[str, dict] = {}
+    for field, ftype in zip(cls.fieldnames, cls.fieldtypes):
+        n = lengths.get(field, 0)
+        if ftype == "char":
+            one: dict = {"type": "string", "maxLength": n}
+            n = 0
+        elif ftype in ("float", "double"):
+            one = {"type": ["number", "null"]}
+        else:
+            lo, hi = _INT_RANGE[ftype]
+            one = {"type": "integer", "minimum": lo, "maximum": hi}
+        notes = [f"unit: {cls.fieldunits_by_name[field]}"] if field in cls.fieldunits_by_name else []
+        if field in cls.fieldenums_by_name:
+            notes.append(f"enum: {cls.fieldenums_by_name[field]}")
+        spec = {"type": "array", "items": one, "minItems": n, "maxItems": n} if n else one
+        if notes:
+            spec["description"] = "; ".join(notes)
+        props[field] = spec
+    props["src_system"] = {"type": "integer", "minimum": 0, "maximum": 255}
+    props["src_component"] = {"type": "integer", "minimum": 0, "maximum": 255}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": f"mavlink.common.{name}", "description": f"MAVLink 2 message {name} "
+            f"(id {cls.id}), common dialect", "type": "object", "properties": props,
+            "required": list(props), "additionalProperties": False}
+
+
+def to_json(msg) -> dict:
+    """One decoded message as a JSON object (``json_schema`` of its type): floats that are not
+    finite become null, strings are text."""
+    def clean(v):
+        if isinstance(v, float):
+            return v if np.isfinite(v) else None
+        if isinstance(v, (bytes, bytearray)):
+            return bytes(v).decode("utf-8", "replace")
+        if isinstance(v, (list, tuple)):
+            return [clean(a) for a in v]
+        return v
+
+    out = {f: clean(getattr(msg, f)) for f in msg.get_fieldnames()}
+    out["src_system"], out["src_component"] = msg.get_srcSystem(), msg.get_srcComponent()
+    return out

@@ -291,3 +291,44 @@ def test_controls_convention_and_key_file(tmp_path):
     with pytest.raises(cm.SigningKeyError, match="32 bytes"):
         cm.load_signing_key(tmp_path / "short")
     assert math.isclose(cm.signing_timestamp(1420070401.0), 100_000)
+
+
+def _conforms(doc, schema) -> bool:
+    """The subset of JSON Schema that ``cm.json_schema`` uses."""
+    kinds = schema.get("type")
+    kinds = kinds if isinstance(kinds, list) else [kinds]
+    checks = {"object": lambda d: isinstance(d, dict), "array": lambda d: isinstance(d, list),
+              "string": lambda d: isinstance(d, str), "null": lambda d: d is None,
+              "integer": lambda d: isinstance(d, int) and not isinstance(d, bool),
+              "number": lambda d: isinstance(d, (int, float)) and not isinstance(d, bool)}
+    if not any(checks[k](doc) for k in kinds):
+        return False
+    if isinstance(doc, dict):
+        props = schema["properties"]
+        return (set(doc) == set(schema["required"]) == set(props)
+                and all(_conforms(doc[k], props[k]) for k in doc))
+    if isinstance(doc, list):
+        return (schema["minItems"] <= len(doc) <= schema["maxItems"]
+                and all(_conforms(d, schema["items"]) for d in doc))
+    if isinstance(doc, str):
+        return len(doc) <= schema["maxLength"]
+    if isinstance(doc, int) and "minimum" in schema:
+        return schema["minimum"] <= doc <= schema["maximum"]
+    return True
+
+
+def test_json_of_every_message_the_vehicle_sends_matches_its_schema(realtime_core):
+    import orjson
+
+    core = realtime_core
+    core.handle(wire(arm()), 0.0)
+    sent = [core.message(m) for m in list(core.interval_s) + [mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION]]
+    sent += core.failsafes(2.0) + core.handle(wire(mav.MAVLink_param_request_list_message(1, 1)), 2.0)
+    for msg in sent:
+        msg = wire(msg, sysid=1)
+        doc = orjson.loads(orjson.dumps(cm.to_json(msg)))
+        assert _conforms(doc, cm.json_schema(msg.get_type())), msg.get_type()
+    assert not _conforms({"x": 1}, cm.json_schema("ODOMETRY"))
+    odo = cm.to_json(wire(core.message(mav.MAVLINK_MSG_ID_ODOMETRY), sysid=1))
+    assert odo["pose_covariance"][0] is None and odo["src_system"] == 1
+    assert "unit: m" in cm.json_schema("ODOMETRY")["properties"]["x"]["description"]
