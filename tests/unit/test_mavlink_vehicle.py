@@ -231,6 +231,8 @@ def test_lockstep_handshake(lockstep_core):
     assert first[-1].time_usec == cm.usec(6 * core.dt)
     streams = [m.get_type() for m in first[:-2]]
     assert "HEARTBEAT" not in streams and "ATTITUDE_QUATERNION" in streams   # 10 Hz, 1 Hz
+    manual = core.handle(wire(mav.MAVLink_manual_control_message(1, 200, 0, 500, 0, 0)), 0.0)
+    assert core.k == 7 and manual[-1].time_usec == cm.usec(7 * core.dt)  # the current tick
 
 
 def test_state_fields_and_geodesy(realtime_core):
