@@ -163,7 +163,7 @@ def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: 
     from sim_backend.process import run_plant
 
     if mavlink:
-        from sim_backend.mavlink_vehicle import run_mavlink_plant
+        from sim_backend.mavlink_process import run_mavlink_plant
 
         return _serve(lambda stop: run_mavlink_plant(
             str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,

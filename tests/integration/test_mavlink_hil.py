@@ -24,7 +24,7 @@ from cpf import mavlink as cm
 from cpf.paths import FleetPaths, build_paths
 from cpf.scenario import load_scenario
 from cpf.vehicle import load_vehicle_file
-from sim_backend.mavlink_vehicle import serve_vehicle
+from sim_backend.mavlink_process import serve_vehicle
 from cpf.state import unpack
 from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state

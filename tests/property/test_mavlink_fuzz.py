@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cpf import mavlink as cm
-from sim_backend.mavlink_vehicle import build_vehicle
+from sim_backend.mavlink_process import build_vehicle
 
 mav = cm.mavlink
 PAPER = str(Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "paper.yaml")

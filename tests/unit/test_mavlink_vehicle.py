@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from cpf import mavlink as cm
-from sim_backend.mavlink_vehicle import (GeodeticOrigin, HANDSHAKE, VehicleCore, build_vehicle,
-                                         ned_to_geodetic, pressure_hpa)
+from sim_backend.mavlink_process import build_vehicle
+from sim_backend.mavlink_vehicle import (GeodeticOrigin, HANDSHAKE, VehicleCore, ned_to_geodetic,
+                                         pressure_hpa)
 from sim_backend.plant import fast_step
 
 mav = cm.mavlink

@@ -1,0 +1,198 @@
+"""``cpf plant SCENARIO --vehicle ID --mavlink ENDPOINT``: the I/O of the MAVLink vehicle.
+
+``VehicleServer`` runs a ``sim_backend.mavlink_vehicle.VehicleCore`` over a link
+(``cpf.mavlink.open_link``): receives and checks frames (``cpf.mavlink.Receiver``: malformed,
+unsigned, wrongly signed, replayed ones counted and dropped), hands the messages to the core
+with their time, sends its answers (signed with a key), and drives the clock: realtime (plant
+periods on the scaled wall clock, deadlines boot + j dt / time_scale) or lockstep (the
+handshake of ``sim_backend.mavlink_vehicle``; idle beacons on wall time). Optionally every frame
+sent and received goes to a ``.tlog``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import numpy as np
+
+from cpf import mavlink as cm
+from cpf.errors import ConfigError
+from sim_backend.mavlink_vehicle import HANDSHAKE, IDLE_BEACON_S, GeodeticOrigin, VehicleCore
+from sim_backend.plant import fast_step
+
+mav = cm.mavlink
+
+
+class VehicleServer:
+    """The I/O loop of one MAVLink vehicle: a link, a signing key, a clock mode."""
+
+    def __init__(self, core: VehicleCore, link, *, key: bytes | None = None,
+                 time_scale: float = 1.0, plant_dt_s: float = 0.01, max_ticks: int | None = None,
+                 tlog: cm.TlogWriter | None = None, wall: Callable[[], float] = time.monotonic) -> None:
+        self.core, self.link = core, link
+        self.mav = cm.new_mav(core.vid, cm.VEHICLE_COMPID, key)
+        self.receiver = cm.receiver_for(link, key, rejected=core.rejected)
+        self.time_scale = float(time_scale)
+        self.plant_dt_s = float(plant_dt_s)
+        self.max_ticks = max_ticks
+        self.tlog = tlog
+        self.wall = wall
+        self.datagrams = 0                 # datagrams (or stream chunks) received
+        self.sent = 0
+        self.overruns = 0                  # realtime plant ticks started a period late
+        self._last_hb_wall = -1e9
+
+    def send(self, msgs: list) -> None:
+        for m in msgs:
+            try:
+                buf = cm.pack(m, self.mav)
+            except Exception:  # noqa: BLE001 - a field out of its type's range: drop, count
+                self.core.rejected["unpackable_reply"] += 1
+                continue
+            self.link.send(buf)
+            self.sent += 1
+            if self.tlog is not None:
+                self.tlog.write(buf)
+            if m.get_msgId() == mav.MAVLINK_MSG_ID_HEARTBEAT:
+                self._last_hb_wall = self.wall()
+
+    def ingest(self, datagrams: list, t_link: float) -> None:
+        for data, addr in datagrams:
+            self.datagrams += 1
+            msgs = self.receiver.feed(data)
+            if msgs and self.link.heard_from(addr):       # a new peer: introduce ourselves
+                self.send([self.core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)]
+                          + (self.core.handshake() if self.core.lockstep else []))
+            for m in msgs:
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf())
+                self.send(self.core.handle(m, t_link))
+
+    def run(self, stop: threading.Event) -> int:
+        return self._run_lockstep(stop) if self.core.lockstep else self._run_realtime(stop)
+
+    def _run_realtime(self, stop: threading.Event) -> int:
+        core, boot = self.core, self.wall()
+        j = 0
+        while not stop.is_set():
+            t_j = j * self.plant_dt_s                      # vehicle time of this plant tick
+            pending = []
+            while True:                                    # collect until the tick's deadline
+                left = boot + t_j / self.time_scale - self.wall()
+                pending += self.link.poll(min(left, 0.05) if left > 0 else 0.0)
+                if left <= 0 or stop.is_set():
+                    break
+            if self.wall() > boot + (t_j + self.plant_dt_s) / self.time_scale:
+                self.overruns += 1
+            self.ingest(pending, t_j)
+            self.send(core.failsafes(t_j))
+            self.send(core.due(t_j))
+            core.step(self.plant_dt_s)
+            j += 1
+        return 0
+
+    def _run_lockstep(self, stop: threading.Event) -> int:
+        core, boot = self.core, self.wall()
+        self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)] + core.due(0.0, skip=HANDSHAKE)
+                  + core.handshake())
+        last_activity = self.wall()
+        while not stop.is_set() and (self.max_ticks is None or core.k < self.max_ticks):
+            k_before = core.k
+            self.ingest(self.link.poll(0.05), self.wall() - boot)
+            now = self.wall()
+            self.send(core.failsafes(now - boot))
+            if core.k != k_before:
+                last_activity = now
+            elif now - last_activity >= IDLE_BEACON_S:
+                self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)] + core.handshake())
+                last_activity = now
+            if now - self._last_hb_wall >= 1.0:
+                self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)])
+        return 0
+
+    def close(self) -> None:
+        self.link.close()
+        if self.tlog is not None:
+            self.tlog.close()
+
+
+def build_vehicle(scenario_path: str, vehicle: int, *, lockstep: bool,
+                  controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
+                  origin: GeodeticOrigin = GeodeticOrigin()) -> tuple[VehicleCore, dict]:
+    """The core of vehicle ``vehicle`` of a scenario at its initial state, and its rates."""
+    from cpf.scenario import load_scenario
+    from cpf.vehicle import load_vehicle_file
+    from sim_backend.setup import initial_state
+
+    sc = load_scenario(scenario_path)
+    if vehicle not in sc.ids:
+        raise ConfigError(f"--vehicle {vehicle}: not in the scenario (ids {list(sc.ids)})")
+    if not 1 <= vehicle <= 255:
+        raise ConfigError(f"--vehicle {vehicle}: a MAVLink system id is 1..255")
+    params = load_vehicle_file(sc.vehicle_path)
+    x0 = initial_state(sc)[sc.ids.index(vehicle)]
+    core = VehicleCore(vehicle, x0, params, dt_control_s=1.0 / sc.rates.control_hz,
+                       substeps=sc.rates.substeps, lockstep=lockstep,
+                       controller_sysid=controller_sysid, origin=origin)
+    fast_step(core.x.copy(), np.zeros((1, 3)), core.dt, 1, params)   # load the kernel now
+    rates = {"plant_dt_s": 1.0 / sc.rates.plant_hz,
+             "max_ticks": int(round(sc.duration_s * sc.rates.control_hz))}
+    return core, rates
+
+
+@contextmanager
+def serve_vehicle(scenario_path: str, vehicle: int, endpoint: str, *, lockstep: bool,
+                  time_scale: float = 1.0, key: bytes | None = None,
+                  controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
+                  origin: GeodeticOrigin = GeodeticOrigin(), tlog_path: str | None = None,
+                  run_to_end: bool = True) -> Iterator[VehicleServer]:
+    """A vehicle server running in a thread (tests, benchmarks); stopped and closed on exit."""
+    core, rates = build_vehicle(scenario_path, vehicle, lockstep=lockstep,
+                                controller_sysid=controller_sysid, origin=origin)
+    link = cm.open_link(endpoint)
+    server = VehicleServer(core, link, key=key, time_scale=time_scale,
+                           plant_dt_s=rates["plant_dt_s"],
+                           max_ticks=rates["max_ticks"] if run_to_end else None,
+                           tlog=cm.TlogWriter(tlog_path) if tlog_path else None)
+    stop = threading.Event()
+    thread = threading.Thread(target=server.run, args=(stop,), name=f"mavlink-vehicle-{vehicle}",
+                              daemon=True)
+    thread.start()
+    try:
+        yield server
+    finally:
+        stop.set()
+        thread.join(5.0)
+        server.close()
+
+
+def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock: str,
+                      time_scale: float, stop: threading.Event, signing_key: str | None = None,
+                      controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
+                      origin: str | None = None, tlog: str | None = None) -> int:
+    """``cpf plant --mavlink``: serve one vehicle until the mission's last tick (lockstep) or
+    until stopped (realtime)."""
+    if clock not in ("lockstep", "realtime"):
+        raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
+    if not 1 <= controller_sysid <= 255:
+        raise ConfigError(f"--controller-sysid {controller_sysid}: a MAVLink system id is 1..255")
+    key = cm.load_signing_key(signing_key) if signing_key else None
+    core, rates = build_vehicle(scenario_path, vehicle, lockstep=clock == "lockstep",
+                                controller_sysid=controller_sysid,
+                                origin=GeodeticOrigin.parse(origin) if origin else GeodeticOrigin())
+    link = cm.open_link(endpoint)
+    server = VehicleServer(core, link, key=key, time_scale=time_scale,
+                           plant_dt_s=rates["plant_dt_s"], max_ticks=rates["max_ticks"],
+                           tlog=cm.TlogWriter(tlog) if tlog else None)
+    print(f"plant {vehicle}: MAVLink vehicle on {endpoint} ({clock}"
+          f"{', signed' if key else ''}), controller system id {controller_sysid}", flush=True)
+    try:
+        server.run(stop)
+    finally:
+        server.close()
+        print(f"plant {vehicle}: tick {core.k}, {core.setpoints} setpoints, "
+              f"{server.overruns} overruns, refused {dict(core.rejected)}", flush=True)
+    return 0
