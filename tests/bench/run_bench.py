@@ -196,6 +196,9 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "",
     ]
     lines += relay or []
+    if "mavlink" in runtime:
+        from tests.bench import mavlink_bench as mb
+        lines += mb.report_lines(*runtime["mavlink"])
     text = "\n".join(lines) + "\n" + NOTES
     path.write_text(text)
     return text
@@ -212,8 +215,10 @@ def main() -> None:
     runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
                "recorder": rb.bench_recorder(), "recorder_noviews": rb.bench_recorder(views=False)}
+    from tests.bench import mavlink_bench as mb
     from tests.bench.relay_bench import bench_relay, relay_section
 
+    runtime["mavlink"] = (mb.bench_round_trip(), mb.bench_lockstep_loop())
     print(write_report(args.out, mission, rows, runtime, relay_section(bench_relay())))
 
 
