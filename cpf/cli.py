@@ -180,8 +180,13 @@ def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: 
     from sim_backend.process import run_plant
 
     if mavlink:
+        from cpf.scenario import load_scenario
         from sim_backend.mavlink_process import run_mavlink_plant
 
+        try:
+            clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
+        except (CpfError, ValueError) as exc:
+            _fail(exc)
         return _serve(lambda stop: run_mavlink_plant(
             str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
             signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
@@ -193,12 +198,18 @@ def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: 
 @app.command()
 def agent(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: str = ClockOpt,
           time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
-          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt) -> None:
-    """Run one vehicle's PF and CC loop against its plant over Zenoh."""
+          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
+          mavlink: Optional[str] = typer.Option(None, "--mavlink", help="fly a MAVLink 2 vehicle on ENDPOINT (udpout:HOST:PORT, udpin:..., tcp:..., serial) instead of the Zenoh plant"),
+          signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
+          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE")) -> None:
+    """Run one vehicle's PF and CC loop against its plant (Zenoh, or a MAVLink vehicle)."""
     from vehicle_agent.process import run_agent
 
+    link = None if not mavlink else {"endpoint": mavlink, "signing_key": str(signing_key) if signing_key else None,
+                                     "tlog": str(tlog) if tlog else None}
     _serve(lambda stop: run_agent(str(scenario), vehicle,
-                                  _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
+                                  _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop,
+                                  mavlink=link))
 
 
 @app.command()
@@ -397,7 +408,8 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
            out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
            listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="router endpoint"),
            views: bool = typer.Option(True, "--views/--no-views",
-                                      help="recorder views: Foxglove channels in run.mcap, run.rrd")) -> None:
+                                      help="recorder views: Foxglove channels in run.mcap, run.rrd"),
+           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP")) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
     from cpf.scenario import load_scenario
@@ -405,10 +417,12 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
 
     try:        # the clock is checked before anything starts
         clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
+        if plant not in ("zenoh", "mavlink"):
+            raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     except (CpfError, ValueError) as exc:
         _fail(exc)
     _serve(lambda stop: launch_mission(scenario, out, clock=clock, time_scale=time_scale,
-                                       listen=listen, stop=stop, views=views))
+                                       listen=listen, stop=stop, views=views, plant=plant))
 
 
 def main() -> None:  # pragma: no cover - console entry point

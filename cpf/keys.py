@@ -23,6 +23,11 @@ def acoustic_idle(fleet: str, src: int | str) -> str:
     return f"cpf/{fleet}/acoustic/idle/{src}"
 
 
+def mavlink(fleet: str, vid: int | str, message: str) -> str:
+    """A MAVLink message from vehicle vid, as JSON (``cpf.mavlink.to_json``), relayed by its agent."""
+    return f"cpf/{fleet}/v/{vid}/mavlink/{message}"
+
+
 def events(fleet: str, vid: int | str) -> str:
     """A vehicle's mission events (``cpf.wire.EVENT_SCHEMA``: divergence)."""
     return f"cpf/{fleet}/v/{vid}/event"

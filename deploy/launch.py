@@ -24,7 +24,7 @@ EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_age
 def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str = "lockstep",
                    time_scale: float = 1.0, listen: str = "tcp/127.0.0.1:7447",
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
-                   log=sys.stdout) -> int:
+                   plant: str = "zenoh", log=sys.stdout) -> int:
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
     from ground_station.recording import (divergence_from_recording, read_recording,
@@ -36,11 +36,18 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    links = None
+    if plant == "mavlink":        # one UDP port per vehicle on this host
+        ports = {vid: _free_udp_port() for vid in scenario.ids}
+        links = {vid: (f"udpin:127.0.0.1:{p}", f"udpout:127.0.0.1:{p}") for vid, p in ports.items()}
     services = mission_services(scenario_path, scenario, out_dir=out_dir, clock=clock,
-                                time_scale=time_scale, listen=listen, views=views)
+                                time_scale=time_scale, listen=listen, views=views, plant=plant,
+                                mavlink_links=links)
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     agents = [s.name for s in services if s.role == "agent"]
-    vehicles = agents + [s.name for s in services if s.role == "plant"]
+    # a realtime MAVLink vehicle runs until it is stopped, as a real one does
+    vehicles = agents + [s.name for s in services if s.role == "plant"
+                         and not (plant == "mavlink" and clock == "realtime")]
     with Supervisor(services, connect=connect, log=log) as sup:
         try:
             if not sup.start(stop):
@@ -86,6 +93,14 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         print(f"cpf launch: diverged: {what}; every process stopped", file=sys.stderr)
         return EXIT_DIVERGED
     return outcome.exit_code()
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
 
 
 def _g(x) -> str:

@@ -23,12 +23,23 @@ class Service:
     vehicle: int | None = None
 
 
+MAVLINK_BASE_PORT = 14550      # compose: vehicle i's MAVLink port is 14550 + i
+
+
 def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: str | Path,
                      clock: str = "lockstep", time_scale: float = 1.0,
                      listen: str = "tcp/127.0.0.1:7447", record: bool = True,
-                     views: bool = True) -> list[Service]:
+                     views: bool = True, plant: str = "zenoh",
+                     mavlink_links: dict[int, tuple[str, str]] | None = None) -> list[Service]:
     """Router, netem, recorder, then per vehicle its plant and its agent. ``views``: the
-    recorder also writes the Foxglove channels and run.rrd (they cost CPU in a lockstep run)."""
+    recorder also writes the Foxglove channels and run.rrd (they cost CPU in a lockstep run).
+    ``plant="mavlink"``: each plant is a MAVLink 2 vehicle (``cpf plant --mavlink``, its traffic
+    in ``OUT/vehicle-<id>.tlog``) that its agent flies; ``mavlink_links`` gives per vehicle the
+    (vehicle endpoint, agent endpoint) pair (default: compose's, UDP port 14550 + id on the
+    plant's service name). A MAVLink vehicle has no liveliness token: its agent waits for its
+    heartbeat."""
+    if plant not in ("zenoh", "mavlink"):
+        raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     fleet = keys.fleet_name(scenario.name)
     scen = str(scenario_path)
     common = ("--clock", clock, "--time-scale", repr(float(time_scale)))
@@ -41,10 +52,20 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
                                 ("gs", "record", "--out", str(out_dir), "--scenario", scen)
                                 + (() if views else ("--no-views",)),
                                 keys.alive(fleet, "recorder")))
+    links = mavlink_links or {vid: (f"udpin:0.0.0.0:{MAVLINK_BASE_PORT + vid}",
+                                    f"udpout:plant-{vid}:{MAVLINK_BASE_PORT + vid}")
+                              for vid in scenario.ids}
     for vid in scenario.ids:
-        services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common),
-                                keys.alive(fleet, "plant", vid), vid))
+        if plant == "mavlink":
+            tlog = str(Path(out_dir) / f"vehicle-{vid}.tlog")
+            services.append(Service(f"plant-{vid}", "plant",
+                                    ("plant", scen, "--vehicle", str(vid), *common,
+                                     "--mavlink", links[vid][0], "--tlog", tlog), None, vid))
+        else:
+            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common),
+                                    keys.alive(fleet, "plant", vid), vid))
     for vid in scenario.ids:
-        services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *common),
+        extra = ("--mavlink", links[vid][1]) if plant == "mavlink" else ()
+        services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *common, *extra),
                                 keys.alive(fleet, "agent", vid), vid))
     return services

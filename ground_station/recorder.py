@@ -37,6 +37,7 @@ a Foxglove WebSocket server streaming every channel (cpf JSON channels and Foxgl
 
 from __future__ import annotations
 
+import functools
 import json
 import queue
 import threading
@@ -136,6 +137,12 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
     """The kind of a key (a key of SCHEMAS) and the vehicle id it names, if any."""
     prefix = f"cpf/{fleet}/"
     parts = key[len(prefix):].split("/") if key.startswith(prefix) else []
+    if len(parts) == 4 and parts[0] == "v" and parts[2] == "mavlink":
+        try:
+            mavlink_schema(parts[3])
+            return "mavlink:" + parts[3], int(parts[1])
+        except (KeyError, ValueError):
+            return "raw", None
     if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "event", "state", "cmd"):
         try:
             return parts[2], int(parts[1])
@@ -173,6 +180,21 @@ mcap.writer.Message = _PackedMessage
 
 
 
+@functools.lru_cache(maxsize=None)
+def mavlink_schema(name: str) -> dict:
+    """The JSON Schema of a MAVLink message relayed by an agent (KeyError if not in the dialect)."""
+    from cpf.mavlink import json_schema
+
+    return json_schema(name)
+
+
+def schema_of(kind: str) -> dict:
+    """The schema of a kind of channel (``mavlink:<NAME>`` for MAVLink messages)."""
+    if kind.startswith("mavlink:"):
+        return mavlink_schema(kind.split(":", 1)[1])
+    return SCHEMAS[kind]
+
+
 def _invalid(payload: bytes, reason: str) -> bytes:
     return encode_json({"raw_hex": payload.hex(), "valid": False, "reason": reason})
 
@@ -180,11 +202,11 @@ def _invalid(payload: bytes, reason: str) -> bytes:
 def to_message(kind: str, vehicle: int | None, payload: bytes) -> tuple[bytes, dict | None]:
     """The JSON message recorded for one payload, and its decoded object (None when the payload
     did not decode and the record is the {"raw_hex", "valid": false} form); never raises."""
-    if kind in ("telemetry", "event", "links", "clock"):
+    if kind in ("telemetry", "event", "links", "clock") or kind.startswith("mavlink:"):
         obj = decode_json(payload)      # refuses NaN/Infinity, which JSON does not have
         if obj is None:
             return _invalid(payload, "not_json_object"), None
-        missing = [k for k in SCHEMAS[kind]["required"] if k not in obj]
+        missing = [k for k in schema_of(kind)["required"] if k not in obj]
         if missing:
             return _invalid(payload, "missing " + ",".join(missing)), None
         return payload, obj
@@ -282,7 +304,7 @@ class _Sink:
             kind, vehicle = classify(self.fleet, key)
             sid = self.schema_ids.get(kind)
             if sid is None:
-                schema = channel_schema(SCHEMAS[kind])
+                schema = channel_schema(schema_of(kind))
                 sid = self.writer.register_schema(schema["title"], "jsonschema",
                                                   json.dumps(schema).encode())
                 self.schema_ids[kind] = sid
@@ -446,7 +468,7 @@ class _Views:
         if schema is None:
             import foxglove
 
-            body = channel_schema(SCHEMAS[kind])
+            body = channel_schema(schema_of(kind))
             schema = self.json_schemas[kind] = foxglove.Schema(
                 name=body["title"], encoding="jsonschema", data=json.dumps(body).encode())
         return schema

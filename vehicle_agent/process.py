@@ -18,8 +18,10 @@ and exits with code 3.
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
+from contextlib import ExitStack
 
 import numpy as np
 
@@ -31,7 +33,7 @@ from cpf.proc import EpochListener, Runtime, open_bus, wait_alive
 from cpf.scenario import load_scenario
 from cpf.state import unpack
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import decode_json, encode_json
+from cpf.wire import StateMsg, decode_json, encode_json
 from vehicle_agent.backend_zenoh import ZenohPlant
 from vehicle_agent.control import control_tick, warm_up
 from vehicle_agent.coordinator import VehicleCoordinator
@@ -66,7 +68,46 @@ def _telemetry(vid, k, t, gamma, z, res, p, R, v, omega, coord: VehicleCoordinat
     }
 
 
-def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event) -> int:
+def _open_plant(stack: ExitStack, bus, rt: Runtime, sc, params, vehicle: int, mavlink: dict | None):
+    """The vehicle's plant backend: the Zenoh plant, or (``mavlink``: endpoint, signing key
+    file, tlog file) a MAVLink vehicle, whose every message is also put on the bus as JSON
+    (``keys.mavlink``) for the recorder, from the agent's own loop."""
+    if mavlink is None:
+        return ZenohPlant(bus, rt.fleet, vehicle), None
+    from cpf import mavlink as cm
+    from vehicle_agent.backend_mavlink import open_mavlink_backend
+
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+
+    def on_message(msg) -> None:              # the backend's receiver thread: hand over only
+        if inbox.qsize() < MAVLINK_INBOX_MAX:
+            inbox.put(msg)
+
+    plant = stack.enter_context(open_mavlink_backend(
+        sc, params, vehicle, mavlink["endpoint"], clock=rt.clock, time_scale=rt.time_scale,
+        signing_key_path=mavlink.get("signing_key"), tlog_path=mavlink.get("tlog"),
+        on_message=on_message))
+
+    def forward() -> None:
+        """Publish what the vehicle said since the last call (agent thread)."""
+        while True:
+            try:
+                msg = inbox.get_nowait()
+            except queue.Empty:
+                return
+            if msg.get_type() != "BAD_DATA":
+                bus.publish(keys.mavlink(rt.fleet, vehicle, msg.get_type()), encode_json(cm.to_json(msg)))
+
+    return plant, forward
+
+
+MAVLINK_INBOX_MAX = 10_000
+
+
+def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event,
+              mavlink: dict | None = None) -> int:
+    """The agent of ``vehicle``; ``mavlink``: {"endpoint", "signing_key", "tlog"} to fly a
+    MAVLink vehicle instead of the Zenoh plant."""
     sc = load_scenario(scenario_path)
     if vehicle not in sc.ids:
         raise ValueError(f"--vehicle {vehicle}: not in the scenario (ids {list(sc.ids)})")
@@ -87,8 +128,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     given = sc.vehicles[i].initial.gamma
 
     warm_up(own_path, params, gains_pf, gains_cc)
-    with open_bus(rt) as bus:
-        plant = ZenohPlant(bus, fleet, vehicle)
+    with open_bus(rt) as bus, ExitStack() as stack:
+        plant, forward = _open_plant(stack, bus, rt, sc, params, vehicle, mavlink)
         coord = VehicleCoordinator.build(sc, vehicle, edges, gamma0_all[i])
         table = coord.table
         clock_delivered: dict[int, int] = {}
@@ -102,8 +143,17 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         epoch = EpochListener(bus, fleet) if rt.clock == "realtime" else None
         if rt.clock == "lockstep":
             bus.subscribe(keys.clock(fleet), on_clock)
-        wait_alive(bus, [keys.alive(fleet, "plant", vehicle), keys.alive(fleet, "netem")], stop)
+        needs = [keys.alive(fleet, "netem")] + ([keys.alive(fleet, "plant", vehicle)] if mavlink is None else [])
+        wait_alive(bus, needs, stop)          # a MAVLink vehicle is not on the bus: first_state waits
         bus.declare_token(keys.alive(fleet, "agent", vehicle))
+        state_key = keys.state(fleet, vehicle)
+
+        def relay_state(state) -> None:
+            """MAVLink: the vehicle's state on the fleet bus, as a Zenoh plant would put it
+            (netem's propagation delays and the recorder read it there)."""
+            bus.publish(state_key, StateMsg(vehicle, state.k, state.t_s, tuple(state.x),
+                                            tuple(state.u_applied)).encode())
+            forward()
 
         tx_key, idle_key = keys.acoustic_tx(fleet, vehicle), keys.acoustic_idle(fleet, vehicle)
         tel_key = keys.telemetry(fleet, vehicle)
@@ -112,6 +162,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         first = plant.first_state(60.0, stop)
         if first is None:
             return 0 if stop.is_set() else _fail(vehicle, "no state from the plant")
+        if forward is not None:
+            relay_state(first)
         if given is None:        # gamma(0) from where the plant says the vehicle is
             coord.gamma = float(initial_gamma(sc, fleet_paths, np.repeat(first.x[None, :3], len(sc.ids), 0))[i])
         opening = coord.opening_packet()
@@ -134,6 +186,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                     state = plant.wait_state(k, 5.0, stop)
                     if stop.is_set():
                         return 0
+                if forward is not None and k > 0:
+                    relay_state(state)
                 ready = lambda: k in clock_delivered and table.decoder.accepted >= clock_delivered[k]
                 while not bus.wait_until(ready, 5.0, stop):
                     if stop.is_set():
@@ -143,6 +197,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 late_ms = (ticker.clock.now() - deadline) / rt.time_scale * 1e3
                 bus.drain()
                 state = plant.latest_state()
+                if forward is not None and state is not None:
+                    relay_state(state)
             t0 = time.perf_counter()
             p, R, v, omega = unpack(state.x[None, :])
             nbr_at, nbr_count = coord.neighbour_input(t)
@@ -172,6 +228,9 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                              ticker.overruns if ticker else 0, compute_ms, published, rejected)
             if ticker is not None:
                 tel["late_ms"] = late_ms          # wall-clock lateness of this tick's start
+            tel["plant_alive"] = plant.alive()
+            if mavlink is not None:
+                tel["mavlink"] = {k_: int(v_) for k_, v_ in plant.stats.items()}
             bus.publish(tel_key, encode_json(tel))
         if not stop.is_set():
             bus.publish(keys.events(fleet, vehicle), encode_json(
