@@ -9,7 +9,10 @@ what it needs. The recorder writes to a named volume mounted at ``out_dir``.
 
     python -m deploy.compose [SCENARIO] [--out PATH] [--check]
 
-regenerates ``deploy/docker-compose.yml`` (``--check``: exit 1 if the file on disk differs).
+regenerates ``deploy/docker-compose.yml`` (``--check``: exit 1 if the file on disk differs);
+``--plant mavlink`` the MAVLink fleet, ``deploy/docker-compose.mavlink.yml``: each plant a
+MAVLink 2 vehicle listening on UDP 14550 + id, its agent flying it at ``plant-<id>``, every
+vehicle's ``.tlog`` in the output volume.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 APP_DIR = PurePosixPath("/app")                 # where deploy/Dockerfile copies the repository
 DEFAULT_SCENARIO = REPO_ROOT / "deploy" / "scenarios" / "paper.yaml"
 DEFAULT_OUT = REPO_ROOT / "deploy" / "docker-compose.yml"
+DEFAULT_OUT_MAVLINK = REPO_ROOT / "deploy" / "docker-compose.mavlink.yml"
 ROUTER_PORT = 7447
 LISTEN = f"tcp/0.0.0.0:{ROUTER_PORT}"
 CONNECT = f"tcp/router:{ROUTER_PORT}"
@@ -50,7 +54,7 @@ def container_path(host_path: str | Path, repo_root: str | Path = REPO_ROOT) -> 
 
 def compose_dict(scenario_path: str | Path, scenario: Scenario, *, out_dir: str = "/data/out",
                  clock: str = "lockstep", time_scale: float = 1.0, image: str = "cpf:latest",
-                 repo_root: str | Path = REPO_ROOT) -> dict:
+                 repo_root: str | Path = REPO_ROOT, plant: str = "zenoh") -> dict:
     """Compose spec (as a plain dict) running ``mission_services`` one container each.
 
     ``scenario_path`` is a host path inside ``repo_root`` (the build context); the commands use
@@ -59,7 +63,7 @@ def compose_dict(scenario_path: str | Path, scenario: Scenario, *, out_dir: str 
     """
     scen = container_path(scenario_path, repo_root)
     services = mission_services(scen, scenario, out_dir=out_dir, clock=clock,
-                                time_scale=time_scale, listen=LISTEN)
+                                time_scale=time_scale, listen=LISTEN, plant=plant)
     names = {s.name for s in services}
     spec: dict = {}
     for svc in services:
@@ -77,7 +81,7 @@ def compose_dict(scenario_path: str | Path, scenario: Scenario, *, out_dir: str 
         deps = _depends_on(svc.role, svc.vehicle, names)
         if deps:
             entry["depends_on"] = deps
-        if svc.role == "recorder":
+        if svc.role == "recorder" or (svc.role == "plant" and plant == "mavlink"):
             entry["volumes"] = [f"{OUT_VOLUME}:{out_dir}"]
         entry["restart"] = "no"
         spec[svc.name] = entry
@@ -115,20 +119,23 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m deploy.compose",
                                      description="Generate docker-compose.yml from deploy/services.py")
     parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
-    parser.add_argument("--out", default=DEFAULT_OUT, help="compose file to write")
+    parser.add_argument("--out", default=None, help="compose file to write (default: "
+                        "deploy/docker-compose.yml, or .mavlink.yml with --plant mavlink)")
+    parser.add_argument("--plant", default="zenoh", choices=("zenoh", "mavlink"))
     parser.add_argument("--check", action="store_true",
                         help="exit 1 if the file differs from a fresh generation; write nothing")
     args = parser.parse_args(argv)
+    args.out = args.out or (DEFAULT_OUT_MAVLINK if args.plant == "mavlink" else DEFAULT_OUT)
     if args.check:
         out = Path(args.out)
         current = out.read_text() if out.exists() else None
-        if current != render(args.scenario):
+        if current != render(args.scenario, plant=args.plant):
             print(f"{out} is stale: run `python -m deploy.compose {args.scenario} --out {out}`",
                   file=sys.stderr)
             return 1
         print(f"{out} is up to date")
         return 0
-    print(f"wrote {write_compose(args.scenario, args.out)}")
+    print(f"wrote {write_compose(args.scenario, args.out, plant=args.plant)}")
     return 0
 
 

@@ -151,3 +151,19 @@ def test_five_vehicle_scenario_has_five_agents(tmp_path):
     assert spec["name"] == "cpf-five"
     with pytest.raises(ValueError, match="outside the repository"):
         compose.compose_dict(scen_file, scenario)      # not in the image built from this repo
+
+
+def test_the_mavlink_fleet_compose_file_is_fresh_and_valid(tmp_path):
+    """--plant mavlink: each plant a MAVLink vehicle on UDP 14550 + id, its agent flying it."""
+    committed = REPO / "deploy" / "docker-compose.mavlink.yml"
+    assert committed.read_text() == compose.render(PAPER, plant="mavlink")
+    assert compose.main(["--plant", "mavlink", "--check"]) == 0
+    spec = yaml.safe_load(committed.read_text())["services"]
+    assert spec["plant-2"]["command"][-4:] == ["--mavlink", "udpin:0.0.0.0:14552", "--tlog", "/data/out/vehicle-2.tlog"]
+    assert spec["agent-2"]["command"][-2:] == ["--mavlink", "udpout:plant-2:14552"]
+    binary = _compose_binary()
+    if binary is None:
+        pytest.skip("docker-compose binary not installed")
+    run = subprocess.run([binary, "-f", str(committed), "config", "--quiet"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
