@@ -261,7 +261,7 @@ class AcousticRelay:
 
     def _prune(self, t_s: float) -> None:
         """Forget arrivals and transmissions that can no longer overlap anything undecided."""
-        horizon = t_s - self._max_delay_s - 1.0
+        horizon = t_s - self._max_delay_s - 2.0 * self.dt_s - 1.0   # undecided ones were sent after it
         for dst, rxs in self._arrivals.items():
             if rxs and rxs[0].end_s < horizon:
                 self._arrivals[dst] = [r for r in rxs if r.end_s >= horizon]
