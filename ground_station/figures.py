@@ -26,6 +26,7 @@ FORMATION_EVERY_S = 50.0
 LINKS_DOWN_GID = "links_down"
 FORMATION_GID = "formation"
 TRANSMISSIONS_GID = "transmissions"
+DESIGNED_LAG_GID = "designed_lag"
 
 
 def _new_figure(size_in: tuple[float, float]) -> Figure:
@@ -135,7 +136,7 @@ def _log_or_linear(ax, values: np.ndarray) -> None:
         ax.set_yscale("log", nonpositive="mask")
 
 
-def errors_figure(ts: MissionSeries) -> Figure:
+def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figure:
     """Fig. 2: (a) ‖e_i‖, (b) path distance (log), (c) γ_1k := γ_first − γ_k with the link
     outages shaded (and, in event-triggered mode, each vehicle's transmissions as a rug at the
     foot), (d) |γ_1k| (log), same shading. Axes order: a, b, c, d."""
@@ -155,6 +156,9 @@ def errors_figure(ts: MissionSeries) -> Figure:
         c = f"C{n % 10}"
         ax_e.plot(t, e_norm[:, n], color=c, lw=1.2, label=f"‖e_{vid}‖")
         ax_d.plot(t, dist[:, n], color=c, lw=1.2, label=f"vehicle {vid}")
+    if e_expected_m is not None:
+        ax_e.axhline(e_expected_m, color="k", ls="--", lw=0.9, gid=DESIGNED_LAG_GID,
+                     label=f"designed lag ‖Mδ‖/k_e = {e_expected_m:.2f} m")
     ax_e.set_ylabel("‖e_i‖ [m]")
     ax_e.set_title("(a) path-following error")
     ax_d.set_ylabel("distance to path [m]")
@@ -198,6 +202,8 @@ def _mark_transmissions(ax, t: np.ndarray, sent: np.ndarray, ids) -> None:
                 label=f"sent by {vid}" if n == 0 else None)
 
 
-def plot_errors(ts: MissionSeries, path: str | Path) -> Path:
-    """Write Fig. 2 (see :func:`errors_figure`) as a PNG; returns the path."""
-    return _save(errors_figure(ts), path)
+def plot_errors(ts: MissionSeries, path: str | Path, e_expected_m: float | None = None) -> Path:
+    """Write Fig. 2 (see :func:`errors_figure`) as a PNG; returns the path. ``e_expected_m``:
+    the designed steady along-track lag ‖Mδ‖/k_e [m], drawn on (a) as the reference ‖e‖
+    settles to (it is the PF law's design, not a steady-state error)."""
+    return _save(errors_figure(ts, e_expected_m), path)

@@ -39,14 +39,19 @@ from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
 from ground_station.figures import plot_errors, plot_trajectories
 from ground_station.gains import CERTIFICATE_NAMES, mission_certificate
+from ground_station.operator_figures import event_log, plot_timing, plot_vehicles, timing_series
 from ground_station.link_figure import plot_links
 from ground_station.metrics import compute_metrics
 from ground_station.recording import (Recording, divergence_from_recording, read_recording,
                                       recording_scenario, series_from_recording)
 
+MAX_EVENT_ROWS = 200
+
 FIGURES = (("trajectories.png", "Trajectories (paper Fig. 1)"),
            ("errors.png", "Path-following and coordination errors (paper Fig. 2)"),
-           ("links.png", "Link graph over time"))
+           ("links.png", "Link graph over time"),
+           ("vehicles.png", "Depth, heading, speed and actuator commands against their limits"),
+           ("timing.png", "Neighbour ages, packet latency, agent lateness and overruns"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,6 +315,16 @@ def render_markdown(metrics: dict) -> str:
             f"| guaranteed by Lemma 4, λ/2 with λ = (1 − α̂)λ_c − α̂λ_d | {_g(guaranteed)} |",
             "", f"Measured decay: {verdict}."]
 
+    out += ["", "## Event log", ""]
+    events = r.get("events") or []
+    if events:
+        out += ["| t [s] | event |", "|---|---|"]
+        out += [f"| {_g(e['t_s'])} | {e['what'].replace('|', '/')} |" for e in events[:MAX_EVENT_ROWS]]
+        if len(events) > MAX_EVENT_ROWS:
+            out.append(f"| … | {len(events) - MAX_EVENT_ROWS} more in metrics.json (report.events) |")
+    else:
+        out.append("No link control, edge changes, lost agents or divergence.")
+
     out += ["", "## Messages", "",
             f"{rec['messages_total']} messages recovered.", "",
             "| channel | messages |", "|---|---|"]
@@ -366,29 +381,35 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
         raise ConfigError(f"output directory {out_dir}: cannot create ({exc.strerror})") from None
     metrics["report"] = report_section(rec, scenario, fleet, ts, metrics, notes,
                                        vehicle_file, vehicle_source)
+    dt_s = 1.0 / scenario.rates.control_hz
+    metrics["report"]["events"] = event_log(rec, fleet, scenario.ids, dt_s)
     files = {
         "metrics.json": out_dir / "metrics.json",
         "timeseries.npz": out_dir / "timeseries.npz",
         "trajectories.png": out_dir / "trajectories.png",
         "errors.png": out_dir / "errors.png",
         "links.png": out_dir / "links.png",
+        "vehicles.png": out_dir / "vehicles.png",
+        "timing.png": out_dir / "timing.png",
         "report.md": out_dir / "report.md",
     }
     files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
     ts.save(files["timeseries.npz"])
     plot_trajectories(ts, files["trajectories.png"])
-    plot_errors(ts, files["errors.png"])
+    plot_errors(ts, files["errors.png"], e_expected_m=metrics["e_norm_expected"])
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
+    plot_vehicles(ts, params.u_max, files["vehicles.png"])
+    plot_timing(timing_series(rec, fleet, scenario.ids), scenario.name, files["timing.png"])
     if scenario.link.channel is not None:           # the physical channel: measured vs model
         from cpf.acoustics import ChannelParams
         from ground_station.delivery_range import delivery_by_range, plot_delivery_by_range
 
-        params = ChannelParams(**scenario.link.channel.model_dump())
+        channel = ChannelParams(**scenario.link.channel.model_dump())
         metrics["report"]["delivery_by_range"] = delivery_by_range(
-            rec, fleet, ts, params, scenario.rates.control_hz)
+            rec, fleet, ts, channel, scenario.rates.control_hz)
         files["delivery_range.png"] = plot_delivery_by_range(
-            metrics["report"]["delivery_by_range"], params, out_dir / "delivery_range.png")
+            metrics["report"]["delivery_by_range"], channel, out_dir / "delivery_range.png")
         files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
     files["report.md"].write_text(render_markdown(metrics))
     return ReportResult(out_dir=out_dir, metrics=metrics, files=files, notes=tuple(notes),

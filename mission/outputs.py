@@ -40,7 +40,7 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     ts.save(out_dir / "timeseries.npz")
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     plot_trajectories(ts, out_dir / "trajectories.png")
-    plot_errors(ts, out_dir / "errors.png")
+    plot_errors(ts, out_dir / "errors.png", e_expected_m=metrics["e_norm_expected"])
     return metrics
 
 

@@ -155,6 +155,20 @@ def test_status_and_link_control_on_a_live_fleet(tmp_path, launch, capsys):
     spread = lambda t: max(gammas(t)) - min(gammas(t))
     assert spread(299.0) < 1e-6 * spread(t_heal), (spread(t_heal), spread(299.0))
 
+    # the report's event log has the cut and the heal at their times, and the operator plots
+    from ground_station.report import make_report
+
+    report = make_report(run_.out / "run.mcap", tmp_path / "report")
+    log = report.metrics["report"]["events"]
+    controls = [e for e in log if e["what"].startswith("link control")]
+    assert [e["t_s"] for e in controls] == [t_down, t_heal]
+    assert '"op": "down"' in controls[0]["what"] and '"op": "heal"' in controls[1]["what"]
+    assert any(e["what"] == "edge 1-2 down" and t_down <= e["t_s"] < t_down + 1 for e in log)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Event log" in md and "link control" in md
+    for png in ("vehicles.png", "timing.png"):
+        assert (tmp_path / "report" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
 
 def test_status_without_a_router_is_one_line_and_code_2(capsys):
     ep = f"tcp/127.0.0.1:{free_port()}"          # nothing listens there

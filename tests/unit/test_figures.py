@@ -108,3 +108,31 @@ def test_no_pyplot_state(series, tmp_path):
     plot_trajectories(series, tmp_path / "b.png")
     if "matplotlib.pyplot" in sys.modules:
         assert sys.modules["matplotlib.pyplot"].get_fignums() == []
+
+
+def test_designed_lag_line_and_transmission_rug(series):
+    """The designed along-track lag is drawn on (a) where it is given; the transmission rug
+    appears only when some vehicle skipped a tick."""
+    from dataclasses import replace
+
+    from ground_station.figures import DESIGNED_LAG_GID, TRANSMISSIONS_GID
+
+    fig = errors_figure(series, e_expected_m=2.36)
+    lag = [ln for ln in fig.axes[0].get_lines() if ln.get_gid() == DESIGNED_LAG_GID]
+    assert len(lag) == 1 and lag[0].get_ydata()[0] == 2.36
+    assert not [ln for ln in fig.axes[2].get_lines() if ln.get_gid() == TRANSMISSIONS_GID]
+    sent = np.zeros_like(series.sent)
+    sent[::20] = True
+    fig = errors_figure(replace(series, sent=sent))
+    rug = [ln for ln in fig.axes[2].get_lines() if ln.get_gid() == TRANSMISSIONS_GID]
+    assert len(rug) == len(series.ids) and len(rug[0].get_xdata()) == sent[:, 0].sum()
+    assert not [ln for ln in fig.axes[0].get_lines() if ln.get_gid() == DESIGNED_LAG_GID]
+
+
+def test_vehicles_figure_draws_the_saturation_limits(series):
+    from ground_station.operator_figures import vehicles_figure
+
+    fig = vehicles_figure(series, np.array([400.0, 200.0, 200.0]))
+    limits = [ln for ln in fig.axes[3].get_lines() if ln.get_gid() == "saturation"]
+    assert sorted(ln.get_ydata()[0] for ln in limits) == [-1.0, 1.0]
+    assert len(fig.axes[0].get_lines()) == len(series.ids)

@@ -1,0 +1,149 @@
+"""What a sea-trial team looks at besides the paper's figures, from a run's series and its
+recording: per-vehicle depth, heading, speed and actuator commands (against their limits),
+neighbour ages, packet latency, agent lateness and overruns; and the mission's event log.
+
+``vehicles_figure(ts, u_max)``: (a) depth z [m, NED, down positive], (b) heading ψ [deg],
+(c) surge speed u [m/s, body], (d) each actuator command over its limit (τ_u/τ_u,max,
+τ_q/τ_q,max, τ_r/τ_r,max [-]) with ±1 (saturation) drawn. ``timing_figure(...)``: (a) age of the
+newest packet from each neighbour [s, mission time], (b) packet latency of each delivery [s]
+(netem's link events), (c) agent lateness [ms] and overruns (realtime runs). Pure functions of
+their inputs; ``event_log`` reads the recording only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cpf import keys
+from cpf.timeseries import MissionSeries
+from ground_station.figures import _ids, _new_figure, _save
+
+VEHICLES_SIZE_IN = (12.0, 8.0)
+TIMING_SIZE_IN = (12.0, 8.0)
+AGENT_SILENT_TICKS = 5     # telemetry missing this many ticks: the agent counts as lost
+
+
+def vehicles_figure(ts: MissionSeries, u_max: np.ndarray):
+    t = np.asarray(ts.t_s, dtype=float)
+    p, rpy = np.asarray(ts.p_ned_m), np.asarray(ts.rpy_rad)
+    v, u = np.asarray(ts.v_body_m_s), np.asarray(ts.u_cmd)
+    fig = _new_figure(VEHICLES_SIZE_IN)
+    fig.set_layout_engine("constrained")
+    ax = fig.subplots(2, 2, sharex=True)
+    labels = ("τ_u", "τ_q", "τ_r")
+    for n, vid in enumerate(_ids(ts)):
+        c = f"C{n % 10}"
+        ax[0, 0].plot(t, p[:, n, 2], color=c, lw=1.1, label=f"vehicle {vid}")
+        ax[0, 1].plot(t, np.degrees(np.unwrap(rpy[:, n, 2])), color=c, lw=1.1, label=f"vehicle {vid}")
+        ax[1, 0].plot(t, v[:, n, 0], color=c, lw=1.1, label=f"vehicle {vid}")
+        for a, style in zip(range(3), ("-", "--", ":")):
+            ax[1, 1].plot(t, u[:, n, a] / u_max[a], color=c, ls=style, lw=1.0,
+                          label=f"{labels[a]}/{labels[a]},max {vid}")
+    for lim in (-1.0, 1.0):
+        ax[1, 1].axhline(lim, color="k", lw=0.8, ls="-.", gid="saturation")
+    ax[0, 0].invert_yaxis()
+    titles = ("(a) depth z [m]", "(b) heading ψ [deg]", "(c) surge speed u [m/s]",
+              "(d) actuator commands / limits [-]")
+    for a, title in zip(ax.flat, titles):
+        a.set_title(title)
+        a.grid(True, lw=0.3)
+        a.legend(loc="upper right", fontsize="x-small", ncol=2)
+    for a in ax[1]:
+        a.set_xlabel("t [s]")
+    fig.suptitle(f"Vehicles — {ts.scenario_name}")
+    return fig
+
+
+def timing_series(rec, fleet: str, ids) -> dict:
+    """From the recording: per vehicle (t_s, neighbour -> age [s]) of its telemetry, its
+    lateness [ms] and overruns; netem's (t_s, delay_s) of every delivered packet."""
+    out = {"ages": {}, "late": {}, "overruns": {}, "latency": []}
+    for vid in ids:
+        ages, late, over = {}, [], []
+        for m in rec.messages.get(keys.telemetry(fleet, vid), []):
+            t = m.get("t_s")
+            if not isinstance(t, (int, float)):
+                continue
+            for j, a in (m.get("ages_s") or {}).items() if isinstance(m.get("ages_s"), dict) else ():
+                if isinstance(a, (int, float)):
+                    ages.setdefault(str(j), []).append((t, a))
+            if isinstance(m.get("late_ms"), (int, float)):
+                late.append((t, m["late_ms"]))
+            if isinstance(m.get("overruns"), int):
+                over.append((t, m["overruns"]))
+        out["ages"][vid], out["late"][vid], out["overruns"][vid] = ages, late, over
+    for m in rec.messages.get(keys.links(fleet), []):
+        if m.get("event") == "delivered" and isinstance(m.get("delay_s"), (int, float)) \
+                and isinstance(m.get("t_s"), (int, float)):
+            out["latency"].append((m["t_s"], m["delay_s"]))
+    return out
+
+
+def timing_figure(timing: dict, name: str):
+    fig = _new_figure(TIMING_SIZE_IN)
+    fig.set_layout_engine("constrained")
+    ax_age, ax_lat, ax_late = fig.subplots(3, 1, sharex=True)
+    for n, (vid, ages) in enumerate(timing["ages"].items()):
+        for m, (j, rows) in enumerate(sorted(ages.items())):
+            t, a = np.array(rows).T
+            ax_age.plot(t, a, color=f"C{n % 10}", ls=("-", "--", ":", "-.")[m % 4], lw=0.9,
+                        label=f"{vid} hears {j}")
+    if timing["latency"]:
+        t, d = np.array(timing["latency"]).T
+        ax_lat.plot(t, d, ls="none", marker=".", ms=2, color="C0", label="delivered packets")
+    ax_over = ax_late.twinx()
+    for n, vid in enumerate(timing["late"]):
+        if timing["late"][vid]:
+            t, late = np.array(timing["late"][vid]).T
+            ax_late.plot(t, late, color=f"C{n % 10}", lw=0.8, label=f"lateness {vid}")
+        if timing["overruns"][vid]:
+            t, o = np.array(timing["overruns"][vid]).T
+            ax_over.plot(t, o, color=f"C{n % 10}", ls="--", lw=0.8, label=f"overruns {vid}")
+    ax_age.set_title("(a) age of each neighbour's newest packet [s]")
+    ax_lat.set_title("(b) packet latency (netem: delay of each delivered packet) [s]")
+    ax_late.set_title("(c) agent lateness [ms] (solid) and overruns (dashed, right axis) — realtime")
+    for a in (ax_age, ax_lat, ax_late):
+        a.grid(True, lw=0.3)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right", fontsize="x-small", ncol=3)
+    ax_late.set_xlabel("t [s]")
+    fig.suptitle(f"Link and loop timing — {name}")
+    return fig
+
+
+def event_log(rec, fleet: str, ids, dt_s: float) -> list[dict]:
+    """The mission's events in time order: live link control (``control``), edges going down
+    and up, vehicles that diverged or finished, agents whose telemetry stopped and came back
+    (lost/back). Each {"t_s", "what"}."""
+    events = []
+    for m in rec.messages.get(keys.links(fleet), []):
+        t, ev = m.get("t_s"), m.get("event")
+        if not isinstance(t, (int, float)):
+            continue
+        if ev == "control":
+            events.append({"t_s": t, "what": f"link control: {m.get('detail', '')}"})
+        elif ev in ("edge_up", "edge_down"):
+            events.append({"t_s": t, "what": f"edge {m.get('src')}-{m.get('dst')} "
+                                             f"{'up' if ev == 'edge_up' else 'down'}"})
+    for vid in ids:
+        for m in rec.messages.get(keys.events(fleet, vid), []):
+            if isinstance(m.get("t_s"), (int, float)) and m.get("event") in ("diverged", "finished"):
+                events.append({"t_s": m["t_s"], "what": f"vehicle {vid} {m['event']}: {m.get('what', '')}"})
+        ticks = sorted(m["k"] for m in rec.messages.get(keys.telemetry(fleet, vid), [])
+                       if isinstance(m.get("k"), int) and not isinstance(m.get("k"), bool))
+        for a, b in zip(ticks, ticks[1:]):
+            if b - a > AGENT_SILENT_TICKS:
+                events.append({"t_s": (a + 1) * dt_s, "what": f"agent {vid} lost (no telemetry)"})
+                events.append({"t_s": b * dt_s, "what": f"agent {vid} back"})
+    events.sort(key=lambda e: e["t_s"])
+    return events
+
+
+def plot_vehicles(ts: MissionSeries, u_max: np.ndarray, path: str | Path) -> Path:
+    return _save(vehicles_figure(ts, u_max), path)
+
+
+def plot_timing(timing: dict, name: str, path: str | Path) -> Path:
+    return _save(timing_figure(timing, name), path)
