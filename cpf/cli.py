@@ -333,6 +333,17 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
     raise typer.Exit(code)
 
 
+@gs_app.command("disturb")
+def gs_disturb(vehicle: int = typer.Argument(..., help="vehicle id"),
+               kind: str = typer.Argument(..., help="current | thrust_loss | push"),
+               params: Optional[list[str]] = typer.Argument(None, help="KEY=VALUE: v_ned_m_s=[0.2,0,0], fraction=0.5, impulse_ned_n_s=[0,300,0], duration_s=30, ..."),
+               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt) -> None:
+    """Apply a disturbance to a running vehicle's plant, from now (or start_s=/t_s=)."""
+    from ground_station.disturb import disturb_command
+
+    raise typer.Exit(disturb_command(fleet, vehicle, kind, params or [], connect=connect))
+
+
 @gs_app.command("links")
 def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
              args: Optional[list[str]] = typer.Argument(None),

@@ -28,6 +28,11 @@ def mavlink(fleet: str, vid: int | str, message: str) -> str:
     return f"cpf/{fleet}/v/{vid}/mavlink/{message}"
 
 
+def disturb(fleet: str, vid: int | str) -> str:
+    """A disturbance sent live to vehicle vid's plant (JSON: a ``disturbances:`` entry)."""
+    return f"cpf/{fleet}/v/{vid}/disturb"
+
+
 def events(fleet: str, vid: int | str) -> str:
     """A vehicle's mission events (``cpf.wire.EVENT_SCHEMA``: divergence)."""
     return f"cpf/{fleet}/v/{vid}/event"

@@ -28,6 +28,9 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     path_templates: {name: path spec, ...}
     vehicles:     [{id, path: path spec | {template: name, offset_m: [x, y, z]},
                     initial: {p_ned_m, rpy_deg, v_body_m_s, omega_body_rad_s, gamma}}]
+    disturbances: [{type: current, v_ned_m_s, start_s, end_s, vehicles} |
+                   {type: thrust_loss, vehicle, fraction, start_s, end_s} |
+                   {type: push, vehicle, t_s, impulse_ned_n_s}]   (applied by the plant)
 
 Path specs: ``{type: helix, radius_m, climb_m, period, phase_rad, center_m}``,
 ``{type: line, start_m, direction}``, ``{type: arc, center_m, radius_m, start_angle_rad, turn,
@@ -413,6 +416,64 @@ class VehicleSpec(_Strict):
     initial: InitialSpec
 
 
+# ---- disturbances (applied by the plant; the controller does not know them) -------------
+
+class _Window(_Strict):
+    start_s: float = Field(default=0.0, ge=0, allow_inf_nan=False)          # [s] mission time
+    end_s: float | None = Field(default=None, gt=0, allow_inf_nan=False)    # [s]; None: to the end
+
+    def active(self, t_s: float) -> bool:
+        return self.start_s <= t_s and (self.end_s is None or t_s < self.end_s)
+
+
+class CurrentSpec(_Window):
+    """A water current, constant in NED over its window [m/s]; ``vehicles``: all when empty."""
+
+    type: Literal["current"]
+    v_ned_m_s: Vec3
+    vehicles: tuple[int, ...] = ()
+
+
+class ThrustLossSpec(_Window):
+    """One vehicle loses ``fraction`` of its surge thrust (a fouled or damaged propeller)."""
+
+    type: Literal["thrust_loss"]
+    vehicle: int = Field(ge=1, le=65535)
+    fraction: float = Field(ge=0, le=1, allow_inf_nan=False)
+
+
+class PushSpec(_Strict):
+    """An impulse on one vehicle at t_s [s]: J = impulse_ned_n_s [N s] in NED (a collision,
+    a line snagging); its velocity changes by J / (rigid-body + added mass), per body axis."""
+
+    type: Literal["push"]
+    vehicle: int = Field(ge=1, le=65535)
+    t_s: float = Field(ge=0, allow_inf_nan=False)
+    impulse_ned_n_s: Vec3
+
+
+DisturbanceSpec = Annotated[Union[CurrentSpec, ThrustLossSpec, PushSpec], Field(discriminator="type")]
+
+
+def parse_disturbance(raw: Any, now_s: float, *, source: str = "disturbance"):
+    """One disturbance sent live (``cpf gs disturb``): the spec, starting at mission time
+    ``now_s`` unless it says when; ScenarioError in one line naming the key otherwise."""
+    from pydantic import TypeAdapter
+
+    if isinstance(raw, dict):
+        raw = dict(raw)
+        if raw.get("type") == "push":
+            raw.setdefault("t_s", now_s)
+        elif "start_s" not in raw:
+            raw["start_s"] = now_s
+            if isinstance(raw.get("duration_s"), (int, float)):
+                raw["end_s"] = now_s + raw.pop("duration_s")
+    try:
+        return TypeAdapter(DisturbanceSpec).validate_python(raw)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC)}") from None
+
+
 class Scenario(_Strict):
     """A validated mission (see the module docstring)."""
 
@@ -428,6 +489,7 @@ class Scenario(_Strict):
     link: LinkSpec = LinkSpec(default=AlwaysSpec(model="always"))
     path_templates: dict[str, PathSpec] = {}
     vehicles: tuple[VehicleSpec, ...] = Field(min_length=2)
+    disturbances: tuple[DisturbanceSpec, ...] = ()
     base_dir: str = Field(default=".", exclude=True)
 
     @model_validator(mode="after")
@@ -466,6 +528,14 @@ class Scenario(_Strict):
         if timeout is not None and timeout <= least_delay:
             raise ValueError(f"coordination.neighbour_timeout_s: {timeout} s is not longer than the "
                              f"link delay ({least_delay:.3g} s): no packet would ever count")
+        for n, d in enumerate(self.disturbances):
+            named = getattr(d, "vehicles", ()) or ((d.vehicle,) if hasattr(d, "vehicle") else ())
+            unknown = [v for v in named if v not in known]
+            if unknown:
+                raise ValueError(f"disturbances[{n}]: vehicle {unknown[0]} is not in vehicles "
+                                 f"(ids {sorted(known)})")
+            if getattr(d, "end_s", None) is not None and d.end_s <= d.start_s:
+                raise ValueError(f"disturbances[{n}].end_s: {d.end_s} s is not after start_s {d.start_s} s")
         for v in self.vehicles:
             if isinstance(v.path, TemplateRef) and v.path.template not in self.path_templates:
                 raise ValueError(f"vehicles[id={v.id}].path.template: unknown template "
@@ -506,6 +576,7 @@ class Scenario(_Strict):
 
 # Location parts pydantic adds that the file does not have (union tags, synthetic levels).
 _HIDDEN_LOC = frozenset({"default", "spec", "helix", "line", "arc", "lawnmower", "TemplateRef",
+                         "current", "thrust_loss", "push",
                          "template", "always", "periodic", "bernoulli", "gilbert_elliott", "scripted", "trace",
                          "function-after[_cross_checks()]"})
 

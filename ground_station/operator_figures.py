@@ -4,7 +4,8 @@ neighbour ages, packet latency, agent lateness and overruns; and the mission's e
 
 ``vehicles_figure(ts, u_max)``: (a) depth z [m, NED, down positive], (b) heading ψ [deg],
 (c) surge speed u [m/s, body], (d) each actuator command over its limit (τ_u/τ_u,max,
-τ_q/τ_q,max, τ_r/τ_r,max [-]) with ±1 (saturation) drawn. ``timing_figure(...)``: (a) age of the
+τ_q/τ_q,max, τ_r/τ_r,max [-]) with ±1 (saturation) drawn; the event log's events (link control,
+disturbances, lost agents, divergence) as dotted vertical lines. ``timing_figure(...)``: (a) age of the
 newest packet from each neighbour [s, mission time], (b) packet latency of each delivery [s]
 (netem's link events), (c) agent lateness [ms] and overruns (realtime runs). Pure functions of
 their inputs; ``event_log`` reads the recording only.
@@ -22,10 +23,11 @@ from ground_station.figures import _ids, _new_figure, _save
 
 VEHICLES_SIZE_IN = (12.0, 8.0)
 TIMING_SIZE_IN = (12.0, 8.0)
-AGENT_SILENT_TICKS = 5     # telemetry missing this many ticks: the agent counts as lost
+AGENT_SILENT_TICKS = 5
+EVENT_GID = "event"     # telemetry missing this many ticks: the agent counts as lost
 
 
-def vehicles_figure(ts: MissionSeries, u_max: np.ndarray):
+def vehicles_figure(ts: MissionSeries, u_max: np.ndarray, events: list[dict] = ()):
     t = np.asarray(ts.t_s, dtype=float)
     p, rpy = np.asarray(ts.p_ned_m), np.asarray(ts.rpy_rad)
     v, u = np.asarray(ts.v_body_m_s), np.asarray(ts.u_cmd)
@@ -43,6 +45,12 @@ def vehicles_figure(ts: MissionSeries, u_max: np.ndarray):
                           label=f"{labels[a]}/{labels[a]},max {vid}")
     for lim in (-1.0, 1.0):
         ax[1, 1].axhline(lim, color="k", lw=0.8, ls="-.", gid="saturation")
+    marked = [e for e in events if e["t_s"] is not None and not e["what"].startswith("edge ")]
+    for e in marked:                       # link control, disturbances, lost agents, divergence
+        for a in ax.flat:
+            a.axvline(e["t_s"], color="0.4", ls=":", lw=0.9, gid=EVENT_GID)
+        ax[0, 0].text(e["t_s"], 1.0, " " + e["what"][:40], rotation=90, va="top", ha="left",
+                      fontsize="xx-small", color="0.3", transform=ax[0, 0].get_xaxis_transform())
     ax[0, 0].invert_yaxis()
     titles = ("(a) depth z [m]", "(b) heading ψ [deg]", "(c) surge speed u [m/s]",
               "(d) actuator commands / limits [-]")
@@ -116,7 +124,8 @@ def timing_figure(timing: dict, name: str):
 def event_log(rec, fleet: str, ids, dt_s: float) -> list[dict]:
     """The mission's events in time order: live link control (``control``), edges going down
     and up, vehicles that diverged or finished, agents whose telemetry stopped and came back
-    (lost/back). Each {"t_s", "what"}."""
+    (lost/back), disturbances sent live (at the mission time the recorder had when they came).
+    Each {"t_s", "what"}."""
     events = []
     for m in rec.messages.get(keys.links(fleet), []):
         t, ev = m.get("t_s"), m.get("event")
@@ -137,12 +146,30 @@ def event_log(rec, fleet: str, ids, dt_s: float) -> list[dict]:
             if b - a > AGENT_SILENT_TICKS:
                 events.append({"t_s": (a + 1) * dt_s, "what": f"agent {vid} lost (no telemetry)"})
                 events.append({"t_s": b * dt_s, "what": f"agent {vid} back"})
-    events.sort(key=lambda e: e["t_s"])
+        topic = keys.disturb(fleet, vid)
+        for m, log_ns in zip(rec.messages.get(topic, []), rec.log_time_ns.get(topic, [])):
+            if isinstance(m.get("type"), str) and "raw_hex" not in m:
+                params = {k: v for k, v in m.items() if k != "type"}
+                t = None if rec.started_unix is None else max(0.0, log_ns / 1e9 - rec.started_unix)
+                events.append({"t_s": t, "what": f"disturbance sent live to plant {vid}: "
+                                                 f"{m['type']} {params}"})
+    events.sort(key=lambda e: (e["t_s"] is not None, e["t_s"] or 0.0))
     return events
 
 
-def plot_vehicles(ts: MissionSeries, u_max: np.ndarray, path: str | Path) -> Path:
-    return _save(vehicles_figure(ts, u_max), path)
+def scenario_disturbances(scenario) -> list[dict]:
+    """The scenario's own disturbances as event-log rows (at their start times)."""
+    rows = []
+    for d in scenario.disturbances:
+        spec = d.model_dump()
+        t = spec.pop("t_s", None) if d.type == "push" else spec.pop("start_s")
+        rows.append({"t_s": t, "what": f"disturbance ({d.type}): {spec}"})
+    return rows
+
+
+def plot_vehicles(ts: MissionSeries, u_max: np.ndarray, path: str | Path,
+                  events: list[dict] = ()) -> Path:
+    return _save(vehicles_figure(ts, u_max, events), path)
 
 
 def plot_timing(timing: dict, name: str, path: str | Path) -> Path:

@@ -143,7 +143,7 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
             return "mavlink:" + parts[3], int(parts[1])
         except (KeyError, ValueError):
             return "raw", None
-    if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "event", "state", "cmd"):
+    if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "event", "disturb", "state", "cmd"):
         try:
             return parts[2], int(parts[1])
         except ValueError:
@@ -188,8 +188,25 @@ def mavlink_schema(name: str) -> dict:
     return json_schema(name)
 
 
+@functools.lru_cache(maxsize=None)
+def disturbance_schema() -> dict:
+    """JSON Schema of a live disturbance (``cpf.scenario.DisturbanceSpec``, from pydantic)."""
+    from pydantic import TypeAdapter
+
+    from cpf.scenario import DisturbanceSpec
+
+    schema = TypeAdapter(DisturbanceSpec).json_schema()
+    return {"title": "cpf.Disturbance", "description": "A disturbance sent live to a plant "
+            "(cpf gs disturb): a disturbances: entry of the scenario; start_s/t_s default to "
+            "the plant's time of receipt.", "type": "object", "properties": {"type": {
+                "type": "string", "enum": ["current", "thrust_loss", "push"]}},
+            "required": ["type"], "$defs": schema.get("$defs", {}), "oneOf": schema.get("oneOf", [])}
+
+
 def schema_of(kind: str) -> dict:
     """The schema of a kind of channel (``mavlink:<NAME>`` for MAVLink messages)."""
+    if kind == "disturb":
+        return disturbance_schema()
     if kind.startswith("mavlink:"):
         return mavlink_schema(kind.split(":", 1)[1])
     return SCHEMAS[kind]
@@ -202,7 +219,7 @@ def _invalid(payload: bytes, reason: str) -> bytes:
 def to_message(kind: str, vehicle: int | None, payload: bytes) -> tuple[bytes, dict | None]:
     """The JSON message recorded for one payload, and its decoded object (None when the payload
     did not decode and the record is the {"raw_hex", "valid": false} form); never raises."""
-    if kind in ("telemetry", "event", "links", "clock") or kind.startswith("mavlink:"):
+    if kind in ("telemetry", "event", "disturb", "links", "clock") or kind.startswith("mavlink:"):
         obj = decode_json(payload)      # refuses NaN/Infinity, which JSON does not have
         if obj is None:
             return _invalid(payload, "not_json_object"), None

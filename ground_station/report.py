@@ -39,7 +39,8 @@ from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
 from ground_station.figures import plot_errors, plot_trajectories
 from ground_station.gains import CERTIFICATE_NAMES, mission_certificate
-from ground_station.operator_figures import event_log, plot_timing, plot_vehicles, timing_series
+from ground_station.operator_figures import (event_log, plot_timing, plot_vehicles,
+                                             scenario_disturbances, timing_series)
 from ground_station.link_figure import plot_links
 from ground_station.metrics import compute_metrics
 from ground_station.recording import (Recording, divergence_from_recording, read_recording,
@@ -319,7 +320,8 @@ def render_markdown(metrics: dict) -> str:
     events = r.get("events") or []
     if events:
         out += ["| t [s] | event |", "|---|---|"]
-        out += [f"| {_g(e['t_s'])} | {e['what'].replace('|', '/')} |" for e in events[:MAX_EVENT_ROWS]]
+        out += [f"| {'live' if e['t_s'] is None else _g(e['t_s'])} | {e['what'].replace('|', '/')} |"
+                for e in events[:MAX_EVENT_ROWS]]
         if len(events) > MAX_EVENT_ROWS:
             out.append(f"| … | {len(events) - MAX_EVENT_ROWS} more in metrics.json (report.events) |")
     else:
@@ -382,7 +384,9 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     metrics["report"] = report_section(rec, scenario, fleet, ts, metrics, notes,
                                        vehicle_file, vehicle_source)
     dt_s = 1.0 / scenario.rates.control_hz
-    metrics["report"]["events"] = event_log(rec, fleet, scenario.ids, dt_s)
+    metrics["report"]["events"] = sorted(
+        event_log(rec, fleet, scenario.ids, dt_s) + scenario_disturbances(scenario),
+        key=lambda e: (e["t_s"] is not None, e["t_s"] or 0.0))
     files = {
         "metrics.json": out_dir / "metrics.json",
         "timeseries.npz": out_dir / "timeseries.npz",
@@ -399,7 +403,7 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     plot_errors(ts, files["errors.png"], e_expected_m=metrics["e_norm_expected"])
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
-    plot_vehicles(ts, params.u_max, files["vehicles.png"])
+    plot_vehicles(ts, params.u_max, files["vehicles.png"], metrics["report"]["events"])
     plot_timing(timing_series(rec, fleet, scenario.ids), scenario.name, files["timing.png"])
     if scenario.link.channel is not None:           # the physical channel: measured vs model
         from cpf.acoustics import ChannelParams

@@ -36,7 +36,7 @@ from cpf.vehicle import VehicleParams, load_vehicle_file
 from netem.plan import plan_from_scenario
 from netem.relay import AcousticRelay
 from cpf.state import unpack
-from sim_backend.plant import fast_step
+from sim_backend.disturbance import disturbed_step
 from sim_backend.setup import initial_state
 from vehicle_agent.control import control_tick
 from vehicle_agent.coordinator import VehicleCoordinator
@@ -145,7 +145,8 @@ def run_mission(setup: MissionSetup,
 
         hears = np.array([[j in h for j in ids] for h in heard], dtype=bool)
         sent = np.array([a.sent_last for a in agents])
-        x_next, u_applied = fast_step(x, u_cmd, dt, sc.rates.substeps, setup.params)
+        x_next, u_applied = disturbed_step(x, u_cmd, t, dt, sc.rates.substeps, setup.params,
+                                           ids, sc.disturbances)
         rec.sample(k, t, gamma, gamma_dot, z, p, R, v, omega, out, u_cmd, u_applied, hears, sent)
         x = x_next
         if progress is not None and (k % 100 == 0 or k == K - 1):

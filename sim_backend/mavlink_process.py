@@ -136,7 +136,8 @@ def build_vehicle(scenario_path: str, vehicle: int, *, lockstep: bool,
     x0 = initial_state(sc)[sc.ids.index(vehicle)]
     core = VehicleCore(vehicle, x0, params, dt_control_s=1.0 / sc.rates.control_hz,
                        substeps=sc.rates.substeps, lockstep=lockstep,
-                       controller_sysid=controller_sysid, origin=origin)
+                       controller_sysid=controller_sysid, origin=origin,
+                       disturbances=sc.disturbances)
     fast_step(core.x.copy(), np.zeros((1, 3)), core.dt, 1, params)   # load the kernel now
     rates = {"plant_dt_s": 1.0 / sc.rates.plant_hz,
              "max_ticks": int(round(sc.duration_s * sc.rates.control_hz))}

@@ -69,7 +69,7 @@ from cpf import mavlink as cm
 from cpf.errors import ConfigError
 from cpf.model import quat_to_rot
 from cpf.vehicle import VehicleParams
-from sim_backend.plant import fast_step
+from sim_backend.disturbance import disturbed_step
 
 mav = cm.mavlink
 
@@ -165,8 +165,9 @@ class VehicleCore:
                  controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
                  origin: GeodeticOrigin = GeodeticOrigin(),
                  unix_time: Callable[[], float] = time.time,
-                 rejected: Counter | None = None) -> None:
+                 rejected: Counter | None = None, disturbances: tuple = ()) -> None:
         self.vid = int(vehicle_id)
+        self.disturbances = tuple(disturbances)   # the scenario's (sim_backend.disturbance)
         self.params = params
         self.u_max = params.u_max
         self.dt = float(dt_control_s)
@@ -281,7 +282,8 @@ class VehicleCore:
             out.append(self._text(mav.MAV_SEVERITY_INFO, "setpoints resumed"))
         self.u_hold = u
         if self.lockstep:
-            self.x, u_app = fast_step(self.x, self.u_hold[None, :], self.dt, self.substeps, self.params)
+            self.x, u_app = disturbed_step(self.x, self.u_hold[None, :], self.t_s, self.dt,
+                                           self.substeps, self.params, (self.vid,), self.disturbances)
             self.u_applied = u_app[0]
             self.k += 1
             self.t_s = self.k * self.dt
@@ -398,7 +400,8 @@ class VehicleCore:
     # -- physics and outputs ------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
         """Realtime: integrate one plant period dt_s [s] with the held command (one RK4 step)."""
-        self.x, u_app = fast_step(self.x, self.u_hold[None, :], dt_s, 1, self.params)
+        self.x, u_app = disturbed_step(self.x, self.u_hold[None, :], self.t_s, dt_s, 1,
+                                       self.params, (self.vid,), self.disturbances)
         self.u_applied = u_app[0]
         self.t_s += dt_s
 

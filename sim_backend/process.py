@@ -22,7 +22,10 @@ from cpf.clock import RealtimeClock, Ticker
 from cpf.proc import EpochListener, Runtime, open_bus
 from cpf.scenario import load_scenario
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import CommandMsg, SealedDecoder, StateMsg
+from cpf.errors import CpfError
+from cpf.scenario import parse_disturbance
+from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json
+from sim_backend.disturbance import disturbed_step
 from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state
 
@@ -43,6 +46,26 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     with open_bus(rt) as bus:
         decoder = SealedDecoder("command", vehicle)
         commands: dict[int, CommandMsg] = {}
+
+        disturbances = list(sc.disturbances)
+        disturb_refused = 0
+        now_s = lambda: 0.0          # mission time [s] of this plant (set by its clock below)
+
+        def on_disturb(_key: str, payload: bytes) -> None:
+            """A live disturbance: from this plant's current mission time unless it says."""
+            nonlocal disturb_refused
+            msg = decode_json(payload)
+            try:
+                d = parse_disturbance(msg, now_s(), source=f"plant {vehicle}: disturbance")
+            except CpfError as exc:
+                disturb_refused += 1
+                print(str(exc), flush=True)
+                return
+            if getattr(d, "vehicle", vehicle) == vehicle and (not getattr(d, "vehicles", ()) or vehicle in d.vehicles):
+                disturbances.append(d)
+                print(f"plant {vehicle}: disturbance from now on: {d.model_dump()}", flush=True)
+
+        bus.subscribe(keys.disturb(fleet, vehicle), on_disturb)
 
         def on_cmd(_key: str, payload: bytes) -> None:
             msg = decoder.decode(payload)
@@ -65,6 +88,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
 
         if rt.clock == "lockstep":
             k, u_applied = 0, np.zeros(3)
+            now_s = lambda: k * dt
             publish(0, 0.0, u_applied)
             while k < K and not stop.is_set():
                 if not bus.wait_until(lambda: k in commands, 0.5, stop):
@@ -75,13 +99,15 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                         publish(0, 0.0, u_applied)
                     continue
                 u = np.array(commands.pop(k).u, dtype=float)[None, :]
-                x, u_app = fast_step(x, u, dt, sc.rates.substeps, params)
+                x, u_app = disturbed_step(x, u, k * dt, dt, sc.rates.substeps, params, (vehicle,),
+                                          disturbances)
                 k += 1
                 publish(k, k * dt, u_app[0])
         else:
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail("no mission epoch from netem")
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s)
+            now_s = clock.now
             dt_plant = 1.0 / sc.rates.plant_hz
             ticker = Ticker(clock, dt_plant)
             u, u_app = np.zeros((1, 3)), np.zeros((1, 3))
@@ -99,7 +125,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                     commands.clear()
                 if (ticker.k - 1) % sc.rates.state_every == 0:
                     publish(ticker.k - 1, t, u_app[0])
-                x, u_app = fast_step(x, u, dt_plant, 1, params)
+                x, u_app = disturbed_step(x, u, t, dt_plant, 1, params, (vehicle,), disturbances)
         if decoder.rejected:
             print(f"plant {vehicle}: dropped malformed commands: {dict(decoder.rejected)}", flush=True)
     return 0
