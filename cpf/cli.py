@@ -333,6 +333,20 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
     raise typer.Exit(code)
 
 
+@gs_app.command("layout")
+def gs_layout(scenario: Path = typer.Argument(..., help="scenario YAML file (the fleet's names)"),
+              out: Path = typer.Option(Path("ground_station/layouts"), "--out", help="output directory")) -> None:
+    """Write a Foxglove layout (cpf.json) and a Rerun blueprint (cpf.rbl) for a fleet's recordings."""
+    from cpf.scenario import load_scenario
+    from ground_station.layout_files import write_layouts
+
+    try:
+        fox, rbl = write_layouts(load_scenario(scenario), out)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    typer.echo(f"wrote {fox} (Foxglove: Layouts > Import from file) and {rbl} (rerun run.rrd {rbl.name})")
+
+
 @gs_app.command("disturb")
 def gs_disturb(vehicle: int = typer.Argument(..., help="vehicle id"),
                kind: str = typer.Argument(..., help="current | thrust_loss | push"),

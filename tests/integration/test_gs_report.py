@@ -5,6 +5,8 @@ refused with one line naming them."""
 from __future__ import annotations
 
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ from ground_station.link_figure import link_rows, links_figure
 from ground_station.recording import read_recording, recording_scenario
 from ground_station.report import FIGURES, make_report, report_main, vehicle_params
 
-from .conftest import Launch, write_scenario
+from .conftest import SCENARIOS, Launch, write_scenario
 
 DURATION_S = 60.0
 PERIOD_S, UP_S = 10.0, 2.5          # paper.yaml: links up [0, 2.5) s of every 10 s
@@ -253,3 +255,32 @@ def test_lockstep_recording_times_are_mission_time(run_dir):
     span_s = (max(log) - min(log)) / 1e9
     assert span_s == pytest.approx(DURATION_S - 0.1, abs=1e-6)
     assert (max(pub) - min(pub)) / 1e9 < span_s / 5
+
+
+def test_foxglove_layout_and_rerun_blueprint_name_what_the_recording_has(run_dir, tmp_path):
+    """Every topic the Foxglove layout reads is a channel of the recording, every origin the
+    Rerun blueprint shows is an entity of run.rrd, and the committed paper pair is fresh."""
+    import subprocess
+
+    from cpf.scenario import load_scenario
+    from ground_station.layout_files import BLUEPRINT_ORIGINS, foxglove_layout, layout_topics, write_layouts
+    from ground_station.recording import read_recording, recording_scenario
+    from mcap.reader import make_reader
+
+    rec = read_recording(run_dir / "run.mcap")
+    fox, rbl = write_layouts(recording_scenario(rec), tmp_path)
+    named = layout_topics(json.loads(fox.read_text()))
+    with open(run_dir / "run.mcap", "rb") as f:
+        recorded = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert named and named <= recorded, named - recorded
+    assert any(t.endswith("/telemetry") for t in named) and any(t.endswith("/pose") for t in named)
+    printed = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", str(run_dir / "run.rrd")],
+                             capture_output=True, text=True, timeout=120)
+    if printed.returncode != 0:          # the rerun CLI as installed with rerun-sdk
+        printed = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "print",
+                                  str(run_dir / "run.rrd")], capture_output=True, text=True, timeout=120)
+    for origin in BLUEPRINT_ORIGINS:
+        assert origin in printed.stdout, origin
+    committed = Path(__file__).resolve().parents[2] / "ground_station" / "layouts" / "cpf.json"
+    paper = load_scenario(SCENARIOS / "paper.yaml")
+    assert json.loads(committed.read_text()) == json.loads(foxglove_layout(paper).to_json())
