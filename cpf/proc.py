@@ -9,8 +9,11 @@ from it.
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
+import time
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -67,14 +70,36 @@ def wait_alive(bus: ZenohBus, tokens: Iterable[str], stop: threading.Event,
         raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {', '.join(missing)}")
 
 
-class EpochListener:
-    """Realtime: receives the mission epoch from netem's clock key."""
+EPOCH_SKEW_S = 10.0   # an announced epoch further than this from the local wall clock is refused
 
-    def __init__(self, bus: ZenohBus, fleet: str) -> None:
+
+class EpochListener:
+    """Realtime: receives the mission epoch from netem's clock key.
+
+    netem announces the epoch (its wall clock plus half a second) once every agent is up, and
+    again every second; every process waits for it before its first tick. An epoch is taken
+    only when it is a finite Unix time within ``EPOCH_SKEW_S`` of this process's wall clock
+    (every process of a mission starts within seconds of the others, on synchronised clocks),
+    and only the first one: a forged epoch 10**6 s ahead is refused (``rejected["epoch_far"]``),
+    a later different one counted (``rejected["epoch_conflict"]``)."""
+
+    def __init__(self, bus: ZenohBus, fleet: str, skew_s: float = EPOCH_SKEW_S,
+                 wall_clock=time.time) -> None:
         self.epoch_unix_s: float | None = None
+        self.skew_s, self._wall = skew_s, wall_clock
+        self.rejected: Counter = Counter()
         bus.subscribe(keys.clock(fleet), self._on_clock)
 
     def _on_clock(self, _key: str, payload: bytes) -> None:
         msg = decode_json(payload)
-        if msg and isinstance(msg.get("epoch_unix_s"), (int, float)) and self.epoch_unix_s is None:
-            self.epoch_unix_s = float(msg["epoch_unix_s"])
+        if msg is None or "epoch_unix_s" not in msg:
+            return                               # a lockstep clock message, or garbage
+        epoch = msg["epoch_unix_s"]
+        if isinstance(epoch, bool) or not isinstance(epoch, (int, float)) or not math.isfinite(epoch):
+            self.rejected["epoch_malformed"] += 1
+        elif abs(float(epoch) - self._wall()) > self.skew_s:
+            self.rejected["epoch_far"] += 1
+        elif self.epoch_unix_s is None:
+            self.epoch_unix_s = float(epoch)
+        elif float(epoch) != self.epoch_unix_s:
+            self.rejected["epoch_conflict"] += 1

@@ -15,7 +15,18 @@ Coordination packet: what an acoustic modem carries between vehicles, 31 bytes (
 Receivers extrapolate gamma_j to their own time with gamma_dot_j when a packet is not fresh.
 
 A ``PacketDecoder`` validates everything (length, version, CRC, finite numbers, known sender,
-sequence not replayed) and counts what it rejects by reason; it never raises on bad input.
+sequence not replayed, sequence inside the receiver's acceptance window) and counts what it
+rejects by reason; it never raises on bad input.
+
+Acceptance window (``SealedDecoder`` and ``PacketDecoder``). A sequence number (a tick k or a
+packet's seq) is accepted only when it is newer than the last one accepted from that sender and
+lies in ``[lo, hi]``, a window the *receiver* sets from what it expects (``expect``,
+``expect_exactly``, ``expect_realtime``), never from what arrives: in lockstep exactly the tick it
+waits for; in realtime at most ``REALTIME_AHEAD_S`` of mission time ahead of its own clock. One
+forged message (k = 2**32 - 1, say) is then refused (``future_seq``) instead of making every
+real one look replayed, and even one inside the window moves the last accepted number only as
+far as the receiver allowed. Refusals are counted: ``replayed_seq`` (not newer than the last
+accepted), ``stale_seq`` (below ``lo``), ``future_seq`` (above ``hi``).
 """
 
 from __future__ import annotations
@@ -30,6 +41,7 @@ from dataclasses import dataclass, field
 import orjson
 
 PACKET_VERSION = 1
+REALTIME_AHEAD_S = 1.0   # realtime: how far ahead of the receiver's clock a tick may be [s]
 _BODY = struct.Struct("<BHIddf")
 PACKET_SIZE = _BODY.size + 4
 MAX_ACOUSTIC_FRAME_BYTES = 32
@@ -59,7 +71,22 @@ class PacketDecoder:
     known_senders: frozenset[int]
     rejected: Counter = field(default_factory=Counter)
     accepted: int = 0
+    lo: int | None = None     # acceptance window of sequence numbers (None: open on that side)
+    hi: int | None = None
     _last_seq: dict[int, int] = field(default_factory=dict)
+
+    def expect(self, lo: int | None, hi: int | None) -> None:
+        """Accept from now on only sequence numbers in [lo, hi] (None: no bound on that side)."""
+        self.lo, self.hi = lo, hi
+
+    def expect_exactly(self, seq: int) -> None:
+        """Lockstep: accept only this sequence number (the tick the receiver waits for)."""
+        self.expect(seq, seq)
+
+    def expect_realtime(self, now_s: float, dt_s: float, lead: int = 0) -> None:
+        """Realtime: accept sequence numbers up to REALTIME_AHEAD_S of mission time ahead of
+        the receiver's clock ``now_s`` (``lead``: ticks the sender stamps ahead of its own)."""
+        self.expect(None, realtime_limit(now_s, dt_s) + lead)
 
     @classmethod
     def for_senders(cls, senders: Iterable[int]) -> "PacketDecoder":
@@ -86,6 +113,10 @@ class PacketDecoder:
         last = self._last_seq.get(sender)
         if last is not None and seq <= last:
             return self._reject("replayed_seq")
+        if self.lo is not None and seq < self.lo:
+            return self._reject("stale_seq")
+        if self.hi is not None and seq > self.hi:
+            return self._reject("future_seq")
         self._last_seq[sender] = seq
         self.accepted += 1
         return CoordinationPacket(sender, seq, t_s, gamma, gamma_dot)
@@ -93,6 +124,13 @@ class PacketDecoder:
     def _reject(self, reason: str) -> None:
         self.rejected[reason] += 1
         return None
+
+
+def realtime_limit(now_s: float, dt_s: float) -> int:
+    """The highest tick a realtime receiver at mission time ``now_s`` accepts (ticks of dt_s)."""
+    if not (math.isfinite(now_s) and math.isfinite(dt_s) and dt_s > 0):
+        return -1
+    return max(0, math.floor(now_s / dt_s)) + math.ceil(REALTIME_AHEAD_S / dt_s) + 1
 
 
 # ---- plant state and command (binary, CRC-checked) ---------------------------------------
@@ -159,6 +197,21 @@ class SealedDecoder:
     rejected: Counter = field(default_factory=Counter)
     accepted: int = 0
     last_k: int = -1
+    lo: int | None = None     # acceptance window of k (None: open on that side), see above
+    hi: int | None = None
+
+    def expect(self, lo: int | None, hi: int | None) -> None:
+        """Accept from now on only k in [lo, hi] (None: no bound on that side)."""
+        self.lo, self.hi = lo, hi
+
+    def expect_exactly(self, k: int) -> None:
+        """Lockstep: accept only tick k (the one the receiver waits for)."""
+        self.expect(k, k)
+
+    def expect_realtime(self, now_s: float, dt_s: float) -> None:
+        """Realtime: accept k up to REALTIME_AHEAD_S of mission time ahead of ``now_s``
+        (k counts ticks of dt_s)."""
+        self.expect(None, realtime_limit(now_s, dt_s))
 
     def decode(self, data: bytes) -> StateMsg | CommandMsg | None:
         size, layout = (STATE_SIZE, _STATE) if self.kind == "state" else (CMD_SIZE, _CMD)
@@ -173,6 +226,10 @@ class SealedDecoder:
             return self._reject("not_finite")
         if k <= self.last_k:
             return self._reject("replayed_seq")
+        if self.lo is not None and k < self.lo:
+            return self._reject("stale_seq")
+        if self.hi is not None and k > self.hi:
+            return self._reject("future_seq")
         self.last_k = k
         self.accepted += 1
         if self.kind == "state":

@@ -3,7 +3,9 @@
 Zenoh calls subscriber callbacks on its own threads; those callbacks only put the sample on
 a queue (never call Zenoh, never block). The owning loop runs the handlers on its own thread
 with ``drain`` / ``wait_until``, so components written for the in-memory bus (which calls
-handlers synchronously) run unchanged.
+handlers synchronously) run unchanged. A handler that raises (a bug, or input nobody
+foresaw) loses that one message, counted in ``handler_errors``; the loop goes on. A
+queryable whose answer raises replies ``{"ok": false, "error": ...}``.
 
 Endpoints: every process is a client of the router endpoints given by ``--connect`` or the
 environment variable ``CPF_ZENOH_CONNECT`` (comma-separated, default ``tcp/127.0.0.1:7447``);
@@ -16,8 +18,10 @@ from __future__ import annotations
 import json
 import os
 import queue
+import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -63,6 +67,7 @@ class ZenohBus:
     _handlers: list = field(default_factory=list)
     _alive: dict[str, set] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    handler_errors: Counter = field(default_factory=Counter)   # "key: ExcType" -> count
 
     # -- Bus interface -------------------------------------------------------------------
     def publish(self, key: str, payload: bytes) -> None:
@@ -92,7 +97,10 @@ class ZenohBus:
             item = self._inbox.get(timeout=timeout_s) if timeout_s else self._inbox.get_nowait()
             while True:
                 slot, key, payload = item
-                self._handlers[slot](key, payload)
+                try:
+                    self._handlers[slot](key, payload)
+                except Exception as exc:  # noqa: BLE001 - one bad message never ends a loop
+                    self._handler_failed(key, exc)
                 count += 1
                 item = self._inbox.get_nowait()
         except queue.Empty:
@@ -110,6 +118,14 @@ class ZenohBus:
                 return False
             self.drain(min(left, 0.05))
         return True
+
+    def _handler_failed(self, key: str, exc: Exception) -> None:
+        """A handler raised: count it by key and exception type, report the first of each."""
+        what = f"{key}: {type(exc).__name__}"
+        self.handler_errors[what] += 1
+        if self.handler_errors[what] == 1:
+            print(f"cpf: dropped a message on {key} whose handler raised "
+                  f"{type(exc).__name__}: {exc} (further ones counted)", file=sys.stderr, flush=True)
 
     # -- liveliness and queries ----------------------------------------------------------
     def declare_token(self, key: str) -> None:
@@ -142,7 +158,11 @@ class ZenohBus:
         def handler(_key: str, token: bytes) -> None:
             q = replies.pop(int(token))
             try:
-                reply = answer(str(q.key_expr), q.payload.to_bytes() if q.payload else b"")
+                try:
+                    reply = answer(str(q.key_expr), q.payload.to_bytes() if q.payload else b"")
+                except Exception as exc:  # noqa: BLE001 - a query never takes the process down
+                    self._handler_failed(key, exc)
+                    reply = json.dumps({"ok": False, "error": f"internal error: {type(exc).__name__}"}).encode()
                 q.reply(q.key_expr, reply)
             finally:
                 q.drop()

@@ -19,33 +19,71 @@ import json
 import threading
 import time
 
+from pydantic import ValidationError
+
 from cpf import keys
 from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus
 from cpf.scenario import LinkSpec, load_scenario
-from cpf.wire import SealedDecoder, encode_json
+from cpf.vehicle import format_validation_error
+from cpf.wire import SealedDecoder, decode_json, encode_json
 from netem.plan import plan_from_scenario, spec_from_config
 from netem.relay import AcousticRelay
 from netem.links import LinkPlan
 
 
+MAX_QUERY_BYTES = 64 * 1024     # a link-control request is a few hundred bytes
+OPS = ("show", "down", "up", "partition", "heal", "set")
+
+
 class LinkControl:
-    """The ``ctl/links`` query interface over a relay (JSON in, JSON out)."""
+    """The ``ctl/links`` query interface over a relay (JSON in, JSON out).
+
+    Every payload gets an answer: ``{"ok": true, ...}`` for a valid request, otherwise
+    ``{"ok": false, "error": <what is wrong>}`` (not JSON, not an object, unknown op, an edge
+    that is not two vehicle ids of the graph, ...); nothing a client sends raises out of
+    ``answer``. ``refused`` counts the refusals by reason."""
 
     def __init__(self, relay: AcousticRelay, seed: int, events: list) -> None:
         self.relay, self.seed, self.events = relay, seed, events
         self.edges = {tuple(sorted(e)) for e in relay.edges}
+        self.vehicles = {v for e in self.edges for v in e}
+        self.refused: dict[str, int] = {}
 
     def answer(self, _key: str, payload: bytes) -> bytes:
         try:
-            req = json.loads(payload or b'{"op": "show"}')
-            reply = self._apply(req)
-        except (ValueError, KeyError, TypeError) as exc:
-            reply = {"ok": False, "error": str(exc)}
+            req = self._parse(payload)
+            reply = self._apply(req) if isinstance(req, dict) else {"ok": False, "error": req}
+        except (ValueError, KeyError, TypeError, OverflowError) as exc:
+            reply = {"ok": False, "error": str(exc) or type(exc).__name__}
+        except Exception as exc:  # noqa: BLE001 - a query never takes netem down
+            reply = {"ok": False, "error": f"internal error: {type(exc).__name__}: {exc}"}
+        if not reply.get("ok"):
+            reason = str(reply["error"]).split(":")[0][:60]
+            self.refused[reason] = self.refused.get(reason, 0) + 1
         return json.dumps(reply).encode()
 
+    @staticmethod
+    def _parse(payload: bytes) -> dict | str:
+        """The request object, or why there is none."""
+        if not payload:
+            return {"op": "show"}
+        if len(payload) > MAX_QUERY_BYTES:
+            return f"request too long ({len(payload)} bytes > {MAX_QUERY_BYTES})"
+        req = decode_json(payload)      # None for non-UTF-8, non-JSON, NaN, deep nesting, non-object
+        if req is None:
+            return "request is not a JSON object (expected e.g. {\"op\": \"show\"})"
+        return req
+
+    def _vehicle(self, value) -> int:
+        if isinstance(value, bool) or not isinstance(value, int) or value not in self.vehicles:
+            raise ValueError(f"bad vehicle {value!r}: expected one of {sorted(self.vehicles)}")
+        return value
+
     def _edge(self, value) -> tuple[int, int]:
-        i, j = int(value[0]), int(value[1])
+        if not isinstance(value, list) or len(value) != 2:
+            raise ValueError(f"bad edge {value!r}: expected [i, j], two vehicle ids")
+        i, j = self._vehicle(value[0]), self._vehicle(value[1])
         edge = (min(i, j), max(i, j))
         if edge not in self.edges:
             raise ValueError(f"edge {i}-{j} is not in the communication graph")
@@ -53,23 +91,34 @@ class LinkControl:
 
     def _apply(self, req: dict) -> dict:
         op = req.get("op", "show")
+        if not isinstance(op, str) or op not in OPS:
+            raise ValueError(f"unknown op {op!r} ({', '.join(OPS)})")
+        if op in ("down", "up") and "edge" not in req:
+            raise ValueError(f"op {op}: needs an edge [i, j]")
         if op == "down":
             self.relay.cut_edge(*self._edge(req["edge"]))
         elif op == "up":
             self.relay.restore_edge(*self._edge(req["edge"]))
         elif op == "partition":
-            groups = [set(int(v) for v in g) for g in req["groups"]]
+            groups = req.get("groups")
+            if not isinstance(groups, list) or len(groups) < 2 or not all(
+                    isinstance(g, list) and g for g in groups):
+                raise ValueError(f"bad groups {groups!r}: expected [[i, ...], [j, ...], ...]")
+            groups = [set(self._vehicle(v) for v in g) for g in groups]
             for i, j in self.edges:
                 if not any(i in g and j in g for g in groups):
                     self.relay.cut_edge(i, j)
         elif op == "heal":
             self.relay.cut.clear()
         elif op == "set":
-            spec = LinkSpec.model_validate(req["model"])
+            if not isinstance(req.get("model"), dict):
+                raise ValueError("op set: needs a model object, e.g. {\"model\": \"always\"}")
+            try:
+                spec = LinkSpec.model_validate(req["model"])
+            except ValidationError as exc:
+                raise ValueError(f"bad model: {format_validation_error(exc)}") from None
             overrides = {tuple(sorted(o.edge)): spec_from_config(o.spec) for o in spec.overrides}
             self.relay.set_plan(LinkPlan(spec_from_config(spec.default), overrides, self.seed))
-        elif op != "show":
-            raise ValueError(f"unknown op {op!r} (show, down, up, partition, heal, set)")
         if op != "show":
             self.events.append({"event": "control", "detail": json.dumps(req)})
         cut = sorted({tuple(sorted(e)) for e in self.relay.cut})
@@ -127,6 +176,10 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
         if rt.clock == "lockstep":
             k = 0
             while k <= K and not stop.is_set():
+                relay.decoder.expect_exactly(k)   # only the packets of the tick it waits for
+                if positions is not None:
+                    positions.expect(k)
+
                 def ready() -> bool:
                     waiting = live_agents()
                     return (all(relay.last_seq.get(vid, -1) >= k for vid in waiting)
@@ -145,6 +198,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
             # mission over: stay up (answering queries) until every agent has left
             bus.wait_until(lambda: not (live_agents() & seen_alive), 30.0, stop)
         else:
+            relay.decoder.expect(None, 0)           # before the epoch: each agent's first packet
             bus.wait_until(lambda: live_agents() and seen_alive >= set(sc.ids), 120.0, stop)
             epoch = time.time() + 0.5
             last_announce = 0.0
@@ -153,6 +207,10 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                 if now_wall - last_announce > 1.0:
                     bus.publish(clock_key, encode_json({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
                     last_announce = now_wall
+                t_now = (time.time() - epoch) * rt.time_scale
+                relay.decoder.expect_realtime(t_now, dt, lead=1)   # seq k+1 is sent in tick k
+                if positions is not None:
+                    positions.expect_realtime(t_now, 1.0 / sc.rates.plant_hz)
                 bus.drain(0.002)
                 t_mission = (time.time() - epoch) * rt.time_scale
                 # route as packets come, with the links now; deliver after the delay alone
@@ -172,8 +230,10 @@ class _Positions:
     def __init__(self, bus, fleet: str, ids) -> None:
         self._by_vehicle: dict[int, dict[int, tuple]] = {vid: {} for vid in ids}
         self.rejected = 0
+        self._decoders: list[SealedDecoder] = []
         for vid in ids:
             decoder = SealedDecoder("state", vid)
+            self._decoders.append(decoder)
 
             def on_state(_key, payload, vid=vid, decoder=decoder):
                 msg = decoder.decode(payload)
@@ -186,6 +246,15 @@ class _Positions:
                     del ticks[min(ticks)]
 
             bus.subscribe(keys.state(fleet, vid), on_state)
+
+    def expect(self, k: int) -> None:
+        """Lockstep: states up to tick k + 1 (the plants run at most one tick ahead)."""
+        for decoder in self._decoders:
+            decoder.expect(None, k + 1)
+
+    def expect_realtime(self, now_s: float, dt_plant_s: float) -> None:
+        for decoder in self._decoders:
+            decoder.expect_realtime(now_s, dt_plant_s)
 
     def have(self, vehicles, k: int) -> bool:
         return all(any(t >= k for t in self._by_vehicle[v]) for v in vehicles)

@@ -8,7 +8,9 @@ injected clock:
 - realtime: every plant period it integrates one sub-step with the held command on the
   mission clock netem starts, publishing the state first at ``rates.state_hz`` (default: every
   sub-step).
-Malformed commands are counted and dropped (``SealedDecoder``).
+Malformed commands are counted and dropped (``SealedDecoder``), and so are commands of a tick
+the plant does not expect (lockstep: any but the one it waits for; realtime: one from more than
+``cpf.wire.REALTIME_AHEAD_S`` ahead of its clock), so a forged k = 2**32 - 1 cannot lock it.
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
             k, u_applied = 0, np.zeros(3)
             publish(0, 0.0, u_applied)
             while k < K and not stop.is_set():
+                decoder.expect_exactly(k)         # only the command of the tick it waits for
                 if not bus.wait_until(lambda: k in commands, 0.5, stop):
                     if agent_gone():
                         print(f"plant {vehicle}: agent gone at tick {k}; stopping", flush=True)
@@ -83,13 +86,14 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 return 0 if stop.is_set() else _fail("no mission epoch from netem")
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s)
             dt_plant = 1.0 / sc.rates.plant_hz
-            ticker = Ticker(clock, dt_plant)
+            ticker = Ticker(clock, dt_plant, stop=stop)
             u, u_app = np.zeros((1, 3)), np.zeros((1, 3))
             latest = -1
             while not stop.is_set():
                 t = ticker.wait_next()
-                if t >= sc.duration_s:
+                if t >= sc.duration_s or stop.is_set():
                     break
+                decoder.expect_realtime(clock.now(), dt)   # no command from the future
                 bus.drain()
                 if commands:
                     newest = max(commands)

@@ -25,7 +25,8 @@ from cpf.paths import FleetPaths, build_paths
 from cpf.proc import EpochListener, Runtime, open_bus, wait_alive
 from cpf.scenario import load_scenario
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import CommandMsg, CoordinationPacket, SealedDecoder, StateMsg, decode_json, encode_json
+from cpf.wire import (CommandMsg, CoordinationPacket, SealedDecoder, StateMsg, decode_json,
+                      encode_json, realtime_limit)
 from sim_backend.plant import unpack
 from vehicle_agent.control import control_tick, warm_up
 from vehicle_agent.neighbours import NeighbourTable
@@ -101,6 +102,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         tel_key = keys.telemetry(fleet, vehicle)
         published = 0
 
+        # the first state: lockstep tick 0; realtime (before the epoch) the plant's first ticks
+        state_dec.expect(0, 0 if rt.clock == "lockstep" else realtime_limit(0.0, 1.0 / sc.rates.plant_hz))
         if not bus.wait_until(lambda: bool(states), 60.0, stop):
             return 0 if stop.is_set() else _fail(vehicle, "no state from the plant")
         first = states[min(states)]
@@ -115,13 +118,15 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         if rt.clock == "realtime":
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail(vehicle, "no mission epoch from netem")
-            ticker = Ticker(RealtimeClock(rt.time_scale, epoch.epoch_unix_s), dt)
+            ticker = Ticker(RealtimeClock(rt.time_scale, epoch.epoch_unix_s), dt, stop=stop)
 
         for k in range(K):
             if stop.is_set():
                 break
             t = k * dt
             if ticker is None:
+                state_dec.expect_exactly(k)        # only the state of the tick it waits for
+                table.decoder.expect(None, k)      # a packet delivered by tick k has seq <= k
                 ready = lambda: (k in states and k in clock_delivered
                                  and table.decoder.accepted >= clock_delivered[k])
                 while not bus.wait_until(ready, 5.0, stop):
@@ -130,7 +135,11 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 state = states[k]
             else:
                 deadline = ticker.wait_next()
+                if stop.is_set():
+                    break
                 late_ms = (ticker.clock.now() - deadline) / rt.time_scale * 1e3
+                state_dec.expect_realtime(ticker.clock.now(), 1.0 / sc.rates.plant_hz)
+                table.decoder.expect_realtime(ticker.clock.now(), dt, lead=1)
                 bus.drain()
                 state = states[max(states)]
             t0 = time.perf_counter()
