@@ -137,7 +137,10 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
     with open_bus(rt) as bus:
         relay = AcousticRelay(bus, fleet, edges, plan_from_scenario(sc), dt, delay=sc.link.delay,
                               quantize=rt.clock == "lockstep")
+        relay.decoder.expect(None, 0)               # until the first tick: each agent's first packet
         positions = _Positions(bus, fleet, sc.ids) if relay.needs_positions else None
+        if positions is not None:
+            positions.expect(0)
         pending_events: list[dict] = []
         control = LinkControl(relay, sc.seed, pending_events)
         bus.queryable(keys.ctl(fleet, "links"), control.answer)
@@ -198,7 +201,6 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
             # mission over: stay up (answering queries) until every agent has left
             bus.wait_until(lambda: not (live_agents() & seen_alive), 30.0, stop)
         else:
-            relay.decoder.expect(None, 0)           # before the epoch: each agent's first packet
             bus.wait_until(lambda: live_agents() and seen_alive >= set(sc.ids), 120.0, stop)
             epoch = time.time() + 0.5
             last_announce = 0.0

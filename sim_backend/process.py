@@ -24,7 +24,7 @@ from cpf.clock import RealtimeClock, Ticker
 from cpf.proc import EpochListener, Runtime, open_bus
 from cpf.scenario import load_scenario
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import CommandMsg, SealedDecoder, StateMsg
+from cpf.wire import CommandMsg, SealedDecoder, StateMsg, realtime_limit
 from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state
 
@@ -44,6 +44,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     fast_step(x.copy(), np.zeros((1, 3)), dt, 1, params)     # load the compiled kernel now
     with open_bus(rt) as bus:
         decoder = SealedDecoder("command", vehicle)
+        decoder.expect(0, 0 if rt.clock == "lockstep" else realtime_limit(0.0, dt))
         commands: dict[int, CommandMsg] = {}
 
         def on_cmd(_key: str, payload: bytes) -> None:

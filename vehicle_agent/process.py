@@ -75,6 +75,10 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     with open_bus(rt) as bus:
         table = NeighbourTable(vehicle, neighbours_of(vehicle, edges), sc.neighbour_timeout_s)
         state_dec = SealedDecoder("state", vehicle)
+        # acceptance windows until the first tick: lockstep tick 0; realtime its first second
+        lockstep = rt.clock == "lockstep"
+        state_dec.expect(0, 0 if lockstep else realtime_limit(0.0, 1.0 / sc.rates.plant_hz))
+        table.decoder.expect(None, 0 if lockstep else realtime_limit(0.0, dt) + 1)
         states: dict[int, StateMsg] = {}
         clock_delivered: dict[int, int] = {}
 
@@ -102,8 +106,6 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         tel_key = keys.telemetry(fleet, vehicle)
         published = 0
 
-        # the first state: lockstep tick 0; realtime (before the epoch) the plant's first ticks
-        state_dec.expect(0, 0 if rt.clock == "lockstep" else realtime_limit(0.0, 1.0 / sc.rates.plant_hz))
         if not bus.wait_until(lambda: bool(states), 60.0, stop):
             return 0 if stop.is_set() else _fail(vehicle, "no state from the plant")
         first = states[min(states)]

@@ -1,0 +1,140 @@
+"""Issue 8: a plain Zenoh client of its own (no cpf wire code: the messages are packed here with
+struct and zlib) sends poisoned sequence numbers, forged epochs and bad queries to a running
+mission; the mission ends normally with the metrics of a clean run."""
+
+from __future__ import annotations
+
+import json
+import struct
+import threading
+import time
+import zlib
+
+import zenoh
+
+from cpf import keys
+from cpf.scenario import load_scenario
+from mission.outputs import write_outputs
+from mission.simulate import MissionSetup, run
+
+from .conftest import write_scenario
+
+POISON = 2**32 - 1
+
+
+def _sealed(fmt: str, *fields) -> bytes:
+    body = struct.pack(fmt, *fields)
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def _poisoned(fleet: str) -> list[tuple[str, bytes]]:
+    """Well-formed messages (right layout, CRC, vehicle) with k or seq = 2**32 - 1."""
+    command = _sealed("<BHId3d", 1, 1, POISON, 0.0, 500.0, 0.0, 0.0)
+    state = _sealed("<BHId13d3d", 1, 2, POISON, 0.0, *([1000.0, 0, 0, 1.0] + [0.0] * 9), 0.0, 0.0, 0.0)
+    packet = _sealed("<BHIddf", 1, 3, POISON, 0.0, 1e3, 0.5)
+    inbox = _sealed("<BHIddf", 1, 1, POISON, 0.0, -1e3, 0.5)
+    return [(f"cpf/{fleet}/v/1/cmd", command), (f"cpf/{fleet}/v/2/state", state),
+            (f"cpf/{fleet}/acoustic/tx/3", packet), (f"cpf/{fleet}/acoustic/rx/2/1", inbox)]
+
+
+BAD_QUERIES = [b"null", b"1", b'"x"', b"[1]", b'{"op": "down", "edge": [1]}', b"1e400",
+               b"[" * 5000, b'{"op": "down", "edge": [1, 1e400]}', b"\xff", b'{"op": 7}']
+
+
+class Outsider:
+    """A thread that keeps sending poison to the fleet until stopped; counts what it sent."""
+
+    def __init__(self, endpoint: str, fleet: str, epochs: bool, queries: bool) -> None:
+        self.endpoint, self.fleet, self.epochs, self.queries = endpoint, fleet, epochs, queries
+        self.stop = threading.Event()
+        self.sent = 0
+        self.replies: list[dict] = []
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> "Outsider":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join(30)
+
+    def _run(self) -> None:
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"client"')
+        cfg.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        try:
+            with zenoh.open(cfg) as session:
+                poison = _poisoned(self.fleet)
+                n = 0
+                while not self.stop.is_set():
+                    for key, payload in poison:
+                        session.put(key, payload)
+                        self.sent += 1
+                    if self.epochs:
+                        for epoch in (time.time() + 1e6, time.time() - 1e6, "x", None):
+                            session.put(f"cpf/{self.fleet}/clock",
+                                        json.dumps({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
+                            self.sent += 1
+                    if self.queries and n % 5 == 0:
+                        q = BAD_QUERIES[(n // 5) % len(BAD_QUERIES)]
+                        for reply in session.get(f"cpf/{self.fleet}/ctl/links", payload=q, timeout=2.0):
+                            if reply.ok is not None:
+                                self.replies.append(json.loads(reply.ok.payload.to_bytes()))
+                    n += 1
+                    self.stop.wait(0.02)
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            self.error = exc
+
+
+def _simulate(scenario_path, tmp_path) -> dict:
+    setup = MissionSetup.build(load_scenario(scenario_path))
+    return write_outputs(setup, run(setup), tmp_path / "sim")
+
+
+def test_lockstep_mission_is_not_poisoned_by_one_message(tmp_path, launch):
+    """Defect 1: a command, a state and packets with k = 2**32 - 1 (today: the plant holds the
+    forged command and refuses every real one; the mission freezes). In lockstep the run must
+    still equal cpf simulate exactly."""
+    sc = write_scenario(tmp_path, "paper", "poison", duration_s=60)
+    fleet = keys.fleet_name("poison")
+    run_ = launch(sc, "poison")
+    run_.wait_for_line(r"started netem", 60)
+    with Outsider(run_.endpoint, fleet, epochs=False, queries=False) as outsider:
+        code = run_.wait(180)
+    assert outsider.error is None, outsider.error
+    assert outsider.sent > 0
+    assert code == 0, run_.log()[-3000:]
+    sim = _simulate(sc, tmp_path)
+    got = run_.metrics()
+    for vid, m in sim["vehicles"].items():
+        assert abs(got["vehicles"][vid]["e_norm"] - m["e_norm"]) <= 1e-9 * max(1.0, m["e_norm"])
+    assert abs(got["coordination_error"] - sim["coordination_error"]) <= 1e-9
+    from ground_station.recording import read_recording
+    rec = read_recording(run_.out / "run.mcap")
+    last = rec.messages[keys.telemetry(fleet, 2)][-1]
+    assert last["rejected"].get("state_future_seq", 0) > 0     # counted, not taken
+
+
+def test_realtime_mission_survives_an_outside_client(tmp_path, launch):
+    """Poisoned sequence numbers, forged epochs (10**6 s ahead and behind) and bad queries all
+    through a realtime mission: it ends by itself, exit 0, with a clean run's metrics within
+    the tolerance of a realtime run; netem answered every query ok: false."""
+    sc = write_scenario(tmp_path, "paper", "outside", duration_s=60, rates={"state_hz": 20})
+    fleet = keys.fleet_name("outside")
+    run_ = launch(sc, "outside", "--clock", "realtime", "--time-scale", "10")
+    run_.wait_for_line(r"started netem", 60)
+    with Outsider(run_.endpoint, fleet, epochs=True, queries=True) as outsider:
+        code = run_.wait(180)
+    assert outsider.error is None, outsider.error
+    assert code == 0, run_.log()[-3000:]
+    assert outsider.replies and all(r["ok"] is False and r["error"] for r in outsider.replies)
+    sim = _simulate(sc, tmp_path)
+    got = run_.metrics()
+    assert got["coordination_error"] < 1e-2 + sim["coordination_error"], got["coordination_error"]
+    for vid, m in sim["vehicles"].items():
+        g = got["vehicles"][vid]
+        assert abs(g["e_norm"] - m["e_norm"]) < 0.05 * m["e_norm"] + 0.05, (vid, g, m)
+        assert abs(g["path_distance"] - m["path_distance"]) < 0.1, (vid, g, m)
