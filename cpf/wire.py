@@ -328,3 +328,50 @@ STATE_SCHEMA = {
                    "u_applied": _vec(3, "after saturation")},
     "required": ["vehicle", "k", "t_s", "x"],
 }
+
+
+# ---- checking a decoded JSON message against its schema ----------------------------------
+
+_JSON_TYPES = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list),
+    "string": lambda v: isinstance(v, str),
+    "boolean": lambda v: isinstance(v, bool),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": lambda v: (isinstance(v, (int, float)) and not isinstance(v, bool)
+                         and math.isfinite(v)),
+}
+
+
+def schema_problem(obj, schema: dict, where: str = "") -> str | None:
+    """Why ``obj`` does not fit ``schema`` (the subset of JSON Schema the schemas above use:
+    type, properties, required, items, minItems, maxItems, additionalProperties, enum; numbers
+    must be finite), or None when it fits. Never raises."""
+    name = where or "message"
+    kind = schema.get("type")
+    if kind is not None and not _JSON_TYPES[kind](obj):
+        return f"{name}: expected {'a finite ' if kind == 'number' else ''}{kind}"
+    if "enum" in schema and obj not in schema["enum"]:
+        return f"{name}: not one of {schema['enum']}"
+    if isinstance(obj, dict):
+        missing = [k for k in schema.get("required", ()) if k not in obj]
+        if missing:
+            return f"{name}: missing {', '.join(missing)}"
+        props = schema.get("properties", {})
+        extra = schema.get("additionalProperties")
+        for key, value in obj.items():
+            sub = props.get(key, extra if isinstance(extra, dict) else None)
+            if sub is not None:
+                problem = schema_problem(value, sub, f"{where}.{key}" if where else key)
+                if problem:
+                    return problem
+    elif isinstance(obj, list):
+        if len(obj) < schema.get("minItems", 0) or len(obj) > schema.get("maxItems", len(obj)):
+            return f"{name}: wrong length {len(obj)}"
+        items = schema.get("items")
+        if items is not None:
+            for n, value in enumerate(obj):
+                problem = schema_problem(value, items, f"{name}[{n}]")
+                if problem:
+                    return problem
+    return None

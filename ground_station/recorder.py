@@ -54,7 +54,8 @@ from cpf import keys
 from cpf.errors import ScenarioError
 from cpf.scenario import Scenario, load_scenario
 from cpf.wire import (CLOCK_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
-                      PacketDecoder, SealedDecoder, decode_json, encode_json)
+                      PacketDecoder, SealedDecoder, decode_json, encode_json,
+                      schema_problem)
 from cpf.zbus import client_config
 
 RECORDING_NAME = "run.mcap"
@@ -181,9 +182,9 @@ def to_message(kind: str, vehicle: int | None, payload: bytes) -> tuple[bytes, d
         obj = decode_json(payload)      # refuses NaN/Infinity, which JSON does not have
         if obj is None:
             return _invalid(payload, "not_json_object"), None
-        missing = [k for k in SCHEMAS[kind]["required"] if k not in obj]
-        if missing:
-            return _invalid(payload, "missing " + ",".join(missing)), None
+        problem = schema_problem(obj, SCHEMAS[kind])     # "heard": 5 is not a telemetry
+        if problem:
+            return _invalid(payload, problem), None
         return payload, obj
     if kind in ("state", "cmd"):
         dec = SealedDecoder("state" if kind == "state" else "command", vehicle)

@@ -4,12 +4,14 @@ per channel, and the MissionSeries of the run.
 The file is read record by record from the start (``mcap.stream_reader.StreamReader`` with CRC
 checks), so a file whose writer was killed (no summary, no footer, a chunk cut short) gives every
 message of its complete chunks: ``truncated`` says the file did not end properly and ``notes``
-says where it stopped. A file that is empty or not MCAP raises ConfigError.
+says where it stopped. A file that is empty or not MCAP raises ConfigError. Every message on one
+of cpf's channels is checked against its schema (``cpf.wire.schema_problem``): one that does not
+fit (``"heard": 5``, a string for a number, a vector of the wrong length) is kept in the
+``{"raw_hex", "valid": false, "reason"}`` form every reader skips, and counted in ``notes``.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +28,8 @@ from cpf.paths import build_paths
 from cpf.scenario import Scenario, load_scenario, parse_scenario
 from cpf.series import assemble
 from cpf.timeseries import MissionSeries
-from ground_station.recorder import METADATA_NAME, RESOLVED_ATTACHMENT, SCENARIO_ATTACHMENT
+from cpf.wire import decode_json, schema_problem
+from ground_station.recorder import METADATA_NAME, RESOLVED_ATTACHMENT, SCENARIO_ATTACHMENT, SCHEMAS
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -58,13 +61,22 @@ class Recording:
         return sum(len(m) for m in self.messages.values())
 
 
-def _decode(data: bytes) -> dict:
-    try:
-        obj = json.loads(data)
-    except (UnicodeDecodeError, ValueError):
-        obj = None
-    if not isinstance(obj, dict):
+_SCHEMA_BY_NAME = {schema["title"]: schema for schema in SCHEMAS.values()}
+
+
+def _decode(data: bytes, schema: dict | None) -> dict:
+    """A recorded message as a dict; one that is not a JSON object, or does not fit its
+    channel's schema (``schema``: None for channels that are not ours), becomes the
+    ``{"raw_hex", "valid": false, "reason"}`` form every reader skips."""
+    obj = decode_json(data)              # refuses NaN and Infinity, which JSON does not have
+    if obj is None:
         return {"raw_hex": data.hex(), "valid": False, "reason": "not_json_object"}
+    if schema is None or obj.get("valid") is False:
+        return obj
+    problem = schema_problem(obj, schema)
+    if problem:
+        return {"raw_hex": data.hex(), "valid": False,
+                "reason": f"does not fit {schema['title']}: {problem}"}
     return obj
 
 
@@ -91,6 +103,8 @@ def read_recording(path: str | Path) -> Recording:
         meta: dict[str, str] = {}
         notes: list[str] = []
         footer = False
+        unfit: dict[str, int] = {}           # messages that do not fit their schema, per topic
+        first_unfit: dict[str, str] = {}
         records = StreamReader(f, validate_crcs=True).records
         while True:
             try:
@@ -110,7 +124,12 @@ def read_recording(path: str | Path) -> Recording:
                 if topic is None:
                     notes.append(f"message on unknown channel {rec.channel_id} skipped")
                     continue
-                messages[topic].append(_decode(rec.data))
+                msg = _decode(rec.data, _SCHEMA_BY_NAME.get(schemas.get(topic, "")))
+                if msg.get("valid") is False and msg.get("reason", "").startswith("does not fit"):
+                    if not unfit.get(topic):
+                        first_unfit[topic] = msg["reason"]
+                    unfit[topic] = unfit.get(topic, 0) + 1
+                messages[topic].append(msg)
                 times[topic].append(rec.log_time)
             elif isinstance(rec, Schema):
                 schema_names[rec.id] = rec.name
@@ -126,15 +145,30 @@ def read_recording(path: str | Path) -> Recording:
                 meta = dict(rec.metadata)
             elif isinstance(rec, Footer):
                 footer = True
+    for topic, n in unfit.items():
+        notes.append(f"{topic}: {n} message(s) skipped, not of the channel's type "
+                     f"(first: {first_unfit[topic]})")
     text = attachments.get(SCENARIO_ATTACHMENT)
+    if text is not None:
+        try:
+            text = text.decode()
+        except UnicodeDecodeError:
+            notes.append(f"attachment {SCENARIO_ATTACHMENT} is not UTF-8; ignored")
+            text = None
     resolved = attachments.get(RESOLVED_ATTACHMENT)
-    started = meta.get("started_unix")
+    if resolved is not None:
+        resolved = decode_json(resolved)
+        if resolved is None:
+            notes.append(f"attachment {RESOLVED_ATTACHMENT} is not a JSON object; ignored")
+    try:
+        started = float(meta.get("started_unix") or "nan")
+    except ValueError:
+        started = math.nan
     return Recording(
         path=path, fleet=meta.get("fleet") or None, scenario_path=meta.get("scenario_path") or None,
-        scenario_text=text.decode() if text is not None else None,
-        scenario_resolved=json.loads(resolved) if resolved is not None else None,
-        started_unix=float(started) if started else None, schemas=schemas, messages=messages,
-        log_time_ns=times, truncated=not footer, notes=notes)
+        scenario_text=text, scenario_resolved=resolved,
+        started_unix=started if math.isfinite(started) else None, schemas=schemas,
+        messages=messages, log_time_ns=times, truncated=not footer, notes=notes)
 
 
 # ---- MissionSeries -----------------------------------------------------------------------

@@ -233,3 +233,53 @@ def test_bad_recordings_raise_one_line_config_error(tmp_path, kind):
     assert {"not_mcap": "not an MCAP", "empty": "empty", "missing": "cannot read",
             "no_scenario": "no scenario"}[kind] in msg
     assert not out.exists()                       # nothing written for a refused file
+
+
+# ----------------------------------------------------------------------------- issue 8, defect 4
+
+def _with_bad_telemetry(src, dst, topic):
+    """A copy of a recording whose telemetry of ticks 3..7 on ``topic`` is preceded by a
+    well-formed JSON message of the wrong shape (what a buggy or hostile publisher sends)."""
+    from mcap.reader import make_reader
+
+    bad = [{"heard": 5}, {"heard": [[1]]}, {"p_ned_m": "x"}, {"gamma": "1"}, {"ages_s": [1]}]
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        reader = make_reader(f_in)
+        w = Writer(f_out)
+        w.start(profile="", library="test")
+        for att in reader.iter_attachments():
+            w.add_attachment(att.log_time, att.create_time, att.name, att.media_type, att.data)
+        for meta in reader.iter_metadata():
+            w.add_metadata(meta.name, meta.metadata)
+        schema_ids, channel_ids = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schema_ids:
+                schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, schema_ids[schema.id], channel.metadata)
+            cid = channel_ids[channel.id]
+            if channel.topic == topic:
+                obj = json.loads(message.data)
+                if 3 <= obj["k"] < 3 + len(bad):
+                    forged = {**obj, **bad[obj["k"] - 3]}
+                    w.add_message(cid, message.log_time, json.dumps(forged).encode(), message.publish_time)
+            w.add_message(cid, message.log_time, message.data, message.publish_time)
+        w.finish()
+
+
+def test_badly_typed_telemetry_is_skipped_and_counted(run_dir, report, tmp_path):
+    """Defect 4: one message with "heard": 5 made every report fail with a TypeError."""
+    topic = "cpf/rep/v/2/telemetry"
+    path = tmp_path / "bad.mcap"
+    _with_bad_telemetry(run_dir / "run.mcap", path, topic)
+    res = make_report(path, tmp_path / "out")
+    np.testing.assert_array_equal(res.series.gamma, report.series.gamma)
+    np.testing.assert_array_equal(res.series.p_ned_m, report.series.p_ned_m)
+    assert res.metrics["coordination_error"] == report.metrics["coordination_error"]
+    rep = res.metrics["report"]
+    assert rep["recording"]["invalid_messages"][topic] == 5
+    assert any(f"{topic}: 5 message(s) skipped" in n and "heard" in n for n in rep["notes"])
+    rec = read_recording(path)
+    skipped = [m for m in rec.messages[topic] if m.get("valid") is False]
+    assert len(skipped) == 5 and all("does not fit cpf.Telemetry" in m["reason"] for m in skipped)
