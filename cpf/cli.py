@@ -82,9 +82,14 @@ def router(
     config: Optional[Path] = typer.Option(None, "--config", help="Zenoh JSON5 configuration file"),
 ) -> None:
     """Run the Zenoh router every other process connects to."""
+    from cpf.checks import check_endpoints
     from cpf.proc import stop_on_signals
     from cpf.router import serve
 
+    try:
+        check_endpoints(listen, "--listen", listen=True)
+    except CpfError as exc:
+        _fail(exc)
     try:
         serve(list(listen), str(config) if config else None, stop_on_signals())
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
@@ -103,10 +108,14 @@ def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zeno
     from cpf.proc import Runtime
     from cpf.scenario import load_scenario
 
-    if clock not in ("lockstep", "realtime"):
-        raise typer.BadParameter(f"--clock {clock!r}: expected lockstep or realtime")
-    if not time_scale > 0:
-        raise typer.BadParameter(f"--time-scale {time_scale}: must be > 0")
+    from cpf.checks import check_endpoints, check_runtime
+    from cpf.zbus import default_endpoints
+
+    check_runtime(clock, time_scale)
+    if connect:
+        check_endpoints(connect, "--connect")
+    else:
+        check_endpoints(default_endpoints(), "CPF_ZENOH_CONNECT")
     name = fleet or (load_scenario(scenario).name if scenario else "fleet")
     return Runtime(keys.fleet_name(name), clock, float(time_scale),
                    tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
@@ -181,6 +190,11 @@ def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run
     from ground_station.recorder import record
 
     def run(stop) -> int:
+        from cpf.checks import check_out_dir, check_port
+
+        check_port(foxglove_ws, "--foxglove-ws")
+        check_port(rerun_port, "--rerun-port")
+        check_out_dir(out)
         rt = _runtime(scenario, "lockstep", 1.0, connect, zenoh_config, fleet)
         summary = record(out, fleet=rt.fleet, scenario_path=str(scenario) if scenario else None,
                          connect=list(rt.connect) if rt.connect else None,
@@ -202,6 +216,11 @@ def gs_replay(recording: Path = typer.Argument(..., help="run.mcap"),
     from ground_station.replay import replay
 
     def run(stop) -> int:
+        from cpf.checks import check_out_dir, check_port
+
+        check_port(port, "--port")
+        if rrd is not None:
+            check_out_dir(Path(rrd).parent, "--rrd")
         written = replay(recording, rrd_out=rrd, serve=serve, grpc_port=port, stop=stop)
         if written is not None:
             typer.echo(f"wrote {written}")
@@ -220,7 +239,12 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
     from cpf.proc import stop_on_signals
     from ground_station.status import status
 
+    from cpf.checks import check_endpoints
+
     try:
+        check_endpoints(connect, "--connect")
+        if not refresh_s > 0:
+            raise CpfError(f"--refresh {refresh_s}: must be > 0")
         code = status(keys.fleet_name(fleet) if fleet else None, connect=connect, once=once,
                       as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals())
     except (CpfError, ValueError) as exc:
@@ -237,8 +261,11 @@ def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set 
     from cpf import keys
     from ground_station.links import links_command
 
+    from cpf.checks import check_endpoints
+
     a = list(args or [])
     try:
+        check_endpoints(connect, "--connect")
         code = links_command(
             keys.fleet_name(fleet) if fleet else None, op, connect=connect,
             edge=a[0] if op in ("down", "up") and a else None,
@@ -258,7 +285,10 @@ def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
     """Report of a recorded mission: metrics.json, timeseries.npz, figures, report.md."""
     from ground_station.report import report_main
 
+    from cpf.checks import check_out_dir
+
     try:
+        check_out_dir(out)
         code = report_main(recording, out, allow_truncated=allow_truncated)
     except (CpfError, ValueError) as exc:
         _fail(exc)

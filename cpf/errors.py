@@ -5,7 +5,8 @@
      │    ├── ScenarioError             the scenario file (key and reason in the message)
      │    └── VehicleFileError          the vehicle file
      ├── SingularityError(ValueError)   the PF law's Δ can become singular on this mission
-     └── GraphError(ValueError)         a communication graph is unusable (e.g. disconnected)
+     ├── GraphError(ValueError)         a communication graph is unusable (e.g. disconnected)
+     └── RouterUnreachable(ConnectionError)  no Zenoh router answered on the endpoints (named)
 """
 
 
@@ -31,3 +32,7 @@ class SingularityError(CpfError, ValueError):
 
 class GraphError(CpfError, ValueError):
     """A communication graph cannot be used for what was asked."""
+
+
+class RouterUnreachable(CpfError, ConnectionError):
+    """No Zenoh router answered on the endpoints (the message names them) within the retry time."""

@@ -18,11 +18,10 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import zenoh
 
 from cpf import keys
 from cpf.wire import decode_json
-from cpf.zbus import ZenohBus, client_config
+from cpf.zbus import CONNECT_RETRY_S, ZenohBus, open_client
 
 START_TIMEOUT_S = 60.0
 
@@ -36,6 +35,7 @@ class Runtime:
     time_scale: float = 1.0
     connect: tuple[str, ...] | None = None
     zenoh_config: str | None = None
+    connect_retry_s: float = CONNECT_RETRY_S   # how long to wait for the router at start
 
 
 def stop_on_signals() -> threading.Event:
@@ -49,7 +49,7 @@ def stop_on_signals() -> threading.Event:
 @contextmanager
 def open_bus(rt: Runtime) -> Iterator[ZenohBus]:
     """A client session to the router and its bus; both closed on every path out."""
-    with zenoh.open(client_config(rt.connect, rt.zenoh_config)) as session:
+    with open_client(rt.connect, rt.zenoh_config, rt.connect_retry_s) as session:
         bus = ZenohBus(session)
         try:
             yield bus

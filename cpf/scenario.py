@@ -38,37 +38,72 @@ from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, Validati
                       field_validator, model_validator)
 
 from cpf.errors import ScenarioError
+from cpf.yamlfile import read_yaml_file
 from cpf.wire import PACKET_SIZE
 from cpf.vehicle import format_validation_error
 
 Vec3 = tuple[float, float, float]
+
+# What a scenario may ask for. A mission keeps every signal of every tick (the in-process series,
+# the recording and its reading by the launcher and the reports): about MISSION_BYTES_PER_TICK
+# per vehicle and control tick (the recorded telemetry dominates), plus the state messages a
+# realtime plant publishes between two ticks and the n x n "heard" matrix. A scenario whose
+# estimate exceeds MAX_MISSION_BYTES is refused before anything starts (with the numbers).
+MAX_MISSION_BYTES = 2 * 1024**3
+MISSION_BYTES_PER_TICK = 4096          # per vehicle and control tick [B]
+STATE_BYTES = 1536                     # one recorded plant state [B]
+MAX_LAWNMOWER_LEGS = 10_000
+MIN_TICKS = 4                          # metrics take the last quarter of the run
 
 _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
         ast.Div: operator.truediv, ast.USub: operator.neg, ast.UAdd: operator.pos,
         ast.Pow: operator.pow}
 
 
+MAX_ANGLE_EXPRESSION_CHARS = 200
+
+
 def _eval_angle(text: str) -> float:
-    """Evaluate a tiny arithmetic expression in ``pi`` (e.g. ``"-3*pi/4"``)."""
+    """Evaluate a tiny arithmetic expression in ``pi`` (e.g. ``"-3*pi/4"``); ValueError (naming
+    the expression) for anything else, a division by zero, or a result that is not a finite
+    real number (``"9**9**9"``)."""
+    shown = text if len(text) <= 40 else text[:37] + "..."
+    if len(text) > MAX_ANGLE_EXPRESSION_CHARS:
+        raise ValueError(f"angle expression of {len(text)} characters (at most "
+                         f"{MAX_ANGLE_EXPRESSION_CHARS}): {shown!r}")
 
     def ev(node: ast.AST) -> float:
         if isinstance(node, ast.Expression):
             return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, (int, float))
+                and not isinstance(node.value, bool)):
             return float(node.value)
         if isinstance(node, ast.Name) and node.id == "pi":
             return math.pi
         if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.operand))
-        raise ValueError(f"not an arithmetic expression in pi: {text!r}")
+            value = _OPS[type(node.op)](ev(node.left), ev(node.right))
+        elif isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
+            value = _OPS[type(node.op)](ev(node.operand))
+        else:
+            raise ValueError(f"not an arithmetic expression in pi: {shown!r}")
+        if not isinstance(value, float) or not math.isfinite(value):
+            raise ValueError(f"angle expression {shown!r} is not a finite real number")
+        return value
 
-    return ev(ast.parse(text, mode="eval"))
+    try:
+        return ev(ast.parse(text.strip(), mode="eval"))
+    except (SyntaxError, RecursionError, MemoryError):
+        raise ValueError(f"not an arithmetic expression in pi: {shown!r}") from None
+    except ZeroDivisionError:
+        raise ValueError(f"angle expression {shown!r} divides by zero") from None
+    except OverflowError:
+        raise ValueError(f"angle expression {shown!r} is not a finite real number") from None
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Every scenario section: unknown keys refused, and no .inf or .nan for any number."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _finite(value: float) -> float:
@@ -123,7 +158,7 @@ class LawnmowerSpec(_AngleMixin):
     heading_rad: float = 0.0
     leg_length_m: float = Field(gt=0)
     spacing_m: float = Field(gt=0)
-    n_legs: int = Field(ge=1)
+    n_legs: int = Field(ge=1, le=MAX_LAWNMOWER_LEGS)
     turn: Literal[1, -1] = 1
 
 
@@ -331,6 +366,16 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "Scenario":
+        ticks = self.duration_s * self.rates.control_hz
+        if ticks < MIN_TICKS:
+            raise ValueError(f"duration_s: {self.duration_s:g} s is fewer than {MIN_TICKS} control "
+                             f"periods of 1/{self.rates.control_hz:g} s")
+        need = self.memory_estimate_bytes
+        if need > MAX_MISSION_BYTES:
+            raise ValueError(
+                f"duration_s: {self.duration_s:g} s at {self.rates.control_hz:g} Hz for "
+                f"{len(self.vehicles)} vehicles needs about {need / 2**30:.3g} GiB to record "
+                f"(at most {MAX_MISSION_BYTES / 2**30:g} GiB); shorten the mission or lower the rates")
         ids = [v.id for v in self.vehicles]
         if len(set(ids)) != len(ids):
             raise ValueError(f"vehicles: duplicate ids {sorted(i for i in ids if ids.count(i) > 1)}")
@@ -356,6 +401,14 @@ class Scenario(_Strict):
                 raise ValueError(f"vehicles[id={v.id}].path.template: unknown template "
                                  f"{v.path.template!r} (known: {sorted(self.path_templates)})")
         return self
+
+    @property
+    def memory_estimate_bytes(self) -> float:
+        """What keeping every signal of the mission takes, roughly [B] (see MAX_MISSION_BYTES)."""
+        n = len(self.vehicles)
+        ticks = self.duration_s * self.rates.control_hz
+        states = max(1.0, self.rates.substeps / self.rates.state_every)   # per tick (realtime)
+        return ticks * (n * (MISSION_BYTES_PER_TICK + states * STATE_BYTES) + 16.0 * n * n)
 
     @property
     def ids(self) -> tuple[int, ...]:
@@ -412,14 +465,7 @@ def _merge(base: dict, override: dict) -> dict:
 
 
 def _read_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"scenario {path}: cannot read ({exc.strerror})") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"scenario {path}: not valid YAML ({exc})") from None
+    raw = read_yaml_file(path, "scenario", ScenarioError)
     if not isinstance(raw, dict):
         raise ScenarioError(f"scenario {path}: expected a mapping at the top level")
     base = raw.pop("extends", None)

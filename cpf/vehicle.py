@@ -11,10 +11,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from cpf.errors import VehicleFileError
+from cpf.yamlfile import read_yaml_file
 
 DEFAULT_VEHICLE_FILE = Path(__file__).resolve().parent.parent / "deploy" / "vehicles" / "sirene.yaml"
 
@@ -55,7 +55,7 @@ class VehicleParams:
 
 
 class _Limits(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     tau_u_N: float = Field(gt=0)
     tau_q_N_m: float = Field(gt=0)
     tau_r_N_m: float = Field(gt=0)
@@ -67,7 +67,7 @@ Vec3 = tuple[float, float, float]
 class VehicleFile(BaseModel):
     """Schema of a vehicle file (``deploy/vehicles/*.yaml``); unknown keys are refused."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
     dry_mass_kg: float = Field(gt=0)
     gravity_m_s2: float = Field(default=9.81, gt=0)
@@ -133,12 +133,7 @@ def format_validation_error(err: ValidationError, prefix: str = "",
 def load_vehicle_file(path: str | Path = DEFAULT_VEHICLE_FILE) -> VehicleParams:
     """Read and validate a vehicle file; raises VehicleFileError naming the key and reason."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise VehicleFileError(f"vehicle file {path}: cannot read ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise VehicleFileError(f"vehicle file {path}: not valid YAML ({exc})") from None
+    raw = read_yaml_file(path, "vehicle file", VehicleFileError)
     if not isinstance(raw, dict):
         raise VehicleFileError(f"vehicle file {path}: expected a mapping at the top level")
     try:

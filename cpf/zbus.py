@@ -56,6 +56,35 @@ def client_config(connect: Iterable[str] | None = None, config_file: str | None 
                         config_file=config_file)
 
 
+CONNECT_RETRY_S = 10.0
+
+
+def open_client(connect: Iterable[str] | None = None, config_file: str | None = None,
+                retry_s: float = CONNECT_RETRY_S, stop: threading.Event | None = None) -> zenoh.Session:
+    """A client session to the router, retried for ``retry_s`` (the router may be starting);
+    ConfigError for endpoints or a configuration file Zenoh refuses, RouterUnreachable (naming
+    the endpoints) when none answered in time."""
+    from cpf.errors import ConfigError, RouterUnreachable
+
+    eps = list(connect) if connect else default_endpoints()
+    try:
+        cfg = client_config(eps, config_file)
+    except zenoh.ZError as exc:
+        where = f"--zenoh-config {config_file}" if config_file else f"endpoints {', '.join(eps)}"
+        raise ConfigError(f"{where}: refused by Zenoh ({' '.join(str(exc).split())[:200]})") from None
+    deadline = time.monotonic() + retry_s
+    waiter = stop or threading.Event()
+    while True:
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError:
+            if time.monotonic() >= deadline or waiter.is_set():
+                raise RouterUnreachable(
+                    f"no Zenoh router reachable at {', '.join(eps)} (tried for {retry_s:g} s); "
+                    f"start one with `cpf router` or give --connect") from None
+            waiter.wait(0.2)
+
+
 @dataclass
 class ZenohBus:
     """Bus over an open Zenoh session (the caller owns and closes the session)."""

@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+from cpf.checks import check_endpoint, check_runtime, make_out_dir
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
@@ -28,11 +29,13 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     from mission.simulate import MissionSetup
     from ground_station.recording import read_recording, series_from_recording
 
+    # one validation, the one cpf simulate does, before anything starts
+    check_runtime(clock, time_scale)
+    check_endpoint(listen, "--listen", listen=True)
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
-    out_dir = Path(out_dir).resolve()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_out_dir(Path(out_dir).resolve())
     services = mission_services(scenario_path, scenario, out_dir=out_dir, clock=clock,
                                 time_scale=time_scale, listen=listen, views=views)
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]

@@ -56,7 +56,7 @@ from cpf.scenario import Scenario, load_scenario
 from cpf.wire import (CLOCK_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
                       PacketDecoder, SealedDecoder, decode_json, encode_json,
                       schema_problem)
-from cpf.zbus import client_config
+from cpf.zbus import open_client
 
 RECORDING_NAME = "run.mcap"
 RERUN_NAME = "run.rrd"
@@ -505,7 +505,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
             if lens is not None:
                 lens.start(sink, started_ns)
                 sink.sync(True)     # the paths scene is on disk before anything else
-            with zenoh.open(client_config(connect, zenoh_config_file)) as session:
+            with open_client(connect, zenoh_config_file, stop=stop) as session:
                 handles = [session.declare_subscriber(f"cpf/{fleet}/**", on_sample),
                            session.declare_queryable(keys.ctl(fleet, "recorder"), on_query,
                                                      complete=True)]

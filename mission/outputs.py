@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpf.checks import make_out_dir
 from cpf.scenario import load_scenario
 from cpf.timeseries import MissionSeries
 from ground_station.figures import plot_errors, plot_trajectories
@@ -40,5 +41,6 @@ def simulate(scenario_path: str | Path, out_dir: str | Path,
              progress: Callable[[int, int], None] | None = None) -> dict:
     """Validate, run and write a mission; raises ConfigError before running on bad input."""
     setup = MissionSetup.build(load_scenario(scenario_path))
+    make_out_dir(out_dir)                    # --out is usable, before the mission runs
     ts = run(setup, progress)
     return write_outputs(setup, ts, Path(out_dir))

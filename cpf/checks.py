@@ -1,0 +1,90 @@
+"""Checks of command-line options, shared by every ``cpf`` subcommand and the launcher, so a bad
+option is one line naming it (``ConfigError``, exit code 2) before anything starts."""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+from cpf.errors import ConfigError
+
+CLOCKS = ("lockstep", "realtime")
+MAX_TIME_SCALE = 10_000.0
+
+# Zenoh locators: <protocol>/<address>[?<metadata>][#<config>] (only what cpf uses is checked:
+# an IP or host name and a port for the IP transports).
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z0-9-]+)/(?P<addr>[^?#]+)(?P<rest>[?#].*)?$")
+_HOST_PORT = re.compile(r"^(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(?P<port>\d{1,5})$")
+
+
+def check_runtime(clock: str, time_scale: float) -> None:
+    """--clock and --time-scale."""
+    if clock not in CLOCKS:
+        raise ConfigError(f"--clock {clock!r}: expected {' or '.join(CLOCKS)}")
+    if not (0 < time_scale <= MAX_TIME_SCALE):      # also refuses NaN
+        raise ConfigError(f"--time-scale {time_scale}: must be > 0 and at most {MAX_TIME_SCALE:g}")
+
+
+def check_port(port: int | None, option: str) -> None:
+    if port is not None and not 1 <= port <= 65535:
+        raise ConfigError(f"{option} {port}: not a TCP port (1-65535)")
+
+
+def check_endpoint(endpoint: str, option: str, *, listen: bool = False) -> str:
+    """A Zenoh endpoint such as ``tcp/127.0.0.1:7447``; ConfigError naming the option."""
+    m = _ENDPOINT.match(endpoint.strip()) if isinstance(endpoint, str) else None
+    if m is None:
+        raise ConfigError(f"{option} {endpoint!r}: expected <protocol>/<address>, "
+                          f"e.g. tcp/127.0.0.1:7447")
+    proto, addr = m["proto"], m["addr"]
+    if proto in _IP_PROTOCOLS:
+        hp = _HOST_PORT.match(addr)
+        if hp is None:
+            raise ConfigError(f"{option} {endpoint!r}: expected {proto}/<host>:<port>")
+        port = int(hp["port"])
+        if not (0 if listen else 1) <= port <= 65535:
+            raise ConfigError(f"{option} {endpoint!r}: port {port} out of range")
+    elif proto != "unixsock-stream":
+        raise ConfigError(f"{option} {endpoint!r}: unknown protocol {proto!r} "
+                          f"({', '.join(_IP_PROTOCOLS)}, unixsock-stream)")
+    return endpoint.strip()
+
+
+def check_endpoints(endpoints: Iterable[str] | None, option: str, *, listen: bool = False) -> None:
+    for e in endpoints or ():
+        check_endpoint(e, option, listen=listen)
+
+
+def check_out_dir(path: str | Path, option: str = "--out") -> Path:
+    """An output directory that exists or can be made, and can be written; not created here."""
+    p = Path(path)
+    if p.exists():
+        if not p.is_dir():
+            raise ConfigError(f"{option} {path}: exists and is not a directory")
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise ConfigError(f"{option} {path}: directory is not writable")
+        return p
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {path}: {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {path}: cannot be created ({parent} is not writable)")
+    return p
+
+
+def make_out_dir(path: str | Path, option: str = "--out") -> Path:
+    """check_out_dir, then create it and prove it takes a file (read-only file systems, root)."""
+    p = check_out_dir(path, option)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{option} {path}: cannot write there ({exc.strerror or exc})") from None
+    return p

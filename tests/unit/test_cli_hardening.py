@@ -1,0 +1,138 @@
+"""Issue 8, defects 5-7: every bad command line or scenario is one line naming the key or the
+option, exit code 2, and nothing starts (the same validation for simulate and launch)."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from cpf.cli import app
+from cpf.errors import RouterUnreachable, ScenarioError
+from cpf.scenario import load_scenario
+from cpf.zbus import open_client
+
+runner = CliRunner()
+SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
+
+
+def _scenario(tmp_path, mutate, name="bad"):
+    raw = yaml.safe_load((SCENARIOS / "paper.yaml").read_text())
+    raw["vehicle_file"] = str(SCENARIOS.parent / "vehicles" / "sirene.yaml")
+    mutate(raw)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def _one_line(res, needle):
+    assert res.exit_code == 2, (res.exit_code, res.output, res.exception)
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert needle in err, err
+    return err
+
+
+def _phase(value):
+    return lambda r: r["path_templates"]["helix"].update(phase_rad=value)
+
+
+INF, NAN = float("inf"), float("nan")
+
+
+@pytest.mark.parametrize("mutate, needle", [
+    (_phase("1/0"), "divides by zero"),
+    (_phase("9**9**9"), "not a finite real number"),
+    (_phase("1+" * 100_000 + "1"), "200001 characters"),
+    (_phase("1/"), "not an arithmetic expression"),
+    (_phase("(-8)**(1/3)"), "not a finite real number"),
+    (_phase("__import__('os')"), "not an arithmetic expression"),
+    (lambda r: r["link"].setdefault("delay", {}).update(fixed_s=INF), "link.delay.fixed_s"),
+    (lambda r: r.update(duration_s=1e7), "duration_s: 1e+07 s"),
+    (lambda r: r.update(duration_s=1e12), "GiB"),
+    (lambda r: r.update(duration_s=0.01), "duration_s: 0.01 s is fewer than"),
+    (lambda r: r.update(duration_s=INF), "duration_s: Input should be a finite number"),
+    (lambda r: r["coordination"].update(a2=INF), "coordination.a2"),
+    (lambda r: r["coordination"].update(v_L=INF), "coordination.v_L"),
+    (lambda r: r["vehicles"][0]["initial"].update(gamma=INF), "vehicles.0.initial.gamma"),
+    (lambda r: r["vehicles"][0]["initial"].update(p_ned_m=[NAN, 0, 0]), "vehicles.0.initial.p_ned_m"),
+    (lambda r: r["vehicles"][0].update(path={"type": "lawnmower", "origin_m": [0, 0, 0],
+                                             "leg_length_m": 10, "spacing_m": 5, "n_legs": 10**9}),
+     "n_legs"),
+])
+def test_bad_scenarios_are_one_line_for_simulate_and_launch(tmp_path, mutate, needle):
+    path = _scenario(tmp_path, mutate)
+    for cmd in (["simulate", str(path), "--quiet"], ["launch", str(path)]):
+        out = tmp_path / f"out-{cmd[0]}"
+        _one_line(runner.invoke(app, [*cmd, "--out", str(out)]), needle)
+        assert not out.exists()                    # nothing ran
+
+
+def test_gravity_inf_in_the_vehicle_file_names_the_key(tmp_path):
+    vehicle = yaml.safe_load((SCENARIOS.parent / "vehicles" / "sirene.yaml").read_text())
+    vehicle["gravity_m_s2"] = INF
+    (tmp_path / "v.yaml").write_text(yaml.safe_dump(vehicle))
+    path = _scenario(tmp_path, lambda r: r.update(vehicle_file=str(tmp_path / "v.yaml")))
+    _one_line(runner.invoke(app, ["simulate", str(path), "--quiet", "--out", str(tmp_path / "o")]),
+              "gravity_m_s2")
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"name: caf\xe9\n", "not UTF-8 text (byte 0xe9 at offset 9)"),
+    (b"name: x\nduration_s: [1, 2\nseed: 3\n", "not valid YAML at line 3, column 5"),
+    (b"name: x\n  bad: indent\n", "not valid YAML at line 2"),
+    (b"name: " + b"[" * 100_000, "not valid YAML"),
+])
+def test_unreadable_scenario_files_name_the_file(tmp_path, content, needle):
+    path = tmp_path / "s.yaml"
+    path.write_bytes(content)
+    err = _one_line(runner.invoke(app, ["simulate", str(path), "--quiet", "--out", str(tmp_path / "o")]),
+                    needle)
+    assert str(path) in err
+    with pytest.raises(ScenarioError):
+        load_scenario(path)
+
+
+@pytest.fixture
+def good(tmp_path):
+    return _scenario(tmp_path, lambda r: r.update(duration_s=1.0), "good")
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["launch", "{good}", "--clock", "warp"], "--clock 'warp'"),
+    (["launch", "{good}", "--time-scale", "0"], "--time-scale"),
+    (["launch", "{good}", "--time-scale", "nan"], "--time-scale"),
+    (["launch", "{good}", "--listen", "garbage"], "--listen 'garbage'"),
+    (["launch", "{good}", "--listen", "tcp/127.0.0.1:99999"], "port 99999"),
+    (["launch", "{good}", "--out", "{file}"], "exists and is not a directory"),
+    (["simulate", "{good}", "--quiet", "--out", "{file}"], "exists and is not a directory"),
+    (["simulate", "{good}", "--quiet", "--out", "{file}/sub"], "is a file, not a directory"),
+    (["router", "--listen", "garbage"], "--listen 'garbage'"),
+    (["agent", "{good}", "--vehicle", "1", "--connect", "garbage"], "--connect 'garbage'"),
+    (["plant", "{good}", "--vehicle", "1", "--clock", "x"], "--clock 'x'"),
+    (["netem", "{good}", "--connect", "tcp/host"], "--connect 'tcp/host'"),
+    (["gs", "record", "--out", "{tmp}/rec", "--foxglove-ws", "99999"], "--foxglove-ws 99999"),
+    (["gs", "status", "--once", "--connect", "nope"], "--connect 'nope'"),
+    (["gs", "report", "{file}", "--out", "{file}"], "--out"),
+])
+def test_bad_options_are_one_line_before_anything_starts(tmp_path, good, args, needle):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    args = [a.format(good=good, file=afile, tmp=tmp_path) for a in args]
+    if "--out" not in args and args[0] == "launch":
+        args += ["--out", str(tmp_path / "launch")]
+    _one_line(runner.invoke(app, args), needle)
+    assert not (tmp_path / "launch").exists()
+
+
+def test_no_router_names_the_endpoint():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with pytest.raises(RouterUnreachable) as err:
+        open_client([endpoint], retry_s=0.3)
+    assert endpoint in str(err.value) and "\n" not in str(err.value)
