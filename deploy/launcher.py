@@ -8,9 +8,10 @@ Ctrl-C on the terminal reaches the launcher only, and the launcher stops the chi
 stdout and stderr merged and forwarded line by line to ``log`` as ``[name] line``. After each
 start the supervisor waits for that service to be ready before starting the next:
 
-- ``role == "router"``: ready when a Zenoh client session to ``connect`` opens (retried) while
-  the router process runs; that session becomes the supervisor's own session, used to watch
-  liveliness. Before a router starts, nothing may already answer on ``connect`` (a stale router
+- ``role == "router"``: ready when the router has printed its Zenoh id and a Zenoh client
+  session to ``connect`` opens (retried) while the router process runs and reaches a router of
+  that id (another router there, e.g. another launch's on the same port, raises LaunchError);
+  that session becomes the supervisor's own session, used to watch liveliness. Before a router starts, nothing may already answer on ``connect`` (a stale router
   of an earlier launch would otherwise be used silently): that raises LaunchError;
 - ``alive_key`` set: ready when that liveliness token is seen on the supervisor's session
   (opened first, with retries, if no router service is in the list);
@@ -42,6 +43,7 @@ from __future__ import annotations
 
 import collections
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -62,6 +64,7 @@ OnFailure = Literal["stop", "continue"]
 LAUNCHER_PREFIX = "launch"
 TAIL_LINES = 20
 POLL_S = 0.02
+_ZID = re.compile(r"router listening on .* \(zid ([0-9a-f]+)\)")
 SESSION_OPEN_TIMEOUT_S = 2.0   # Zenoh handshake timeout of the supervisor's session (default 10 s)
 
 
@@ -257,7 +260,11 @@ class Supervisor:
     def _await_ready(self, child: Child, stop: threading.Event) -> bool:
         service = child.service
         deadline = child.started_at + self.start_timeout_s
-        if service.role == "router" or service.alive_key is not None:
+        if service.role == "router":
+            if not self._poll(child, stop, deadline, lambda: self._router_is_ours(child),
+                              "its Zenoh router session"):
+                return False
+        elif service.alive_key is not None:
             if not self._poll(child, stop, deadline, self._try_open_session, "a Zenoh session"):
                 return False
         if service.alive_key is not None:
@@ -304,6 +311,23 @@ class Supervisor:
             raise LaunchError(service.name, None, [],
                               f"a Zenoh router already answers on {', '.join(self.connect)} "
                               "before it started (a stale launch?)")
+
+    def _router_is_ours(self, child: Child) -> bool:
+        """True once the router child has said its Zenoh id and the supervisor's session reaches
+        a router of that id; LaunchError if the session reaches another router (another launch
+        on the same endpoint: the two fleets would share it and corrupt both recordings)."""
+        zid = next((m[1] for line in list(child.tail) if (m := _ZID.search(line))), None)
+        if zid is None or not self._try_open_session():
+            return False
+        routers = {str(z) for z in self._session.info.routers_zid()}
+        if zid in routers:
+            return True
+        if routers:
+            raise LaunchError(child.name, None, child.tail,
+                              f"the Zenoh router answering on {', '.join(self.connect)} is "
+                              f"{', '.join(sorted(routers))}, not the one this launch started "
+                              f"({zid}): is another launch using this endpoint?")
+        return False
 
     def _try_open_session(self) -> bool:
         if self._session is not None:

@@ -144,7 +144,8 @@ def test_ordered_start_prefixed_logs_and_a_sigkilled_agent_under_continue():
     assert "terminated cleanly" in lines_of(log, "netem")
     # the real router's own output, forwarded (it prints once its router session is open, ~0.5 s
     # after clients can already connect)
-    assert f"router listening on tcp/127.0.0.1:{port}" in lines_of(log, "router")
+    assert any(line.startswith(f"router listening on tcp/127.0.0.1:{port} (zid ")
+               for line in lines_of(log, "router"))
     launch = lines_of(log, "launch")
     assert launch.index("stopping netem (SIGTERM)") < launch.index("stopping router (SIGTERM)")
     assert "stopping agent-1 (SIGTERM)" not in launch
@@ -257,3 +258,24 @@ def test_describe_returncode():
     assert describe_returncode(3) == "exit code 3"
     assert describe_returncode(-9) == "killed by SIGKILL"
     assert describe_returncode(None) == "running"
+
+
+def test_a_launcher_never_runs_on_another_launchers_router(monkeypatch):
+    """Issue 8, defect 8: two launches on one port at once. The check that nothing answers
+    before the router starts can pass for both (a race, simulated here by skipping it); the
+    second launcher's session then reaches the first one's router while its own router is still
+    starting. It must notice (the Zenoh id its router printed is not the one answering) and
+    refuse, starting nothing of its fleet."""
+    port = free_port()
+    with supervisor([router(port)], port, io.StringIO()) as first:
+        assert first.start()
+        monkeypatch.setattr(Supervisor, "_check_no_router_answers", lambda self, service: None)
+        with pytest.raises(LaunchError) as err:
+            with supervisor([router(port), stand_in("agent-1", "term")], port, io.StringIO()) as sup:
+                sup.start()
+        assert err.value.service == "router"
+        assert list(sup.children) == ["router"]            # agent-1 never started
+        assert_none_left(sup)
+        first_session = first._session
+        assert first_session is not None and first.children["router"].returncode is None
+    assert_none_left(first)
