@@ -3,7 +3,10 @@
 Validates the scenario first (nothing starts on a bad one), starts router, netem, recorder,
 plants and agents in order (each waiting for the previous one's liveliness), waits for the
 agents to finish the mission, stops everything, and turns the recording into
-``DIR/metrics.json`` and the two figures (the same code as ``cpf simulate``).
+``DIR/metrics.json`` and the two figures (the same code as ``cpf simulate``), with a ``run``
+section saying how the run went (ground_station.health: coverage, overruns, lateness, inputs
+refused, failed and lost processes). Its last line says "run ok" or "run DEGRADED" and why;
+exit code 1 if a child failed or was lost, 3 if the run degraded otherwise, else 0.
 """
 
 from __future__ import annotations
@@ -13,10 +16,14 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
+from cpf import keys
 from cpf.checks import check_endpoint, check_runtime, make_out_dir
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
+from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
 
 SETTLE_S = 0.5
 
@@ -68,10 +75,18 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if not mcap_path.exists():
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
         return 1
-    ts = series_from_recording(read_recording(mcap_path))
-    metrics = write_outputs(setup, ts, out_dir)
+    rec = read_recording(mcap_path)
+    notes: list[str] = []
+    ts = series_from_recording(rec, scenario=scenario, notes=notes)
+    run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
+                     int(np.asarray(ts.t_s).size), clock=clock,
+                     failed=[name for name, _ in outcome.failed], lost=list(outcome.lost))
+    run["notes"] = notes
+    metrics = write_outputs(setup, ts, out_dir, extra={"run": run})
     print(f"coordination_error = {metrics['coordination_error']:.3g}, "
           f"speed_error = {metrics['speed_error']:.3g}")
     print(f"wrote {mcap_path}, {out_dir}/metrics.json, {out_dir}/trajectories.png, "
           f"{out_dir}/errors.png")
-    return outcome.exit_code()
+    print(summary_line(run), file=sys.stderr if run["degraded"] else sys.stdout, flush=True)
+    code = outcome.exit_code()
+    return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)

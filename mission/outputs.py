@@ -23,13 +23,16 @@ def expected_e_norm_m(setup: MissionSetup) -> float:
     return float(np.abs(setup.params.M_kg[0] * c.delta1_m_s) / c.k_e)
 
 
-def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path) -> dict:
-    """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics."""
+def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
+                  extra: dict | None = None) -> dict:
+    """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics.
+    ``extra``: keys added to metrics.json (the launcher's ``run`` section)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     sc = setup.scenario
     cert = certify(setup.edges, sc.coordination.a1, sc.coordination.a2, ids=sc.ids)
     metrics = compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
                               e_norm_expected_m=expected_e_norm_m(setup))
+    metrics.update(extra or {})
     ts.save(out_dir / "timeseries.npz")
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     plot_trajectories(ts, out_dir / "trajectories.png")

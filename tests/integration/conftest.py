@@ -74,7 +74,14 @@ class Launch:
         pytest.fail(f"no line matching {pattern!r}; log:\n{self.log()[-3000:]}")
 
     def metrics(self) -> dict:
-        return json.loads((self.out / "metrics.json").read_text())
+        """metrics.json without the launcher's ``run`` section: the keys of ``cpf simulate``."""
+        m = json.loads((self.out / "metrics.json").read_text())
+        m.pop("run", None)
+        return m
+
+    def run_section(self) -> dict:
+        """The launcher's ``run`` section of metrics.json (ground_station.health)."""
+        return json.loads((self.out / "metrics.json").read_text())["run"]
 
     def stop(self) -> None:
         pids = self.child_pids()

@@ -70,6 +70,8 @@ def _valid_png(path, width_px=None):
 
 def test_report_metrics_equal_the_launchers(run_dir, report):
     launcher = json.loads((run_dir / "metrics.json").read_text())
+    run = launcher.pop("run")                     # the launcher's own section: a sound run
+    assert run["complete"] and run["degraded"] == [] and run["ticks_covered"] == int(DURATION_S * 10)
     written = json.loads(report.files["metrics.json"].read_text())
     assert written == report.metrics
     rep = written.pop("report")

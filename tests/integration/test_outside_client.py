@@ -116,6 +116,8 @@ def test_lockstep_mission_is_not_poisoned_by_one_message(tmp_path, launch):
     rec = read_recording(run_.out / "run.mcap")
     last = rec.messages[keys.telemetry(fleet, 2)][-1]
     assert last["rejected"].get("state_future_seq", 0) > 0     # counted, not taken
+    assert run_.run_section()["vehicles"]["2"]["rejected"]["state_future_seq"] > 0
+    assert run_.run_section()["degraded"] == []
 
 
 def test_realtime_mission_survives_an_outside_client(tmp_path, launch):
@@ -138,3 +140,19 @@ def test_realtime_mission_survives_an_outside_client(tmp_path, launch):
         g = got["vehicles"][vid]
         assert abs(g["e_norm"] - m["e_norm"]) < 0.05 * m["e_norm"] + 0.05, (vid, g, m)
         assert abs(g["path_distance"] - m["path_distance"]) < 0.1, (vid, g, m)
+
+
+def test_a_realtime_run_that_cannot_keep_up_says_so(tmp_path, launch):
+    """Defect 9: realtime at 1000 Hz (here x10: 10 kHz of wall clock) overruns nearly every
+    tick; the run must not exit 0 silently: metrics' run section, the last line and the exit
+    code (3) say it degraded."""
+    sc = write_scenario(tmp_path, "paper", "fast", duration_s=2,
+                        rates={"control_hz": 1000, "plant_hz": 1000, "state_hz": 1000})
+    run_ = launch(sc, "fast", "--clock", "realtime", "--time-scale", "10", "--no-views")
+    code = run_.wait(180)
+    log = run_.log()
+    assert code == 3, log[-3000:]
+    assert "run DEGRADED" in log.strip().splitlines()[-1]
+    run = run_.run_section()
+    assert any("overran" in reason for reason in run["degraded"])
+    assert max(v["overrun_fraction"] for v in run["vehicles"].values()) > 0.25

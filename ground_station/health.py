@@ -1,0 +1,74 @@
+"""How well a distributed run went, from its recording: what ``metrics.json`` alone does not
+say. ``cpf launch`` writes it as the ``run`` key of metrics.json, states it in its last line,
+and exits non-zero (``DEGRADED_EXIT_CODE``) when the run degraded past a threshold.
+
+``run`` keys: ``clock``; ``ticks_planned`` and ``ticks_covered`` (the ticks of the series: every
+vehicle's telemetry present); ``complete``; per vehicle ``ticks_reported``, ``overruns``
+(realtime ticks started more than half a period late), ``overrun_fraction``, ``late_ms_max``
+(wall-clock lateness of a tick's start), ``rejected`` (malformed or unexpected inputs the agent
+dropped, by reason); ``failed`` and ``lost`` processes (from the launcher); ``degraded``: the
+reasons, empty when the run is sound.
+
+Thresholds: a run is degraded when its series covers less than ``MIN_COVERAGE`` of the planned
+ticks, when some vehicle overran more than ``MAX_OVERRUN_FRACTION`` of its ticks, or when a
+process failed or was lost.
+"""
+
+from __future__ import annotations
+
+import math
+
+from cpf import keys
+from cpf.scenario import Scenario
+from ground_station.recording import Recording
+
+MIN_COVERAGE = 0.99
+MAX_OVERRUN_FRACTION = 0.25
+DEGRADED_EXIT_CODE = 3
+
+
+def _num(value) -> float | None:
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
+        and math.isfinite(value) else None
+
+
+def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: int, *,
+               clock: str, failed: list[str] = (), lost: list[str] = ()) -> dict:
+    """The ``run`` section (see the module docstring)."""
+    planned = int(round(scenario.duration_s * scenario.rates.control_hz))
+    vehicles, degraded = {}, []
+    for vid in scenario.ids:
+        msgs = [m for m in rec.messages.get(keys.telemetry(fleet, vid), []) if m.get("valid") is not False]
+        overruns = max((int(m["overruns"]) for m in msgs if isinstance(m.get("overruns"), int)), default=0)
+        late = [x for m in msgs if (x := _num(m.get("late_ms"))) is not None]
+        rejected = msgs[-1].get("rejected") if msgs and isinstance(msgs[-1].get("rejected"), dict) else {}
+        ticks = len({m["k"] for m in msgs if isinstance(m.get("k"), int)})
+        fraction = overruns / ticks if ticks else 0.0
+        vehicles[str(vid)] = {"ticks_reported": ticks, "overruns": overruns,
+                              "overrun_fraction": fraction,
+                              "late_ms_max": max(late) if late else None,
+                              "rejected": {str(k): v for k, v in rejected.items() if isinstance(v, int)}}
+        if fraction > MAX_OVERRUN_FRACTION:
+            degraded.append(f"vehicle {vid} overran {overruns} of {ticks} ticks "
+                            f"({100 * fraction:.0f} % > {100 * MAX_OVERRUN_FRACTION:.0f} %)")
+    if ticks_covered < MIN_COVERAGE * planned:
+        degraded.append(f"the series covers {ticks_covered} of {planned} planned ticks")
+    for name in failed:
+        degraded.append(f"{name} failed")
+    for name in lost:
+        degraded.append(f"{name} lost")
+    return {"clock": clock, "ticks_planned": planned, "ticks_covered": int(ticks_covered),
+            "complete": ticks_covered >= planned, "vehicles": vehicles,
+            "failed": list(failed), "lost": list(lost), "degraded": degraded}
+
+
+def summary_line(run: dict) -> str:
+    """The launcher's last line: sound or DEGRADED, with the numbers."""
+    worst = max(run["vehicles"].values(), key=lambda v: v["overrun_fraction"], default=None)
+    late = [v["late_ms_max"] for v in run["vehicles"].values() if v["late_ms_max"] is not None]
+    numbers = (f"{run['ticks_covered']}/{run['ticks_planned']} ticks"
+               + (f", overruns up to {100 * worst['overrun_fraction']:.0f} % of ticks" if worst else "")
+               + (f", lateness up to {max(late):.0f} ms" if late else ""))
+    if run["degraded"]:
+        return f"cpf launch: run DEGRADED ({numbers}): " + "; ".join(run["degraded"])
+    return f"cpf launch: run ok ({numbers})"

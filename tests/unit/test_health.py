@@ -1,0 +1,49 @@
+"""Issue 8, defect 9: a run that degraded says so (metrics' run section, last line, exit code)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cpf.scenario import load_scenario
+from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
+from ground_station.recording import Recording
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
+
+
+def _rec(telemetry: dict[int, list[dict]]) -> Recording:
+    return Recording(path=Path("x.mcap"), fleet="f", scenario_path=None, scenario_text=None,
+                     scenario_resolved=None, started_unix=None, schemas={},
+                     messages={f"cpf/f/v/{vid}/telemetry": msgs for vid, msgs in telemetry.items()},
+                     log_time_ns={}, truncated=False)
+
+
+def _tel(K, overrun_every=0, late_ms=1.0, rejected=None):
+    return [{"k": k, "overruns": (k // overrun_every if overrun_every else 0), "late_ms": late_ms,
+             "rejected": rejected or {}} for k in range(K)]
+
+
+def test_a_sound_run_is_ok():
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    K = int(sc.duration_s * sc.rates.control_hz)
+    run = run_health(_rec({v: _tel(K) for v in sc.ids}), sc, "f", K, clock="realtime")
+    assert run["degraded"] == [] and run["complete"]
+    assert summary_line(run).startswith("cpf launch: run ok (4000/4000 ticks")
+    assert DEGRADED_EXIT_CODE not in (0, 1, 2, 130)
+
+
+def test_overruns_partial_coverage_and_lost_processes_degrade_the_run():
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    K = int(sc.duration_s * sc.rates.control_hz)
+    tel = {1: _tel(K, overrun_every=1, late_ms=8000.0, rejected={"state_future_seq": 3}),
+           2: _tel(K), 3: _tel(K // 2)}
+    run = run_health(_rec(tel), sc, "f", K // 2, clock="realtime", lost=["agent-3"])
+    assert not run["complete"] and run["ticks_covered"] == K // 2
+    assert run["vehicles"]["1"]["overrun_fraction"] > 0.9
+    assert run["vehicles"]["1"]["late_ms_max"] == 8000.0
+    assert run["vehicles"]["1"]["rejected"] == {"state_future_seq": 3}
+    assert run["vehicles"]["3"]["ticks_reported"] == K // 2
+    text = " | ".join(run["degraded"])
+    assert "vehicle 1 overran" in text and "covers 2000 of 4000" in text and "agent-3 lost" in text
+    line = summary_line(run)
+    assert line.startswith("cpf launch: run DEGRADED") and "8000 ms" in line
