@@ -375,3 +375,20 @@ def schema_problem(obj, schema: dict, where: str = "") -> str | None:
                 if problem:
                     return problem
     return None
+
+
+# ---- payload size limits, per key kind -------------------------------------------------------
+
+MAX_JSON_BYTES = 64 * 1024     # telemetry, link events, clock: ~1-2 kB each
+
+
+def max_payload_bytes(key: str) -> int:
+    """The largest payload a receiver takes on ``key`` (``cpf/<fleet>/...``): the binary layouts
+    exactly (a state or command, one acoustic frame), MAX_JSON_BYTES for anything else. Larger
+    payloads are dropped, counted, before they are queued (cpf.zbus, the recorder)."""
+    parts = key.split("/")
+    if len(parts) >= 3 and parts[-3] == "v" and parts[-1] in ("state", "cmd"):
+        return STATE_SIZE if parts[-1] == "state" else CMD_SIZE
+    if len(parts) >= 4 and parts[2] == "acoustic":
+        return MAX_ACOUSTIC_FRAME_BYTES
+    return MAX_JSON_BYTES

@@ -28,8 +28,10 @@ from dataclasses import dataclass, field
 import zenoh
 
 from cpf.bus import Handler, key_matches
+from cpf.wire import max_payload_bytes
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MAX_PENDING = 200_000      # samples waiting for the owner's loop beyond which new ones are dropped
 
 
 def default_endpoints() -> list[str]:
@@ -97,6 +99,7 @@ class ZenohBus:
     _alive: dict[str, set] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     handler_errors: Counter = field(default_factory=Counter)   # "key: ExcType" -> count
+    dropped: Counter = field(default_factory=Counter)          # oversize / backlog samples
 
     # -- Bus interface -------------------------------------------------------------------
     def publish(self, key: str, payload: bytes) -> None:
@@ -109,13 +112,23 @@ class ZenohBus:
         pub.put(payload)
 
     def subscribe(self, pattern: str, handler: Handler) -> None:
-        """Handler runs on the owner's thread, from ``drain``/``wait_until``."""
+        """Handler runs on the owner's thread, from ``drain``/``wait_until``. A payload larger
+        than its key kind allows (``cpf.wire.max_payload_bytes``), or one arriving while
+        MAX_PENDING samples already wait, is dropped before it is queued (``dropped``)."""
         slot = len(self._handlers)
         self._handlers.append(handler)
         inbox = self._inbox
+        dropped = self.dropped
 
         def callback(sample: zenoh.Sample) -> None:
-            inbox.put((slot, str(sample.key_expr), sample.payload.to_bytes()))
+            key = str(sample.key_expr)
+            payload = sample.payload
+            if len(payload) > max_payload_bytes(key):
+                dropped["oversize"] += 1
+            elif inbox.qsize() >= MAX_PENDING:
+                dropped["backlog"] += 1
+            else:
+                inbox.put((slot, key, payload.to_bytes()))
 
         self._handles.append(self.session.declare_subscriber(pattern, callback))
 

@@ -35,6 +35,7 @@ a Foxglove WebSocket server streaming every channel (cpf JSON channels and Foxgl
 
 from __future__ import annotations
 
+import collections
 import json
 import queue
 import threading
@@ -55,7 +56,7 @@ from cpf.errors import ScenarioError
 from cpf.scenario import Scenario, load_scenario
 from cpf.wire import (CLOCK_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
                       PacketDecoder, SealedDecoder, decode_json, encode_json,
-                      schema_problem)
+                      max_payload_bytes, schema_problem)
 from cpf.zbus import open_client
 
 RECORDING_NAME = "run.mcap"
@@ -64,6 +65,16 @@ SHED_BACKLOG = 5000
 """Samples waiting beyond which the recorder skips the views (recording first)."""
 SHED_RESUME = 500
 """Samples waiting below which it derives the views again."""
+MAX_BACKLOG_BYTES = 64 * 1024**2
+"""Payload bytes waiting to be written beyond which new samples are dropped (counted)."""
+MAX_BACKLOG_MESSAGES = 200_000
+"""Samples waiting to be written beyond which new samples are dropped (counted)."""
+MAX_CHANNELS = 4096
+"""Distinct keys recorded; samples on further keys are dropped (counted)."""
+MAX_INVALID_PER_KEY = 10_000
+"""Undecodable payloads (or payloads on keys that are not cpf's) recorded per key; further ones
+are only counted, so junk cannot fill the disk."""
+DROPPED_METADATA = "cpf.dropped"
 SCENARIO_ATTACHMENT = "scenario.yaml"
 RESOLVED_ATTACHMENT = "scenario.resolved.json"
 METADATA_NAME = "cpf"
@@ -127,6 +138,41 @@ class RecordSummary:
     views_by_channel: dict[str, int] = field(default_factory=dict)   # Foxglove channels
     rrd_path: Path | None = None
     views_skipped: int = 0          # messages recorded without their views (recorder behind)
+    dropped: dict[str, int] = field(default_factory=dict)   # samples not recorded, by reason
+
+
+class _Intake:
+    """What the recorder takes in while its loop writes: payloads up to their key kind's size
+    (``cpf.wire.max_payload_bytes``), and at most MAX_BACKLOG_BYTES / MAX_BACKLOG_MESSAGES
+    waiting. The rest is dropped and counted, so a flood bounds the recorder's memory and never
+    blocks the Zenoh callback (hence never the publishers)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.pending_bytes = 0
+        self.pending = 0
+        self.dropped: collections.Counter = collections.Counter()
+
+    def admit(self, key: str, size: int) -> bool:
+        with self._lock:
+            if size > max_payload_bytes(key):
+                self.dropped["oversize"] += 1
+                return False
+            if self.pending >= MAX_BACKLOG_MESSAGES or self.pending_bytes + size > MAX_BACKLOG_BYTES:
+                self.dropped["backlog"] += 1
+                return False
+            self.pending += 1
+            self.pending_bytes += size
+            return True
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.dropped)
+
+    def release(self, size: int) -> None:
+        with self._lock:
+            self.pending -= 1
+            self.pending_bytes -= size
 
 
 # ---- payload -> JSON ---------------------------------------------------------------------
@@ -241,6 +287,8 @@ class _Sink:
         self.view_counts: dict[str, int] = {}
         self.dirty = False          # messages not handed to the OS yet
         self.chunk_opened = 0.0     # monotonic time of the first of them [s]
+        self.invalid: dict[str, int] = {}     # undecodable payloads recorded, per key
+        self.dropped: collections.Counter = collections.Counter()   # not recorded, by reason
 
     def header(self, fleet: str, scenario_path: str | None, text: str | None,
                resolved: dict | None, started_ns: int) -> None:
@@ -259,8 +307,13 @@ class _Sink:
 
     def write(self, t_ns: int, key: str,
               payload: bytes) -> tuple[str, int | None, bytes, dict | None]:
-        """Record one sample; returns (kind, vehicle, recorded JSON, decoded object or None)."""
+        """Record one sample; returns (kind, vehicle, recorded JSON, decoded object or None),
+        or None when it is dropped (counted in ``dropped``): a key beyond MAX_CHANNELS, or an
+        undecodable payload beyond MAX_INVALID_PER_KEY on its key (a flood of junk)."""
         chan = self.channels.get(key)
+        if chan is None and len(self.channels) >= MAX_CHANNELS:
+            self.dropped["too_many_keys"] += 1
+            return None
         if chan is None:
             kind, vehicle = classify(self.fleet, key)
             sid = self.schema_ids.get(kind)
@@ -273,8 +326,13 @@ class _Sink:
             chan = self.channels[key] = (cid, kind, vehicle)
             self.counts[key] = 0
         cid, kind, vehicle = chan
-        self.counts[key] += 1
         data, obj = to_message(kind, vehicle, payload)
+        if obj is None or kind == "raw":
+            n = self.invalid[key] = self.invalid.get(key, 0) + 1
+            if n > MAX_INVALID_PER_KEY:
+                self.dropped["junk_beyond_cap"] += 1
+                return None
+        self.counts[key] += 1
         self.writer.add_message(cid, t_ns, data, t_ns, sequence=self.counts[key])
         self._touched()
         return kind, vehicle, data, obj
@@ -310,6 +368,8 @@ class _Sink:
 
     def finish(self) -> None:
         try:
+            if self.dropped:
+                self.writer.add_metadata(DROPPED_METADATA, {k: str(v) for k, v in self.dropped.items()})
             self.writer.finish()
         finally:
             self.stream.close()
@@ -330,10 +390,14 @@ def _scenario_header(scenario_path: str | None) -> tuple[str | None, dict | None
     return text, resolved, scenario
 
 
-def _counts_reply(sink: _Sink) -> bytes:
+def _counts_reply(sink: _Sink, intake: _Intake | None = None) -> bytes:
+    dropped = collections.Counter(sink.dropped)
+    if intake is not None:
+        dropped.update(intake.snapshot())
     return json.dumps({"total": sum(sink.counts.values()),
                        "messages_by_channel": dict(sink.counts),
-                       "views_total": sum(sink.view_counts.values())}).encode()
+                       "views_total": sum(sink.view_counts.values()),
+                       "dropped": dict(dropped)}).encode()
 
 
 VIEW_POSE_HZ = 2.0
@@ -467,9 +531,12 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
     path = out / RECORDING_NAME
     rrd_path = out / RERUN_NAME if views else None
     inbox: queue.SimpleQueue = queue.SimpleQueue()
+    intake = _Intake()
 
     def on_sample(sample: zenoh.Sample) -> None:
-        inbox.put((time.time_ns(), str(sample.key_expr), sample.payload.to_bytes()))
+        key = str(sample.key_expr)
+        if intake.admit(key, len(sample.payload)):
+            inbox.put((time.time_ns(), key, sample.payload.to_bytes()))
 
     def on_query(q: zenoh.Query) -> None:
         inbox.put((0, None, q))
@@ -481,13 +548,14 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 t_ns, key, payload = item
                 if key is None:
                     try:
-                        payload.reply(payload.key_expr, _counts_reply(sink))
+                        payload.reply(payload.key_expr, _counts_reply(sink, intake))
                     finally:
                         payload.drop()
                 else:
-                    kind, vehicle, data, obj = sink.write(t_ns, key, payload)
-                    if lens is not None and lens.keep_up(inbox.qsize()):
-                        lens.on_record(sink, t_ns, key, kind, vehicle, data, obj)
+                    intake.release(len(payload))
+                    written = sink.write(t_ns, key, payload)
+                    if written is not None and lens is not None and lens.keep_up(inbox.qsize()):
+                        lens.on_record(sink, t_ns, key, *written)
                 item = inbox.get_nowait()
         except queue.Empty:
             return
@@ -520,9 +588,13 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                     h.undeclare()
                 drain(sink, lens, None)   # what arrived before the subscriber was undeclared
         finally:
+            sink.dropped.update(intake.dropped)
             sink.finish()
     finally:
         if lens is not None:
             lens.close()
+    if sink.dropped:
+        print(f"recorder: dropped (not recorded): {dict(sink.dropped)}", flush=True)
     return RecordSummary(path, dict(sink.counts), sum(sink.counts.values()),
-                         dict(sink.view_counts), rrd_path, lens.skipped if lens else 0)
+                         dict(sink.view_counts), rrd_path, lens.skipped if lens else 0,
+                         dict(sink.dropped))

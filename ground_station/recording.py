@@ -29,7 +29,8 @@ from cpf.scenario import Scenario, load_scenario, parse_scenario
 from cpf.series import assemble
 from cpf.timeseries import MissionSeries
 from cpf.wire import decode_json, schema_problem
-from ground_station.recorder import METADATA_NAME, RESOLVED_ATTACHMENT, SCENARIO_ATTACHMENT, SCHEMAS
+from ground_station.recorder import (DROPPED_METADATA, METADATA_NAME, RESOLVED_ATTACHMENT,
+                                     SCENARIO_ATTACHMENT, SCHEMAS)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -143,6 +144,9 @@ def read_recording(path: str | Path) -> Recording:
                 attachments[rec.name] = rec.data
             elif isinstance(rec, Metadata) and rec.name == METADATA_NAME:
                 meta = dict(rec.metadata)
+            elif isinstance(rec, Metadata) and rec.name == DROPPED_METADATA:
+                notes.append("the recorder dropped samples it could not keep: "
+                             + ", ".join(f"{k} {v}" for k, v in sorted(rec.metadata.items())))
             elif isinstance(rec, Footer):
                 footer = True
     for topic, n in unfit.items():

@@ -393,3 +393,55 @@ def test_rerun_checks_the_file(recorded):
     done = subprocess.run([RERUN, "mcap", "check", str(summary.path)], capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_a_flood_is_dropped_counted_and_bounded(router, tmp_path):
+    """Issue 8, defect 10: 1 MB payloads (on a telemetry key and on a key that is not cpf's)
+    and thousands of junk messages on one key. Oversize payloads are dropped before they are
+    queued, junk beyond its cap only counted: the file stays small and says what it lost."""
+    from ground_station.recorder import MAX_INVALID_PER_KEY
+
+    fleet = keys.fleet_name("flood")
+    stop, ready = threading.Event(), threading.Event()
+    result: dict = {}
+
+    def run() -> None:
+        try:
+            result["summary"] = record(tmp_path / "out", fleet=fleet, scenario_path=None,
+                                       connect=[router], stop=stop, ready=ready)
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            result["error"] = exc
+            ready.set()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    big, n_big, n_junk = os.urandom(1024 * 1024), 40, MAX_INVALID_PER_KEY + 2000
+    try:
+        assert ready.wait(15) and "error" not in result, result.get("error")
+        with zenoh.open(client_config([router])) as session:
+            wait_alive(session, keys.alive(fleet, "recorder"))
+            for _ in range(n_big):
+                for key in (keys.telemetry(fleet, 1), f"cpf/{fleet}/junk"):
+                    session.put(key, big, congestion_control=zenoh.CongestionControl.BLOCK)
+            junk = session.declare_publisher(f"cpf/{fleet}/v/2/cmd",
+                                             congestion_control=zenoh.CongestionControl.BLOCK)
+            for n in range(n_junk):
+                junk.put(n.to_bytes(4, "little"))
+            junk.undeclare()
+
+            def seen() -> int:
+                replies = [json.loads(r.ok.payload.to_bytes()) for r in
+                           session.get(keys.ctl(fleet, "recorder"), timeout=2.0) if r.ok is not None]
+                return replies[0]["total"] + sum(replies[0]["dropped"].values()) if replies else -1
+
+            wait_for(lambda: seen() == 2 * n_big + n_junk, 60, "the recorder to take the flood")
+    finally:
+        stop.set()
+        thread.join(20)
+    assert not thread.is_alive() and "error" not in result, result.get("error")
+    summary = result["summary"]
+    assert summary.dropped == {"oversize": 2 * n_big, "junk_beyond_cap": n_junk - MAX_INVALID_PER_KEY}
+    assert summary.total == MAX_INVALID_PER_KEY
+    assert summary.path.stat().st_size < 5 * 1024 * 1024      # not 80 MB of junk
+    rec = read_recording(summary.path)
+    assert any("recorder dropped" in n and "oversize 80" in n for n in rec.notes), rec.notes

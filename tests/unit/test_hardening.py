@@ -176,3 +176,36 @@ def test_ticker_wait_is_interrupted_by_the_stop_event():
     stop.set()
     thread.join(30.0)
     assert done.is_set()
+
+
+# ---- defect 10: payload caps before anything is queued ----------------------------------------
+
+def test_payload_caps_per_key_kind():
+    from cpf.wire import (CMD_SIZE, MAX_ACOUSTIC_FRAME_BYTES, MAX_JSON_BYTES, STATE_SIZE,
+                          max_payload_bytes)
+    assert max_payload_bytes(keys.state("f", 1)) == STATE_SIZE
+    assert max_payload_bytes(keys.cmd("f", 1)) == CMD_SIZE
+    assert max_payload_bytes(keys.acoustic_tx("f", 1)) == MAX_ACOUSTIC_FRAME_BYTES
+    assert max_payload_bytes(keys.acoustic_rx("f", 2, 1)) == MAX_ACOUSTIC_FRAME_BYTES
+    assert max_payload_bytes(keys.telemetry("f", 1)) == MAX_JSON_BYTES
+    assert max_payload_bytes("cpf/f/anything/else") == MAX_JSON_BYTES
+
+
+def test_the_zenoh_bus_drops_oversize_payloads_before_queueing():
+    import zenoh
+    from types import SimpleNamespace
+
+    class Session:
+        def declare_subscriber(self, pattern, callback):
+            self.callback = callback
+            return SimpleNamespace(undeclare=lambda: None)
+
+    session = Session()
+    bus = ZenohBus(session=session)
+    got = []
+    bus.subscribe("cpf/f/v/1/state", lambda k, p: got.append(p))
+    key = keys.state("f", 1)
+    session.callback(SimpleNamespace(key_expr=key, payload=zenoh.ZBytes(b"x" * 1_000_000)))
+    session.callback(SimpleNamespace(key_expr=key, payload=zenoh.ZBytes(_state(0))))
+    assert bus.drain() == 1 and got == [_state(0)]
+    assert bus.dropped == {"oversize": 1}
