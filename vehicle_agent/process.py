@@ -92,7 +92,11 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         def on_clock(_key: str, payload: bytes) -> None:
             msg = decode_json(payload)
             if msg and isinstance(msg.get("k"), int) and isinstance(msg.get("delivered"), dict):
-                clock_delivered[msg["k"]] = int(msg["delivered"].get(str(vehicle), 0))
+                k_, n = msg["k"], msg["delivered"].get(str(vehicle), 0)
+                # a tick of the mission, and no more packets than the neighbours can have sent
+                if (0 <= k_ <= K and isinstance(n, int) and not isinstance(n, bool)
+                        and 0 <= n <= (k_ + 1) * len(table.neighbours)):
+                    clock_delivered[k_] = n
 
         bus.subscribe(keys.state(fleet, vehicle), on_state)
         bus.subscribe(keys.acoustic_rx(fleet, vehicle, "*"), lambda key, p: table.receive(p, keys.trailing_id(key)))
