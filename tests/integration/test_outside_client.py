@@ -44,8 +44,10 @@ BAD_QUERIES = [b"null", b"1", b'"x"', b"[1]", b'{"op": "down", "edge": [1]}', b"
 class Outsider:
     """A thread that keeps sending poison to the fleet until stopped; counts what it sent."""
 
-    def __init__(self, endpoint: str, fleet: str, epochs: bool, queries: bool) -> None:
+    def __init__(self, endpoint: str, fleet: str, epochs: bool, queries: bool,
+                 clock_ticks: int = 0) -> None:
         self.endpoint, self.fleet, self.epochs, self.queries = endpoint, fleet, epochs, queries
+        self.clock_ticks = clock_ticks       # > 0: forged lockstep clock messages for ticks < it
         self.stop = threading.Event()
         self.sent = 0
         self.replies: list[dict] = []
@@ -78,6 +80,11 @@ class Outsider:
                             session.put(f"cpf/{self.fleet}/clock",
                                         json.dumps({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
                             self.sent += 1
+                    if self.clock_ticks:
+                        for k in range(n % 7, self.clock_ticks, 7):     # impossible counts
+                            session.put(f"cpf/{self.fleet}/clock", json.dumps(
+                                {"k": k, "t_s": k * 0.1, "delivered": {"1": 10**9, "2": "x", "3": -5}}))
+                            self.sent += 1
                     if self.queries and n % 5 == 0:
                         q = BAD_QUERIES[(n // 5) % len(BAD_QUERIES)]
                         for reply in session.get(f"cpf/{self.fleet}/ctl/links", payload=q, timeout=2.0):
@@ -96,13 +103,13 @@ def _simulate(scenario_path, tmp_path) -> dict:
 
 def test_lockstep_mission_is_not_poisoned_by_one_message(tmp_path, launch):
     """Defect 1: a command, a state and packets with k = 2**32 - 1 (today: the plant holds the
-    forged command and refuses every real one; the mission freezes). In lockstep the run must
-    still equal cpf simulate exactly."""
+    forged command and refuses every real one; the mission freezes), and clock messages with
+    impossible packet counts. In lockstep the run must still equal cpf simulate exactly."""
     sc = write_scenario(tmp_path, "paper", "poison", duration_s=60)
     fleet = keys.fleet_name("poison")
     run_ = launch(sc, "poison")
     run_.wait_for_line(r"started netem", 60)
-    with Outsider(run_.endpoint, fleet, epochs=False, queries=False) as outsider:
+    with Outsider(run_.endpoint, fleet, epochs=False, queries=False, clock_ticks=600) as outsider:
         code = run_.wait(180)
     assert outsider.error is None, outsider.error
     assert outsider.sent > 0
