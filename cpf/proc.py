@@ -47,9 +47,11 @@ def stop_on_signals() -> threading.Event:
 
 
 @contextmanager
-def open_bus(rt: Runtime) -> Iterator[ZenohBus]:
-    """A client session to the router and its bus; both closed on every path out."""
-    with open_client(rt.connect, rt.zenoh_config, rt.connect_retry_s) as session:
+def open_bus(rt: Runtime, stop: threading.Event | None = None) -> Iterator[ZenohBus]:
+    """A client session to the router and its bus; both closed on every path out. The router
+    is retried for ``rt.connect_retry_s`` (RouterUnreachable naming the endpoints after that);
+    ``stop`` set meanwhile ends the wait (KeyboardInterrupt: the process exits 0)."""
+    with open_client(rt.connect, rt.zenoh_config, rt.connect_retry_s, stop) as session:
         bus = ZenohBus(session)
         try:
             yield bus

@@ -65,7 +65,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
                 retry_s: float = CONNECT_RETRY_S, stop: threading.Event | None = None) -> zenoh.Session:
     """A client session to the router, retried for ``retry_s`` (the router may be starting);
     ConfigError for endpoints or a configuration file Zenoh refuses, RouterUnreachable (naming
-    the endpoints) when none answered in time."""
+    the endpoints) when none answered in time, KeyboardInterrupt when ``stop`` is set first."""
     from cpf.errors import ConfigError, RouterUnreachable
 
     eps = list(connect) if connect else default_endpoints()
@@ -80,7 +80,9 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
         try:
             return zenoh.open(cfg)
         except zenoh.ZError:
-            if time.monotonic() >= deadline or waiter.is_set():
+            if waiter.is_set():
+                raise KeyboardInterrupt from None        # stopped while waiting: not an error
+            if time.monotonic() >= deadline:
                 raise RouterUnreachable(
                     f"no Zenoh router reachable at {', '.join(eps)} (tried for {retry_s:g} s); "
                     f"start one with `cpf router` or give --connect") from None

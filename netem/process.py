@@ -134,7 +134,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
     edges = normalize_edges(sc.graph.edges)
     agents = {vid: keys.alive(fleet, "agent", vid) for vid in sc.ids}
 
-    with open_bus(rt) as bus:
+    with open_bus(rt, stop) as bus:
         relay = AcousticRelay(bus, fleet, edges, plan_from_scenario(sc), dt, delay=sc.link.delay,
                               quantize=rt.clock == "lockstep")
         relay.decoder.expect(None, 0)               # until the first tick: each agent's first packet

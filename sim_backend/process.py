@@ -42,7 +42,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     state_key = keys.state(fleet, vehicle)
 
     fast_step(x.copy(), np.zeros((1, 3)), dt, 1, params)     # load the compiled kernel now
-    with open_bus(rt) as bus:
+    with open_bus(rt, stop) as bus:
         decoder = SealedDecoder("command", vehicle)
         decoder.expect(0, 0 if rt.clock == "lockstep" else realtime_limit(0.0, dt))
         commands: dict[int, CommandMsg] = {}

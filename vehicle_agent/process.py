@@ -72,7 +72,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     edges = normalize_edges(sc.graph.edges)
 
     warm_up(own_path, params, gains_pf, gains_cc)
-    with open_bus(rt) as bus:
+    with open_bus(rt, stop) as bus:
         table = NeighbourTable(vehicle, neighbours_of(vehicle, edges), sc.neighbour_timeout_s)
         state_dec = SealedDecoder("state", vehicle)
         # acceptance windows until the first tick: lockstep tick 0; realtime its first second

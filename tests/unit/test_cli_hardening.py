@@ -136,3 +136,15 @@ def test_no_router_names_the_endpoint():
     with pytest.raises(RouterUnreachable) as err:
         open_client([endpoint], retry_s=0.3)
     assert endpoint in str(err.value) and "\n" not in str(err.value)
+
+
+def test_waiting_for_the_router_ends_on_stop():
+    import threading
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(KeyboardInterrupt):          # the CLI turns it into exit code 0
+        open_client([f"tcp/127.0.0.1:{port}"], retry_s=600.0, stop=stop)
