@@ -42,7 +42,18 @@ from cpf.yamlfile import read_yaml_file
 from cpf.wire import PACKET_SIZE
 from cpf.vehicle import format_validation_error
 
-Vec3 = tuple[float, float, float]
+# Ranges: far beyond any AUV mission, near enough that nothing overflows downstream.
+MAX_DISTANCE_M = 1e6                   # |coordinate|, radius, length [m]
+MAX_SPEED_M_S = 100.0                  # |initial body velocity| per axis [m/s]
+MAX_RATE_RAD_S = 100.0                 # |initial angular velocity| per axis [rad/s]
+MAX_GAMMA = 1e9                        # |initial gamma|
+MAX_GAIN = 1e9                         # controller gains and scales
+MAX_ANGLE_RAD = 1e3                    # |path angles| [rad]
+_Meters = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
+Vec3 = tuple[_Meters, _Meters, _Meters]            # positions, offsets, directions [m]
+_Speed = Annotated[float, Field(ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)]
+_Rate = Annotated[float, Field(ge=-MAX_RATE_RAD_S, le=MAX_RATE_RAD_S)]
+_Degrees = Annotated[float, Field(ge=-360.0, le=360.0)]
 
 # What a scenario may ask for. A mission keeps every signal of every tick (the in-process series,
 # the recording and its reading by the launcher and the reports): about MISSION_BYTES_PER_TICK
@@ -123,10 +134,10 @@ class _AngleMixin(_Strict):
 
 class HelixSpec(_AngleMixin):
     type: Literal["helix"]
-    radius_m: float = Field(gt=0)
-    climb_m: float
-    period: float = Field(gt=0)
-    phase_rad: float = 0.0
+    radius_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    climb_m: float = Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)
+    period: float = Field(gt=0, le=MAX_DISTANCE_M)
+    phase_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     center_m: Vec3 = (0.0, 0.0, 0.0)
 
 
@@ -146,18 +157,18 @@ class LineSpec(_Strict):
 class ArcSpec(_AngleMixin):
     type: Literal["arc"]
     center_m: Vec3
-    radius_m: float = Field(gt=0)
-    start_angle_rad: float = 0.0
+    radius_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    start_angle_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     turn: Literal[1, -1] = 1
-    climb_per_m: float = 0.0
+    climb_per_m: float = Field(default=0.0, ge=-1e3, le=1e3)
 
 
 class LawnmowerSpec(_AngleMixin):
     type: Literal["lawnmower"]
     origin_m: Vec3
-    heading_rad: float = 0.0
-    leg_length_m: float = Field(gt=0)
-    spacing_m: float = Field(gt=0)
+    heading_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
+    leg_length_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    spacing_m: float = Field(gt=0, le=MAX_DISTANCE_M)
     n_legs: int = Field(ge=1, le=MAX_LAWNMOWER_LEGS)
     turn: Literal[1, -1] = 1
 
@@ -281,7 +292,7 @@ class LinkSpec(_Strict):
 
 class ClockSpec(_Strict):
     mode: Literal["lockstep", "realtime"] = "lockstep"
-    time_scale: float = Field(default=1.0, gt=0)
+    time_scale: float = Field(default=1.0, gt=0, le=1e4)
 
 
 class RatesSpec(_Strict):
@@ -315,11 +326,11 @@ class CoordinationSpec(_Strict):
 
 
 class ControllerSpec(_Strict):
-    k_e: float = Field(default=800.0, gt=0)
-    delta1_m_s: float = Field(default=-0.5)
-    K_phi_scale: float = Field(default=0.2, gt=0)
-    K_z_scale: float = Field(default=1.0, gt=0)
-    kappa: float = Field(default=2000.0, gt=0)
+    k_e: float = Field(default=800.0, gt=0, le=MAX_GAIN)
+    delta1_m_s: float = Field(default=-0.5, ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)
+    K_phi_scale: float = Field(default=0.2, gt=0, le=MAX_GAIN)
+    K_z_scale: float = Field(default=1.0, gt=0, le=MAX_GAIN)
+    kappa: float = Field(default=2000.0, gt=0, le=MAX_GAIN)
 
     @field_validator("delta1_m_s")
     @classmethod
@@ -335,10 +346,10 @@ class GraphSpec(_Strict):
 
 class InitialSpec(_Strict):
     p_ned_m: Vec3
-    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
-    v_body_m_s: Vec3 = (0.0, 0.0, 0.0)
-    omega_body_rad_s: Vec3 = (0.0, 0.0, 0.0)
-    gamma: float | None = None
+    rpy_deg: tuple[_Degrees, _Degrees, _Degrees] = (0.0, 0.0, 0.0)
+    v_body_m_s: tuple[_Speed, _Speed, _Speed] = (0.0, 0.0, 0.0)
+    omega_body_rad_s: tuple[_Rate, _Rate, _Rate] = (0.0, 0.0, 0.0)
+    gamma: float | None = Field(default=None, ge=-MAX_GAMMA, le=MAX_GAMMA)
 
 
 class VehicleSpec(_Strict):
@@ -351,7 +362,7 @@ class Scenario(_Strict):
     """A validated mission (see the module docstring)."""
 
     name: str
-    duration_s: float = Field(gt=0)
+    duration_s: float = Field(gt=0, le=1e9)
     seed: int = Field(default=0, ge=0)
     clock: ClockSpec = ClockSpec()
     rates: RatesSpec = RatesSpec()
@@ -451,7 +462,7 @@ def parse_scenario(raw: Any, *, source: str = "scenario", base_dir: str | Path =
     try:
         return Scenario.model_validate({**raw, "base_dir": str(base_dir)})
     except ValidationError as exc:
-        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC)}") from None
+        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC, mappings=frozenset({'path_templates'}))}") from None
 
 
 def _merge(base: dict, override: dict) -> dict:

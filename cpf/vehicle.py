@@ -115,12 +115,17 @@ class VehicleFile(BaseModel):
 
 
 def format_validation_error(err: ValidationError, prefix: str = "",
-                            hidden: frozenset[str] = frozenset()) -> str:
+                            hidden: frozenset[str] = frozenset(),
+                            mappings: frozenset[str] = frozenset()) -> str:
     """All problems on one line: ``key.path: reason; ...``. Location parts in ``hidden``
-    (union tags, synthetic levels) are left out so keys read as written in the file."""
+    (union tags, synthetic levels) are left out so keys read as written in the file, except
+    right after a field named in ``mappings`` (there the part is a key the file chose, such as
+    a path template named ``helix``)."""
     lines = []
     for item in err.errors():
-        key = ".".join(str(part) for part in item["loc"] if str(part) not in hidden)
+        loc = [str(part) for part in item["loc"]]
+        key = ".".join(part for n, part in enumerate(loc)
+                       if part not in hidden or (n > 0 and loc[n - 1] in mappings))
         if prefix:
             key = f"{prefix}.{key}" if key else prefix
         msg = item["msg"].removeprefix("Value error, ")
