@@ -55,14 +55,13 @@ _Speed = Annotated[float, Field(ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)]
 _Rate = Annotated[float, Field(ge=-MAX_RATE_RAD_S, le=MAX_RATE_RAD_S)]
 _Degrees = Annotated[float, Field(ge=-360.0, le=360.0)]
 
-# What a scenario may ask for. A mission keeps every signal of every tick (the in-process series,
-# the recording and its reading by the launcher and the reports): about MISSION_BYTES_PER_TICK
-# per vehicle and control tick (the recorded telemetry dominates), plus the state messages a
-# realtime plant publishes between two ticks and the n x n "heard" matrix. A scenario whose
-# estimate exceeds MAX_MISSION_BYTES is refused before anything starts (with the numbers).
-MAX_MISSION_BYTES = 2 * 1024**3
-MISSION_BYTES_PER_TICK = 4096          # per vehicle and control tick [B]
-STATE_BYTES = 1536                     # one recorded plant state [B]
+# What a scenario may ask for. A mission keeps every signal of every tick: the in-process run
+# (cpf simulate, and the launcher's series of a recording) about MISSION_BYTES_PER_TICK per vehicle
+# and control tick (its arrays and the metrics' working copies), plus the n x n "heard" matrix. A
+# scenario whose estimate exceeds MAX_MISSION_BYTES is refused before anything starts (with the
+# numbers), instead of a MemoryError after minutes.
+MAX_MISSION_BYTES = 4 * 1024**3
+MISSION_BYTES_PER_TICK = 1024          # per vehicle and control tick [B]
 MAX_LAWNMOWER_LEGS = 10_000
 MIN_TICKS = 4                          # metrics take the last quarter of the run
 
@@ -385,7 +384,7 @@ class Scenario(_Strict):
         if need > MAX_MISSION_BYTES:
             raise ValueError(
                 f"duration_s: {self.duration_s:g} s at {self.rates.control_hz:g} Hz for "
-                f"{len(self.vehicles)} vehicles needs about {need / 2**30:.3g} GiB to record "
+                f"{len(self.vehicles)} vehicles needs about {need / 2**30:.3g} GiB to keep "
                 f"(at most {MAX_MISSION_BYTES / 2**30:g} GiB); shorten the mission or lower the rates")
         ids = [v.id for v in self.vehicles]
         if len(set(ids)) != len(ids):
@@ -418,8 +417,7 @@ class Scenario(_Strict):
         """What keeping every signal of the mission takes, roughly [B] (see MAX_MISSION_BYTES)."""
         n = len(self.vehicles)
         ticks = self.duration_s * self.rates.control_hz
-        states = max(1.0, self.rates.substeps / self.rates.state_every)   # per tick (realtime)
-        return ticks * (n * (MISSION_BYTES_PER_TICK + states * STATE_BYTES) + 16.0 * n * n)
+        return ticks * (n * MISSION_BYTES_PER_TICK + 8.0 * n * n)
 
     @property
     def ids(self) -> tuple[int, ...]:

@@ -53,7 +53,7 @@ INF, NAN = float("inf"), float("nan")
     (lambda r: r["link"].setdefault("delay", {}).update(fixed_s=INF), "link.delay.fixed_s"),
     (lambda r: r.update(duration_s=1e7), "duration_s: 1e+07 s"),
     (lambda r: r.update(duration_s=1e12), "duration_s"),
-    (lambda r: r.update(duration_s=1e5), "GiB"),
+    (lambda r: r.update(duration_s=1e6), "GiB"),
     # finite but absurd: refused by range, key by key, not deep inside the physics
     (lambda r: r["vehicles"][0]["initial"].update(p_ned_m=[1e300, 0, 0]), "vehicles.0.initial.p_ned_m.0"),
     (lambda r: r["vehicles"][0]["initial"].update(v_body_m_s=[1e300, 0, 0]), "initial.v_body_m_s.0"),
