@@ -67,9 +67,11 @@ def _scenario(tmp: Path, name: str, **overrides) -> Path:
 def _launch(scenario: Path, out: Path, *extra: str) -> float:
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
     t0 = time.perf_counter()
-    subprocess.run([PY, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out), "--listen",
-                    endpoint, *extra], cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
-                   env={**os.environ, "MPLBACKEND": "Agg"})
+    done = subprocess.run([PY, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out), "--listen",
+                           endpoint, *extra], cwd=ROOT, stdout=subprocess.DEVNULL,
+                          env={**os.environ, "MPLBACKEND": "Agg"})
+    if done.returncode not in (0, 3):      # 3: the run degraded (overruns): what a bench measures
+        raise subprocess.CalledProcessError(done.returncode, done.args)
     return time.perf_counter() - t0
 
 
