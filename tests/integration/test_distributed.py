@@ -164,6 +164,9 @@ def test_sigkill_of_one_agent_is_reported_and_the_others_go_on(tmp_path, launch)
     assert len(rec.messages[keys.telemetry(fleet, 3)]) < K - 100
     assert 3 not in t2[-1]["heard"] and 1 in t2[-1]["heard"]
     assert abs(t1[-1]["gamma"] - t2[-1]["gamma"]) < 1e-3  # still coordinating
+    run = run_.run_section()                # the metrics say they are of a partial mission
+    assert not run["complete"] and run["ticks_covered"] < K - 100 and run["failed"] == ["agent-3"]
+    assert "agent-3 failed" in run["degraded"] and "run DEGRADED" in log.strip().splitlines()[-1]
 
 
 def test_sigint_stops_every_child_within_5_s(tmp_path, launch):
