@@ -32,6 +32,7 @@ from cpf.wire import max_payload_bytes
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_PENDING = 200_000      # samples waiting for the owner's loop beyond which new ones are dropped
+MAX_QUERY_BYTES = 64 * 1024   # a query payload beyond this is answered ok: false unread
 
 
 def default_endpoints() -> list[str]:
@@ -203,10 +204,13 @@ class ZenohBus:
             q = replies.pop(int(token))
             try:
                 try:
+                    size = len(q.payload) if q.payload else 0
+                    if size > MAX_QUERY_BYTES:
+                        raise ValueError(f"query payload of {size} bytes (at most {MAX_QUERY_BYTES})")
                     reply = answer(str(q.key_expr), q.payload.to_bytes() if q.payload else b"")
                 except Exception as exc:  # noqa: BLE001 - a query never takes the process down
                     self._handler_failed(key, exc)
-                    reply = json.dumps({"ok": False, "error": f"internal error: {type(exc).__name__}"}).encode()
+                    reply = json.dumps({"ok": False, "error": f"{type(exc).__name__}: {exc}"[:300]}).encode()
                 q.reply(q.key_expr, reply)
             finally:
                 q.drop()

@@ -163,3 +163,40 @@ def test_a_realtime_run_that_cannot_keep_up_says_so(tmp_path, launch):
     run = run_.run_section()
     assert any("overran" in reason for reason in run["degraded"])
     assert max(v["overrun_fraction"] for v in run["vehicles"].values()) > 0.25
+
+
+def test_a_queryable_whose_handler_raises_still_answers(router):
+    """Defect 2, the guard in cpf.zbus: a handler that raises (or a payload too large to read)
+    is answered ok: false with the reason, and the owner's loop goes on."""
+    from cpf.zbus import MAX_QUERY_BYTES, ZenohBus, client_config
+
+    with zenoh.open(client_config([router])) as served, zenoh.open(client_config([router])) as client:
+        bus = ZenohBus(served)
+        calls = []
+
+        def answer(_key, payload):
+            calls.append(payload)
+            return json.dumps({"ok": True, "n": 1 / (len(payload) - 4)}).encode()   # raises on 4 bytes
+
+        bus.queryable("cpf/qt/ctl/x", answer)
+        stop = threading.Event()
+        loop = threading.Thread(target=lambda: bus.wait_until(stop.is_set, 60.0), daemon=True)
+        loop.start()
+        try:
+            def ask(payload):
+                replies = [json.loads(r.ok.payload.to_bytes()) for r in
+                           client.get("cpf/qt/ctl/x", payload=payload, timeout=5.0) if r.ok is not None]
+                assert len(replies) == 1, replies
+                return replies[0]
+
+            bad = ask(b"null")
+            assert bad["ok"] is False and "ZeroDivisionError" in bad["error"]
+            big = ask(b"x" * (MAX_QUERY_BYTES + 1))
+            assert big["ok"] is False and "at most" in big["error"]
+            assert ask(b"12345") == {"ok": True, "n": 1.0}          # and it still serves
+        finally:
+            stop.set()
+            loop.join(10)
+        assert bus.handler_errors["cpf/qt/ctl/x: ZeroDivisionError"] == 1
+        assert len(calls) == 2                                      # the big one was never read
+        bus.close()
