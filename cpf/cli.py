@@ -47,13 +47,34 @@ def simulate(
                     scenario, out, lambda k, K: bar.update(task, completed=k, total=K))
     except (CpfError, ValueError) as exc:
         _fail(exc)
-    typer.echo(f"coordination_error = {metrics['coordination_error']:.3g}, "
-               f"speed_error = {metrics['speed_error']:.3g}")
+    typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
+               f"speed_error = {_g(metrics['speed_error'])}, "
+               f"packets saved = {_g(metrics['packets_saved_fraction'])}")
     for vid, m in metrics["vehicles"].items():
-        typer.echo(f"vehicle {vid}: e_norm = {m['e_norm']:.4f} m, "
-                   f"path_distance = {m['path_distance']:.4f} m")
+        typer.echo(f"vehicle {vid}: e_norm = {_g(m['e_norm'], '.4f')} m, "
+                   f"path_distance = {_g(m['path_distance'], '.4f')} m, "
+                   f"packets sent = {m['packets_sent']}")
     typer.echo(f"wrote {out}/metrics.json, {out}/timeseries.npz, "
                f"{out}/trajectories.png, {out}/errors.png")
+    _exit_if_diverged(metrics)
+
+
+def _g(x, fmt: str = ".3g") -> str:
+    """A metric for a one-line summary (None: not finite, e.g. after a divergence)."""
+    return "n/a" if x is None else format(x, fmt)
+
+
+EXIT_DIVERGED = 3
+
+
+def _exit_if_diverged(metrics: dict) -> None:
+    """A mission that left its envelope: one line on stderr naming vehicle, time and
+    quantity, exit code 3 (its outputs are written)."""
+    d = metrics.get("diverged")
+    if d:
+        typer.echo(f"cpf: diverged at t = {d['t_s']:.2f} s: vehicle {d['vehicle']}: {d['what']}",
+                   err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
 
 @app.command()
@@ -96,8 +117,24 @@ def router(
         _fail(f"router: {exc}")
 
 
-ClockOpt = typer.Option("lockstep", "--clock", help="lockstep | realtime")
-ScaleOpt = typer.Option(1.0, "--time-scale", help="realtime: mission seconds per wall second")
+ClockOpt = typer.Option(None, "--clock", help="lockstep | realtime (default: the scenario's clock.mode)")
+ScaleOpt = typer.Option(None, "--time-scale", help="realtime: mission seconds per wall second (default: the scenario's clock.time_scale)")
+
+
+def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple[str, float]:
+    """The clock of a run: the command line's, else the scenario file's ``clock:`` block;
+    ConfigError naming the option if it is not usable."""
+    from cpf.errors import ConfigError
+
+    import math
+
+    clock = scenario.clock.mode if clock is None else clock
+    time_scale = scenario.clock.time_scale if time_scale is None else time_scale
+    if clock not in ("lockstep", "realtime"):
+        raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
+    if not (math.isfinite(time_scale) and time_scale > 0):
+        raise ConfigError(f"--time-scale {time_scale}: must be a finite number > 0")
+    return clock, float(time_scale)
 ConnectOpt = typer.Option(None, "--connect", help="router endpoint(s) (default $CPF_ZENOH_CONNECT or tcp/127.0.0.1:7447)")
 ZConfigOpt = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 configuration file")
 FleetOpt = typer.Option(None, "--fleet", help="fleet name in the key expressions (default: the scenario name)")
@@ -111,12 +148,17 @@ def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zeno
     from cpf.checks import check_endpoints, check_runtime
     from cpf.zbus import default_endpoints
 
+    sc = load_scenario(scenario) if scenario else None
+    if sc is not None:
+        clock, time_scale = clock_choice(sc, clock, time_scale)
+    elif clock is None or time_scale is None:
+        clock, time_scale = clock or "lockstep", time_scale or 1.0
     check_runtime(clock, time_scale)
     if connect:
         check_endpoints(connect, "--connect")
     else:
         check_endpoints(default_endpoints(), "CPF_ZENOH_CONNECT")
-    name = fleet or (load_scenario(scenario).name if scenario else "fleet")
+    name = fleet or (sc.name if sc else "fleet")
     return Runtime(keys.fleet_name(name), clock, float(time_scale),
                    tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
 
@@ -141,10 +183,22 @@ def _serve(run) -> None:
 @app.command()
 def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: str = ClockOpt,
           time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
-          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt) -> None:
-    """Serve one vehicle's Sirene plant over Zenoh."""
+          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
+          mavlink: Optional[str] = typer.Option(None, "--mavlink", help="serve it as a MAVLink 2 vehicle on ENDPOINT (udpin:HOST:PORT, udpout:HOST:PORT, tcp:..., serial) instead of Zenoh"),
+          signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
+          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
+          origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
+          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE")) -> None:
+    """Serve one vehicle's Sirene plant over Zenoh (or, with --mavlink, over MAVLink 2)."""
     from sim_backend.process import run_plant
 
+    if mavlink:
+        from sim_backend.mavlink_process import run_mavlink_plant
+
+        return _serve(lambda stop: run_mavlink_plant(
+            str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
+            signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
+            origin=origin, tlog=str(tlog) if tlog else None))
     _serve(lambda stop: run_plant(str(scenario), vehicle,
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
 
@@ -169,6 +223,50 @@ def netem(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
 
     _serve(lambda stop: run_netem(str(scenario),
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
+
+
+sweep_app = typer.Typer(no_args_is_help=True, help="Parameter sweeps of in-process missions.")
+app.add_typer(sweep_app, name="sweep")
+
+
+@sweep_app.command("delay")
+def sweep_delay(
+    scenario: Path = typer.Argument(..., help="scenario YAML file (links always up to see the delay alone)"),
+    out: Path = typer.Option(Path("out/delay_sweep"), "--out", help="output directory"),
+    delays: str = typer.Option("0:8:0.5", "--delays", help="START:STOP:STEP or a comma list [s]"),
+    estimators: str = typer.Option("symmetric,reference_rate,reported_rate,hold", "--estimators",
+                                   help="comma list of coordination.estimator values"),
+) -> None:
+    """Coordination error against a fixed acoustic delay, one curve per estimator:
+    DIR/delay_sweep.png and DIR/delay_sweep.json."""
+    from mission.sweep import delay_sweep
+
+    try:
+        values = _parse_delays(delays)
+        rows = delay_sweep(scenario, out, delays_s=values,
+                           estimators=tuple(e.strip() for e in estimators.split(",") if e.strip()))
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    for r in rows:
+        verdict = (f"diverged at {r['diverged']['t_s']:.1f} s" if r["diverged"]
+                   else f"coordination_error = {_g(r['coordination_error'])}")
+        typer.echo(f"{r['estimator']:>15}  delay {r['delay_s']:5.2f} s: {verdict}")
+    typer.echo(f"wrote {out}/delay_sweep.png, {out}/delay_sweep.json")
+
+
+def _parse_delays(text: str) -> tuple[float, ...]:
+    """``0:8:0.5`` (inclusive of STOP) or ``0,1,3``; ValueError naming --delays otherwise."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if not step > 0 or stop < start or (stop - start) / step > 1000:
+                raise ValueError
+            import numpy as np
+            return tuple(float(v) for v in np.arange(start, stop + step / 2, step))
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--delays {text!r}: expected START:STOP:STEP (at most 1000 steps) "
+                         f"or a comma list of seconds") from None
 
 
 gs_app = typer.Typer(no_args_is_help=True, help="Ground station: recording, status, links, reports.")
@@ -256,14 +354,28 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
              args: Optional[list[str]] = typer.Argument(None),
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
-             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply")) -> None:
-    """Change the emulated acoustic channel live (through netem's query interface)."""
+             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
+             out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write")) -> None:
+    """Change the emulated acoustic channel live (through netem's query interface), or
+    ``export RUN.mcap --out trace.csv``: a recording's packet fates as a replayable link trace."""
     from cpf import keys
     from ground_station.links import links_command
 
     from cpf.checks import check_endpoints
 
     a = list(args or [])
+    if op == "export":
+        from ground_station.trace_export import export_trace
+
+        if len(a) != 1 or out is None:
+            _fail(ValueError("export: usage: cpf gs links export RUN.mcap --out trace.csv"))
+        try:
+            n, timeout_s = export_trace(a[0], out)
+        except (CpfError, ValueError) as exc:
+            _fail(exc)
+        typer.echo(f"wrote {n} rows to {out}; replay with link: {{model: trace, file: {out.name}}} "
+                   f"and coordination.neighbour_timeout_s: {timeout_s!r} (the run's)")
+        raise typer.Exit(0)
     try:
         check_endpoints(connect, "--connect")
         code = links_command(
@@ -296,6 +408,25 @@ def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
 
 
 @app.command()
+def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
+            out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
+    """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
+    (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
+    from ground_station.budget import channel_main
+
+    try:
+        b, paths, has = channel_main(scenario, out)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    if not has:
+        typer.echo("the scenario has no link.channel: the budget of the default channel")
+    fmt = lambda r: "not reached" if r is None else f"{r:.0f} m"  # noqa: E731
+    typer.echo(f"PER 10 % at {fmt(b.per10_range_m)}, PER 90 % at {fmt(b.per90_range_m)} "
+               f"({b.bits}-bit packet, {b.air_time_s:.3g} s of air time)")
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+
+
+@app.command()
 def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
            out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
            listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="router endpoint"),
@@ -303,8 +434,13 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd")) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
+    from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
 
+    try:        # the clock is checked before anything starts
+        clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
     _serve(lambda stop: launch_mission(scenario, out, clock=clock, time_scale=time_scale,
                                        listen=listen, stop=stop, views=views))
 

@@ -3,18 +3,28 @@
 Unknown keys and bad values are refused with the key and the reason (``ScenarioError``). Keys
 (see ``deploy/scenarios/paper.yaml`` for a complete example)::
 
-    extends:      another scenario file (relative path) whose keys this one overrides
-                  (mappings merge key by key, everything else is replaced)
+    extends:      another scenario file (relative path) whose keys this one overrides:
+                  mappings merge key by key at every depth (``link: {delay: {fixed_s: 1}}``
+                  keeps the base's link model and adds the delay); lists and values are
+                  replaced; a link with another ``model`` (a path with another ``type``) drops
+                  the base's model parameters and keeps its delay, overrides, channel and mac
     name, duration_s, seed
     clock:        {mode: lockstep|realtime, time_scale}
     rates:        {control_hz, plant_hz}
-    coordination: {v_L, a1, a2, neighbour_timeout_s}
+    coordination: {v_L, a1, a2, neighbour_timeout_s,
+                   estimator: symmetric|reference_rate|reported_rate|hold (vehicle_agent.neighbours),
+                   transmit: {mode: periodic|event, c0, c1, alpha_per_s, max_silence_s},
+                   envelope: {gamma_spread_max, e_norm_max_m}}
     controller:   {k_e, delta1_m_s, K_phi_scale, K_z_scale, kappa}
     vehicle_file: path, relative to the file that names it (default: the packaged Sirene file)
     graph:        {edges: [[i, j], ...]}
-    link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted, ...,
+    link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted|trace, ...,
                    overrides: [{edge: [i, j], model: ..., ...}],
-                   delay: {fixed_s, bit_rate_bps, propagation, sound_speed_m_s}}
+                   delay: {fixed_s, bit_rate_bps, propagation, sound_speed_m_s},
+                   channel: {frequency_khz, bandwidth_hz, source_level_db, spreading, wind_m_s,
+                             shipping, modulation: bpsk|bfsk, bit_rate_bps, max_range_m},
+                   mac: {type: none|aloha|tdma, slot_s, guard_s, order, half_duplex,
+                         capture_db}}
     path_templates: {name: path spec, ...}
     vehicles:     [{id, path: path spec | {template: name, offset_m: [x, y, z]},
                     initial: {p_ned_m, rpy_deg, v_body_m_s, omega_body_rad_s, gamma}}]
@@ -237,8 +247,15 @@ class ScriptedSpec(_Strict):
     windows: tuple[WindowSpec, ...]
 
 
+class TraceSpec(_Strict):
+    """Replay of a link trace (``cpf.linktrace``: CSV t_s, src, dst, delivered, delay_s)."""
+
+    model: Literal["trace"]
+    file: str          # relative to the scenario file that names it
+
+
 LinkModelSpec = Annotated[
-    Union[AlwaysSpec, PeriodicSpec, BernoulliSpec, GilbertElliottSpec, ScriptedSpec],
+    Union[AlwaysSpec, PeriodicSpec, BernoulliSpec, GilbertElliottSpec, ScriptedSpec, TraceSpec],
     Field(discriminator="model"),
 ]
 
@@ -269,22 +286,80 @@ class DelaySpec(_Strict):
         return 8.0 * size_bytes / self.bit_rate_bps if self.bit_rate_bps else 0.0
 
 
+class ChannelSpec(_Strict):
+    """The physical acoustic channel every packet must also survive (``cpf.acoustics``, ``netem.channel``).
+    Defaults: a WHOI Micro-Modem class link (25 kHz, 5 kHz band, FH-FSK 80 bit/s, 185 dB re
+    uPa @ 1 m) in a calm sea (ns-3's default noise model: wind 1 m/s, no shipping)."""
+
+    frequency_khz: float = Field(default=25.0, gt=0)        # carrier [kHz]
+    bandwidth_hz: float = Field(default=5000.0, gt=0)       # receiver band [Hz]
+    source_level_db: float = 185.0                          # [dB re uPa @ 1 m]
+    spreading: float = Field(default=1.5, gt=0, le=3)       # k of k 10 log10(d)
+    wind_m_s: float = Field(default=1.0, ge=0)              # surface wind [m/s]
+    shipping: float = Field(default=0.0, ge=0, le=1)        # shipping activity [0, 1]
+    modulation: Literal["bpsk", "bfsk"] = "bfsk"
+    bit_rate_bps: float = Field(default=80.0, gt=0)         # also sets the air time
+    max_range_m: float | None = Field(default=None, gt=0)   # hard cut beyond it [m]
+
+
+class MacSpec(_Strict):
+    """Medium access (``netem.mac``): none | aloha | tdma."""
+
+    type: Literal["none", "aloha", "tdma"] = "none"
+    slot_s: float = Field(default=2.0, gt=0)                # tdma slot [s]
+    guard_s: float = Field(default=0.0, ge=0)               # tdma silent tail of a slot [s]
+    order: tuple[int, ...] = ()                             # tdma slot order; default by id
+    half_duplex: bool = True                                # aloha/tdma
+    capture_db: float = Field(default=10.0, ge=0)           # aloha/tdma capture threshold [dB]
+
+
 class LinkSpec(_Strict):
-    """The default link model, per-edge overrides, and the delay of delivered packets."""
+    """The default link model, per-edge overrides, the delay of delivered packets, the
+    physical channel and the medium access."""
 
     default: LinkModelSpec
     overrides: tuple[LinkOverride, ...] = ()
     delay: DelaySpec = DelaySpec()
+    channel: ChannelSpec | None = None
+    mac: MacSpec = MacSpec()
 
     @model_validator(mode="before")
     @classmethod
     def _split(cls, data: Any) -> Any:
         if isinstance(data, dict) and "default" not in data:
             data = dict(data)
-            overrides = data.pop("overrides", ())
-            delay = data.pop("delay", {})
-            return {"default": data, "overrides": overrides, "delay": delay}
+            out = {"overrides": data.pop("overrides", ()), "delay": data.pop("delay", {})}
+            for key in ("channel", "mac"):
+                if key in data:
+                    out[key] = data.pop(key)
+            return {"default": data, **out}
         return data
+
+    @model_validator(mode="after")
+    def _bit_rate(self) -> "LinkSpec":
+        ch, d = self.channel, self.delay
+        if ch is not None and d.bit_rate_bps is not None and d.bit_rate_bps != ch.bit_rate_bps:
+            raise ValueError(f"delay.bit_rate_bps ({d.bit_rate_bps}) differs from "
+                             f"channel.bit_rate_bps ({ch.bit_rate_bps}): give the bit rate once")
+        if self.mac.type == "tdma" and self.mac.guard_s >= self.mac.slot_s:
+            raise ValueError(f"mac.guard_s ({self.mac.guard_s}) must be shorter than mac.slot_s "
+                             f"({self.mac.slot_s})")
+        return self
+
+    def air_time_s(self, size_bytes: int) -> float:
+        """Air time [s]: the delay's bit rate, else the channel's, else none."""
+        if self.delay.bit_rate_bps or self.channel is None:
+            return self.delay.air_time_s(size_bytes)
+        return 8.0 * size_bytes / self.channel.bit_rate_bps
+
+    def mac_interval_s(self, n_vehicles: int, size_bytes: int) -> float:
+        """Longest a modem may hold a packet before sending one [s]: the TDMA cycle, the air
+        time under ALOHA (the modem is busy), 0 without a medium model."""
+        if self.mac.type == "tdma":
+            return self.mac.slot_s * n_vehicles
+        if self.mac.type == "aloha":
+            return self.air_time_s(size_bytes)
+        return 0.0
 
 
 # ---- the rest ---------------------------------------------------------------------------
@@ -317,11 +392,37 @@ class RatesSpec(_Strict):
         return max(1, int(round(self.plant_hz / (self.state_hz or self.plant_hz))))
 
 
+class TransmitSpec(_Strict):
+    """When a vehicle broadcasts its coordination packet.
+
+    periodic: every control period (the paper). event: when its own gamma_i has drifted from
+    what its neighbours estimate for it (the last gamma it sent, extrapolated by the scenario's
+    estimator) by more than c0 + c1 exp(-alpha_per_s t), and at least every max_silence_s.
+    """
+
+    mode: Literal["periodic", "event"] = "periodic"
+    c0: float = Field(default=1e-3, ge=0, allow_inf_nan=False)            # [-]
+    c1: float = Field(default=0.05, ge=0, allow_inf_nan=False)            # [-]
+    alpha_per_s: float = Field(default=0.05, ge=0, allow_inf_nan=False)   # [1/s]
+    max_silence_s: float = Field(default=2.0, gt=0, allow_inf_nan=False)  # [s]
+
+
+class EnvelopeSpec(_Strict):
+    """Limits past which a mission counts as diverged (default: derived from the scenario,
+    see ``vehicle_agent.envelope``)."""
+
+    gamma_spread_max: float | None = Field(default=None, gt=0, allow_inf_nan=False)  # [-]
+    e_norm_max_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)      # [m]
+
+
 class CoordinationSpec(_Strict):
-    v_L: float = Field(gt=0)
-    a1: float = Field(gt=0)
-    a2: float = Field(gt=0)
-    neighbour_timeout_s: float | None = Field(default=None, gt=0)
+    v_L: float = Field(gt=0, allow_inf_nan=False)
+    a1: float = Field(gt=0, allow_inf_nan=False)
+    a2: float = Field(gt=0, allow_inf_nan=False)
+    neighbour_timeout_s: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    estimator: Literal["symmetric", "reference_rate", "reported_rate", "hold"] = "symmetric"
+    transmit: TransmitSpec = TransmitSpec()
+    envelope: EnvelopeSpec = EnvelopeSpec()
 
 
 class ControllerSpec(_Strict):
@@ -401,8 +502,22 @@ class Scenario(_Strict):
         for o in self.link.overrides:
             if tuple(sorted(o.edge)) not in edges:
                 raise ValueError(f"link.overrides: edge {o.edge[0]}-{o.edge[1]} is not in graph.edges")
+        mac = self.link.mac
+        if mac.order and set(mac.order) != known:
+            raise ValueError(f"link.mac.order: {list(mac.order)} must list every vehicle once "
+                             f"(ids {sorted(known)})")
+        if mac.type == "tdma" and self.link.air_time_s(PACKET_SIZE) + mac.guard_s > mac.slot_s + 1e-12:
+            raise ValueError(f"link.mac.slot_s: a {mac.slot_s} s slot does not hold the packet's air "
+                             f"time ({self.link.air_time_s(PACKET_SIZE):.4g} s) plus the guard "
+                             f"({mac.guard_s} s)")
+        specs = [("link", self.link.default)] + [(f"link.overrides[{o.edge[0]}-{o.edge[1]}]", o.spec)
+                                                 for o in self.link.overrides]
+        for where, spec in specs:
+            if isinstance(spec, TraceSpec):
+                from cpf.linktrace import read_trace
+                read_trace(Path(self.base_dir) / spec.file, self.graph.edges, key=f"{where}.file")
         timeout = self.coordination.neighbour_timeout_s
-        least_delay = self.link.delay.fixed_s + self.link.delay.air_time_s(PACKET_SIZE)
+        least_delay = self.link.delay.fixed_s + self.link.air_time_s(PACKET_SIZE)
         if timeout is not None and timeout <= least_delay:
             raise ValueError(f"coordination.neighbour_timeout_s: {timeout} s is not longer than the "
                              f"link delay ({least_delay:.3g} s): no packet would ever count")
@@ -428,13 +543,19 @@ class Scenario(_Strict):
         """How long a neighbour's last packet keeps it in N_i,p [s]. Default: half a control
         period plus the link's fixed delay and air time (plus 0.2 s, ~300 m of sound, when
         propagation is modelled), so with an ideal link a neighbour counts only while the packet
-        stamped with the current tick got through (the paper's N_i,p(t))."""
+        stamped with the current tick got through (the paper's N_i,p(t)). A medium model adds
+        the longest a modem holds a packet (the TDMA cycle; the air time under ALOHA); event
+        mode adds ``transmit.max_silence_s`` (a neighbour may stay silent that long while it
+        is heard)."""
         t = self.coordination.neighbour_timeout_s
         if t is not None:
             return t
         d = self.link.delay
-        return (0.5 / self.rates.control_hz + d.fixed_s + d.air_time_s(PACKET_SIZE)
-                + (0.2 if d.propagation else 0.0))
+        tx = self.coordination.transmit
+        silence = tx.max_silence_s if tx.mode == "event" else 0.0
+        return (0.5 / self.rates.control_hz + silence + d.fixed_s
+                + self.link.air_time_s(PACKET_SIZE) + (0.2 if d.propagation else 0.0)
+                + self.link.mac_interval_s(len(self.vehicles), PACKET_SIZE))
 
     @property
     def vehicle_path(self) -> Path:
@@ -447,7 +568,7 @@ class Scenario(_Strict):
 
 # Location parts pydantic adds that the file does not have (union tags, synthetic levels).
 _HIDDEN_LOC = frozenset({"default", "spec", "helix", "line", "arc", "lawnmower", "TemplateRef",
-                         "template", "always", "periodic", "bernoulli", "gilbert_elliott", "scripted",
+                         "template", "always", "periodic", "bernoulli", "gilbert_elliott", "scripted", "trace",
                          "function-after[_cross_checks()]"})
 
 
@@ -463,8 +584,31 @@ def parse_scenario(raw: Any, *, source: str = "scenario", base_dir: str | Path =
         raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC, mappings=frozenset({'path_templates'}))}") from None
 
 
+# A mapping tagged by one of these keys describes one variant (a link model, a path type);
+# when an override names another variant, the base's variant-specific keys go, and only the
+# keys that are not the variant's (below) carry over and merge.
+_VARIANT_TAGS = ("model", "type")
+_NOT_VARIANT_KEYS = frozenset({"delay", "overrides", "channel", "mac"})
+
+
+def parse_link(raw: Any, *, source: str = "link") -> LinkSpec:
+    """Validate a ``link:`` mapping alone (live link control); ScenarioError with the key and
+    the reason in one line, as for a scenario file."""
+    try:
+        return LinkSpec.model_validate(raw)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC)}") from None
+
+
 def _merge(base: dict, override: dict) -> dict:
+    """``override`` on top of ``base``: mappings merge key by key, at every depth; anything
+    else (numbers, strings, lists) is replaced. A mapping whose tag (``model`` or ``type``)
+    changes starts from the base's untagged sections only (``delay``, ``overrides``, ``channel``,
+    ``mac`` of a link), so a new link model does not inherit the old one's parameters."""
     out = dict(base)
+    for tag in _VARIANT_TAGS:
+        if tag in override and tag in base and override[tag] != base[tag]:
+            out = {k: v for k, v in base.items() if k in _NOT_VARIANT_KEYS}
     for key, value in override.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
             out[key] = _merge(out[key], value)
@@ -482,6 +626,10 @@ def _read_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
         raise ScenarioError(f"scenario {path}: vehicle_file: expected a file name")
     if "vehicle_file" in raw and not Path(raw["vehicle_file"]).is_absolute():
         raw["vehicle_file"] = str((path.parent / raw["vehicle_file"]).resolve())
+    link = raw.get("link")
+    for spec in ([link] + list(link.get("overrides") or [])) if isinstance(link, dict) else []:
+        if isinstance(spec, dict) and isinstance(spec.get("file"), str) and not Path(spec["file"]).is_absolute():
+            spec["file"] = str((path.parent / spec["file"]).resolve())   # a trace, relative to its file
     if base is None:
         return raw
     if not isinstance(base, str):
@@ -489,10 +637,6 @@ def _read_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
     base_path = (path.parent / base).resolve()
     if base_path in seen:
         raise ScenarioError(f"scenario {path}: extends: {base} extends itself")
-    if "link" in raw:          # a new link model replaces the base's, it does not merge into it
-        base_raw = _read_raw(base_path, seen + (base_path,))
-        base_raw.pop("link", None)
-        return _merge(base_raw, raw)
     return _merge(_read_raw(base_path, seen + (base_path,)), raw)
 
 

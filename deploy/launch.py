@@ -6,7 +6,8 @@ agents to finish the mission, stops everything, and turns the recording into
 ``DIR/metrics.json`` and the two figures (the same code as ``cpf simulate``), with a ``run``
 section saying how the run went (ground_station.health: coverage, overruns, lateness, inputs
 refused, failed and lost processes). Its last line says "run ok" or "run DEGRADED" and why;
-exit code 1 if a child failed or was lost, 3 if the run degraded otherwise, else 0.
+exit code 3 if an agent diverged, 1 if a child failed or was lost, 4 if the run degraded
+otherwise, else 0.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from deploy.services import mission_services
 from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
 
 SETTLE_S = 0.5
+EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_agent.process)
 
 
 def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str = "lockstep",
@@ -34,7 +36,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    log=sys.stdout) -> int:
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
-    from ground_station.recording import read_recording, series_from_recording
+    from ground_station.recording import (divergence_from_recording, read_recording,
+                                          series_from_recording)
+    from vehicle_agent.envelope import Divergence
 
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
@@ -57,15 +61,18 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
             print(str(exc), file=sys.stderr)
             return 1
         sup.note(f"all {len(services)} services up; mission of {scenario.duration_s:g} s ({clock})")
-        outcome = sup.wait(stop, until_exit=vehicles, on_failure=on_failure)
+        outcome = sup.wait(stop, until_exit=vehicles, on_failure=on_failure,
+                           ends_mission=(EXIT_DIVERGED,))
         if not outcome.stopped_by_signal:
             time.sleep(SETTLE_S)                    # let the recorder take the last messages
         sup.stop_all()
     # a service whose token went just before it exited 0 at the end of the mission is not lost
     final = sup.returncodes()
     outcome.lost = [name for name in outcome.lost if final.get(name) != 0]
+    diverged_agents = [name for name, rc in outcome.failed if rc == EXIT_DIVERGED and name in agents]
     for name, rc in outcome.failed:
-        print(f"cpf launch: {name} failed: {describe_returncode(rc)}", file=sys.stderr)
+        if name not in diverged_agents:
+            print(f"cpf launch: {name} failed: {describe_returncode(rc)}", file=sys.stderr)
     for name in outcome.lost:
         print(f"cpf launch: {name} lost (liveliness gone)", file=sys.stderr)
     if outcome.stopped_by_signal:
@@ -77,16 +84,29 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         return 1
     rec = read_recording(mcap_path)
     notes: list[str] = []
-    ts = series_from_recording(rec, scenario=scenario, notes=notes)
+    ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
+    diverged = divergence_from_recording(rec, scenario=scenario)
     run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
                      int(np.asarray(ts.t_s).size), clock=clock,
-                     failed=[name for name, _ in outcome.failed], lost=list(outcome.lost))
+                     failed=[name for name, _ in outcome.failed if name not in diverged_agents],
+                     lost=list(outcome.lost))
     run["notes"] = notes
-    metrics = write_outputs(setup, ts, out_dir, extra={"run": run})
-    print(f"coordination_error = {metrics['coordination_error']:.3g}, "
-          f"speed_error = {metrics['speed_error']:.3g}")
+    metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
+                            extra={"run": run})
+    print(f"coordination_error = {_g(metrics['coordination_error'])}, "
+          f"speed_error = {_g(metrics['speed_error'])}, "
+          f"packets saved = {_g(metrics['packets_saved_fraction'])}")
     print(f"wrote {mcap_path}, {out_dir}/metrics.json, {out_dir}/trajectories.png, "
           f"{out_dir}/errors.png")
+    if diverged is not None or diverged_agents:
+        what = (f"vehicle {diverged['vehicle']}: {diverged['what']} at t = {diverged['t_s']:.2f} s"
+                if diverged else f"{', '.join(diverged_agents)} left the envelope")
+        print(f"cpf launch: diverged: {what}; every process stopped", file=sys.stderr)
+        return EXIT_DIVERGED
     print(summary_line(run), file=sys.stderr if run["degraded"] else sys.stdout, flush=True)
     code = outcome.exit_code()
     return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)
+
+
+def _g(x) -> str:
+    return "n/a" if x is None else f"{x:.3g}"

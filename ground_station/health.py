@@ -24,7 +24,7 @@ from ground_station.recording import Recording
 
 MIN_COVERAGE = 0.99
 MAX_OVERRUN_FRACTION = 0.25
-DEGRADED_EXIT_CODE = 3
+DEGRADED_EXIT_CODE = 4           # 3 is a divergence (deploy.launch.EXIT_DIVERGED)
 
 
 def _num(value) -> float | None:

@@ -12,8 +12,10 @@ File layout (MCAP, readable without cpf by any MCAP reader):
   decoded and written as JSON. A payload that does not decode is still recorded, on its own
   channel, as ``{"raw_hex", "valid": false, "reason"}``: the recorder loses nothing, and every
   channel's schema admits that form;
-- log_time = publish_time = wall clock at receipt [ns since the Unix epoch]; the mission time
-  ``t_s`` is in the message itself; sequence = per-channel message counter from 1.
+- log_time = mission time: the recording's start (the mission epoch) plus the message's own
+  ``t_s`` [ns since the Unix epoch] (a message without one: the latest mission time seen), so
+  Foxglove, Rerun and mcap tools replay a lockstep mission at mission pace; publish_time = wall
+  clock at receipt; sequence = per-channel message counter from 1.
 
 Chunks are zstd-compressed (lz4, then none, if unavailable), closed when they exceed
 ``chunk_size`` bytes or are ``flush_interval_s`` old, and written through to the OS at once, so a
@@ -54,7 +56,7 @@ from mcap.writer import CompressionType, Writer
 from cpf import keys
 from cpf.errors import ScenarioError
 from cpf.scenario import Scenario, load_scenario
-from cpf.wire import (CLOCK_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
+from cpf.wire import (CLOCK_SCHEMA, EVENT_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
                       PacketDecoder, SealedDecoder, decode_json, encode_json,
                       max_payload_bytes, schema_problem)
 from cpf.zbus import open_client
@@ -126,7 +128,7 @@ def channel_schema(schema: dict) -> dict:
     return out
 
 
-SCHEMAS = {"telemetry": TELEMETRY_SCHEMA, "links": LINK_EVENT_SCHEMA, "clock": CLOCK_SCHEMA,
+SCHEMAS = {"telemetry": TELEMETRY_SCHEMA, "event": EVENT_SCHEMA, "links": LINK_EVENT_SCHEMA, "clock": CLOCK_SCHEMA,
            "state": STATE_SCHEMA, "cmd": CMD_SCHEMA, "acoustic": ACOUSTIC_SCHEMA, "raw": RAW_SCHEMA}
 
 
@@ -181,7 +183,7 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
     """The kind of a key (a key of SCHEMAS) and the vehicle id it names, if any."""
     prefix = f"cpf/{fleet}/"
     parts = key[len(prefix):].split("/") if key.startswith(prefix) else []
-    if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "state", "cmd"):
+    if len(parts) == 3 and parts[0] == "v" and parts[2] in ("telemetry", "event", "state", "cmd"):
         try:
             return parts[2], int(parts[1])
         except ValueError:
@@ -197,6 +199,7 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
 
 
 _ANY_SENDER = frozenset(range(1 << 16))
+MAX_MISSION_S = 1e7     # a t_s past this is not a mission time (the message keeps it; its log time does not)
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")    # opcode, record length, channel, sequence, times
 
@@ -224,7 +227,7 @@ def _invalid(payload: bytes, reason: str) -> bytes:
 def to_message(kind: str, vehicle: int | None, payload: bytes) -> tuple[bytes, dict | None]:
     """The JSON message recorded for one payload, and its decoded object (None when the payload
     did not decode and the record is the {"raw_hex", "valid": false} form); never raises."""
-    if kind in ("telemetry", "links", "clock"):
+    if kind in ("telemetry", "event", "links", "clock"):
         obj = decode_json(payload)      # refuses NaN/Infinity, which JSON does not have
         if obj is None:
             return _invalid(payload, "not_json_object"), None
@@ -289,9 +292,23 @@ class _Sink:
         self.chunk_opened = 0.0     # monotonic time of the first of them [s]
         self.invalid: dict[str, int] = {}     # undecodable payloads recorded, per key
         self.dropped: collections.Counter = collections.Counter()   # not recorded, by reason
+        self.mission_epoch_ns = time.time_ns()   # log time of mission time 0 (set by header)
+        self.mission_ns = 0         # the latest mission time seen [ns since the epoch]
+
+    def log_time_ns(self, obj: dict | None) -> int:
+        """The MCAP log time of a message: its mission time t_s (from the mission epoch, the
+        recording's start), or for a message without one the latest mission time seen; the
+        wall time of receipt is the publish time."""
+        t_s = obj.get("t_s") if obj is not None else None
+        if isinstance(t_s, (int, float)) and not isinstance(t_s, bool) and 0.0 <= t_s <= MAX_MISSION_S:
+            t_ns = int(round(t_s * 1e9))
+            self.mission_ns = max(self.mission_ns, t_ns)
+            return self.mission_epoch_ns + t_ns
+        return self.mission_epoch_ns + self.mission_ns
 
     def header(self, fleet: str, scenario_path: str | None, text: str | None,
                resolved: dict | None, started_ns: int) -> None:
+        self.mission_epoch_ns = started_ns
         if text is not None:
             self.writer.add_attachment(started_ns, started_ns, SCENARIO_ATTACHMENT,
                                        "application/yaml", text.encode())
@@ -306,10 +323,11 @@ class _Sink:
         self.stream.flush()
 
     def write(self, t_ns: int, key: str,
-              payload: bytes) -> tuple[str, int | None, bytes, dict | None]:
-        """Record one sample; returns (kind, vehicle, recorded JSON, decoded object or None),
-        or None when it is dropped (counted in ``dropped``): a key beyond MAX_CHANNELS, or an
-        undecodable payload beyond MAX_INVALID_PER_KEY on its key (a flood of junk)."""
+              payload: bytes) -> tuple[str, int | None, bytes, dict | None, int] | None:
+        """Record one sample received at wall time t_ns; returns (kind, vehicle, recorded
+        JSON, decoded object or None, its log time [ns]), or None when it is dropped (counted
+        in ``dropped``): a key beyond MAX_CHANNELS, or an undecodable payload beyond
+        MAX_INVALID_PER_KEY on its key (a flood of junk)."""
         chan = self.channels.get(key)
         if chan is None and len(self.channels) >= MAX_CHANNELS:
             self.dropped["too_many_keys"] += 1
@@ -333,9 +351,10 @@ class _Sink:
                 self.dropped["junk_beyond_cap"] += 1
                 return None
         self.counts[key] += 1
-        self.writer.add_message(cid, t_ns, data, t_ns, sequence=self.counts[key])
+        log_ns = self.log_time_ns(obj)
+        self.writer.add_message(cid, log_ns, data, t_ns, sequence=self.counts[key])
         self._touched()
-        return kind, vehicle, data, obj
+        return kind, vehicle, data, obj, log_ns
 
     def write_view(self, msg) -> None:
         """Record one Foxglove message (foxglove_out.FoxgloveMessage) on its own channel."""
@@ -555,7 +574,8 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                     intake.release(len(payload))
                     written = sink.write(t_ns, key, payload)
                     if written is not None and lens is not None and lens.keep_up(inbox.qsize()):
-                        lens.on_record(sink, t_ns, key, *written)
+                        kind, vehicle, data, obj, log_ns = written
+                        lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
                 item = inbox.get_nowait()
         except queue.Empty:
             return

@@ -38,7 +38,8 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 @dataclass(frozen=True, eq=False)
 class Recording:
     """What a recording holds. ``messages[topic]`` are the decoded JSON messages of a channel in
-    file order, ``log_time_ns[topic]`` their receipt times [ns, Unix epoch]."""
+    file order, ``log_time_ns[topic]`` their log times (mission time from the recording's
+    start [ns, Unix epoch]), ``publish_time_ns[topic]`` their receipt times (wall clock)."""
 
     path: Path
     fleet: str | None
@@ -47,9 +48,10 @@ class Recording:
     scenario_resolved: dict | None
     started_unix: float | None
     schemas: dict[str, str]                 # topic -> schema name
-    messages: dict[str, list[dict]]
+    messages: dict[str, list[dict]]         # JSON channels decoded; others: {"not_decoded": enc}
     log_time_ns: dict[str, list[int]]
     truncated: bool
+    publish_time_ns: dict[str, list[int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -96,10 +98,12 @@ def read_recording(path: str | Path) -> Recording:
             raise ConfigError(f"recording {path}: not an MCAP file (bad magic {magic[:8]!r})")
         f.seek(0)
         topics: dict[int, str] = {}
+        encodings: dict[int, str] = {}          # channel id -> message encoding
         schema_names: dict[int, str] = {}
         schemas: dict[str, str] = {}
         messages: dict[str, list[dict]] = {}
         times: dict[str, list[int]] = {}
+        published: dict[str, list[int]] = {}
         attachments: dict[str, bytes] = {}
         meta: dict[str, str] = {}
         notes: list[str] = []
@@ -125,20 +129,27 @@ def read_recording(path: str | Path) -> Recording:
                 if topic is None:
                     notes.append(f"message on unknown channel {rec.channel_id} skipped")
                     continue
-                msg = _decode(rec.data, _SCHEMA_BY_NAME.get(schemas.get(topic, "")))
-                if msg.get("valid") is False and msg.get("reason", "").startswith("does not fit"):
-                    if not unfit.get(topic):
-                        first_unfit[topic] = msg["reason"]
-                    unfit[topic] = unfit.get(topic, 0) + 1
+                encoding = encodings.get(rec.channel_id, "json")
+                if encoding == "json":
+                    msg = _decode(rec.data, _SCHEMA_BY_NAME.get(schemas.get(topic, "")))
+                    if msg.get("valid") is False and msg.get("reason", "").startswith("does not fit"):
+                        if not unfit.get(topic):
+                            first_unfit[topic] = msg["reason"]
+                        unfit[topic] = unfit.get(topic, 0) + 1
+                else:
+                    msg = {"not_decoded": encoding}
                 messages[topic].append(msg)
                 times[topic].append(rec.log_time)
+                published[topic].append(rec.publish_time)
             elif isinstance(rec, Schema):
                 schema_names[rec.id] = rec.name
             elif isinstance(rec, Channel):
+                encodings[rec.id] = rec.message_encoding
                 if rec.id not in topics:
                     topics[rec.id] = rec.topic
                     messages.setdefault(rec.topic, [])
                     times.setdefault(rec.topic, [])
+                    published.setdefault(rec.topic, [])
                 schemas[rec.topic] = schema_names.get(rec.schema_id, "")
             elif isinstance(rec, Attachment):
                 attachments[rec.name] = rec.data
@@ -172,7 +183,8 @@ def read_recording(path: str | Path) -> Recording:
         path=path, fleet=meta.get("fleet") or None, scenario_path=meta.get("scenario_path") or None,
         scenario_text=text, scenario_resolved=resolved,
         started_unix=started if math.isfinite(started) else None, schemas=schemas,
-        messages=messages, log_time_ns=times, truncated=not footer, notes=notes)
+        messages=messages, log_time_ns=times, truncated=not footer, notes=notes,
+        publish_time_ns=published)
 
 
 # ---- MissionSeries -----------------------------------------------------------------------
@@ -233,12 +245,22 @@ _SCALARS = ("gamma", "gamma_dot", "z", "V")
 _VECTORS = ("p_ned_m", "rpy_rad", "v_body_m_s", "omega_body_rad_s", "e_body_m", "u_cmd")
 
 
+def _states_by_control_tick(states: dict[int, dict], dt_s: float) -> bool:
+    """True when the plant's state k is the state at t_k = k dt (lockstep), False when states
+    are numbered by plant sub-steps (realtime)."""
+    return all(isinstance(m.get("t_s"), (int, float)) and abs(m["t_s"] - k * dt_s) < 1e-6
+               for k, m in states.items())
+
+
 def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
-                          notes: list[str] | None = None) -> MissionSeries:
+                          notes: list[str] | None = None,
+                          u_max: np.ndarray | None = None) -> MissionSeries:
     """The MissionSeries of a recorded run, from the agents' telemetry of ticks 0..K-1 (every
     vehicle present; the series stops before the first tick some vehicle lacks) and the plants'
-    state messages (the state of tick k+1 carries u_applied of tick k; u_cmd where it is
-    absent). What was incomplete is appended to ``notes``."""
+    state messages (in lockstep the state of tick k+1 carries u_applied of tick k; in realtime,
+    whose states come at the plant rate, u_applied of tick k is the command clipped to the
+    vehicle's limits ``u_max`` (tau_u [N], tau_q, tau_r [N m])); u_cmd where it is absent.
+    What was incomplete is appended to ``notes``."""
     notes = notes if notes is not None else []
     notes.extend(rec.notes)
     sc = scenario or recording_scenario(rec)
@@ -280,9 +302,23 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
                 if j in index:
                     hears[k, i, index[j]] = True
 
+    sent = np.array([[t[k].get("sent", True) is True for t in ticks] for k in range(K)],
+                    dtype=bool).reshape(K, n)
+
     u_applied = arrays["u_cmd"].copy()
+    dt = 1.0 / sc.rates.control_hz
     for i, vid in enumerate(ids):
         states, _ = _valid_by_tick(rec.messages.get(keys.state(fleet, vid), []))
+        if not _states_by_control_tick(states, dt):
+            # realtime: states come at the plant rate, each with what acted over its own
+            # sub-step, under whichever command the plant held then; saturation of tick k is
+            # the vehicle's limits applied to the command of tick k.
+            if u_max is not None:
+                u_applied[:, i] = np.clip(arrays["u_cmd"][:, i], -u_max, u_max)
+            else:
+                notes.append(f"vehicle {vid}: realtime states and no vehicle limits: "
+                             f"saturation not known (u_cmd used)")
+            continue
         missing = 0
         for k in range(K):
             u = states.get(k + 1, {}).get("u_applied")
@@ -297,4 +333,17 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
         scenario_name=sc.name, ids=ids, edges=normalize_edges(sc.graph.edges),
         paths=build_paths(sc), control_hz=sc.rates.control_hz, v_L=sc.coordination.v_L,
         a1=sc.coordination.a1, a2=sc.coordination.a2, t_s=t_s, hears=hears,
-        u_applied=u_applied, **arrays)
+        u_applied=u_applied, sent=sent, **arrays)
+
+
+def divergence_from_recording(rec: Recording, *, scenario: Scenario | None = None) -> dict | None:
+    """The first ``diverged`` event an agent recorded (``{t_s, vehicle, what}``), or None."""
+    sc = scenario or recording_scenario(rec)
+    fleet = rec.fleet or keys.fleet_name(sc.name)
+    found = []
+    for vid in sc.ids:
+        for m in rec.messages.get(keys.events(fleet, vid), []):
+            if (m.get("event") == "diverged" and isinstance(m.get("t_s"), (int, float))
+                    and isinstance(m.get("what"), str)):
+                found.append({"t_s": float(m["t_s"]), "vehicle": vid, "what": m["what"]})
+    return min(found, key=lambda d: d["t_s"]) if found else None

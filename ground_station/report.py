@@ -4,7 +4,8 @@ The scenario is the one embedded in the recording (ground_station.recorder), nev
 file. DIR receives:
 
 - ``metrics.json``: exactly the keys and values ``cpf simulate`` writes (mission.outputs) —
-  λ_c, λ_d from eq. (14) (ground_station.gains.certify over the scenario's graph and gains),
+  λ_c, λ_d from eq. (14), or from the LMIs (13) when eq. (14) gives no certificate
+  (ground_station.gains.mission_certificate over the scenario's graph and gains),
   ``e_norm_expected`` = |M_11 δ_1| / k_e — plus one key ``report`` with what only a recording
   has (see :func:`report_section`);
 - ``timeseries.npz`` (cpf.timeseries), ``trajectories.png`` and ``errors.png``
@@ -37,10 +38,11 @@ from cpf.scenario import Scenario
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
 from ground_station.figures import plot_errors, plot_trajectories
-from ground_station.gains import certify
+from ground_station.gains import CERTIFICATE_NAMES, mission_certificate
 from ground_station.link_figure import plot_links
 from ground_station.metrics import compute_metrics
-from ground_station.recording import Recording, read_recording, recording_scenario, series_from_recording
+from ground_station.recording import (Recording, divergence_from_recording, read_recording,
+                                      recording_scenario, series_from_recording)
 
 FIGURES = (("trajectories.png", "Trajectories (paper Fig. 1)"),
            ("errors.png", "Path-following and coordination errors (paper Fig. 2)"),
@@ -81,12 +83,20 @@ def expected_e_norm_m(scenario: Scenario, params: VehicleParams) -> float:
     return float(np.abs(params.M_kg[0] * c.delta1_m_s) / c.k_e)
 
 
-def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams) -> dict:
+def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams,
+                     diverged: dict | None = None) -> dict:
     """The metrics dict ``cpf simulate`` writes for this series (mission.outputs.write_outputs)."""
+    from mission.outputs import coordination_config
+
     edges = normalize_edges(scenario.graph.edges)
-    cert = certify(edges, scenario.coordination.a1, scenario.coordination.a2, ids=scenario.ids)
-    return compute_metrics(ts, lambda_c=cert.eq14.lambda_c, lambda_d=cert.eq14.lambda_d,
-                           e_norm_expected_m=expected_e_norm_m(scenario, params))
+    back = mission_certificate(edges, scenario.coordination.a1, scenario.coordination.a2,
+                               ids=scenario.ids).backing()
+    metrics = compute_metrics(ts, lambda_c=back and back[1], lambda_d=back and back[2],
+                              certificate=back and back[0],
+                              e_norm_expected_m=expected_e_norm_m(scenario, params),
+                              diverged=diverged)
+    metrics.update(coordination_config(scenario))
+    return metrics
 
 
 def _channel_kind(fleet: str, topic: str) -> str:
@@ -107,14 +117,17 @@ def _channel_kind(fleet: str, topic: str) -> str:
 def link_event_counts(rec: Recording, fleet: str) -> dict:
     """netem's link events in the recording: packets delivered / dropped per directed link
     "src->dst", and how many events of each other kind (edge_up, edge_down, control)."""
-    delivered, dropped, other = Counter(), Counter(), Counter()
+    delivered, dropped, other, by_reason = Counter(), Counter(), Counter(), Counter()
     for m in rec.messages.get(keys.links(fleet), []):
         event = m.get("event")
         if event in ("delivered", "dropped"):
             (delivered if event == "delivered" else dropped)[f"{m.get('src')}->{m.get('dst')}"] += 1
+            if event == "dropped":
+                by_reason[str(m.get("reason") or "unknown")] += 1
         elif isinstance(event, str):
             other[event] += 1
     return {"delivered": dict(sorted(delivered.items())), "dropped": dict(sorted(dropped.items())),
+            "dropped_by_reason": dict(sorted(by_reason.items())),
             "other_events": dict(sorted(other.items()))}
 
 
@@ -130,9 +143,12 @@ def report_section(rec: Recording, scenario: Scenario, fleet: str, ts: MissionSe
     meets = None if measured is None or guaranteed is None else bool(measured >= guaranteed)
     counts = dict(sorted(rec.counts.items()))
     by_kind: Counter = Counter()
-    invalid = {}
+    invalid, not_decoded = {}, {}
     for topic, msgs in rec.messages.items():
         by_kind[_channel_kind(fleet, topic)] += len(msgs)
+        if msgs and "not_decoded" in msgs[0]:
+            not_decoded[topic] = f"{msgs[0]['not_decoded']}, {rec.schemas.get(topic) or 'no schema'}"
+            continue
         bad = sum(1 for m in msgs if m.get("valid") is False)
         if bad:
             invalid[topic] = bad
@@ -157,6 +173,7 @@ def report_section(rec: Recording, scenario: Scenario, fleet: str, ts: MissionSe
             "messages_by_kind": dict(sorted(by_kind.items())),
             "messages_by_channel": counts,
             "invalid_messages": invalid,
+            "not_decoded_channels": not_decoded,
         },
         "link_events": link_event_counts(rec, fleet),
         "vehicle_file": str(vehicle_file),
@@ -227,24 +244,54 @@ def render_markdown(metrics: dict) -> str:
                        ("speed_error", r"speed error max \|γ̇_i − v_L\| (tail) [1/s]"),
                        ("e_norm_expected", r"expected steady ‖e‖ = \|M_11 δ_1\|/k_e [m]"),
                        ("e_norm_rel_error", "worst relative deviation of ‖e‖ from it [-]"),
-                       ("lambda_c", "λ_c, eq. (14) [1/s]"), ("lambda_d", "λ_d, eq. (14) [1/s]"),
+                       ("lambda_c", f"λ_c, {CERTIFICATE_NAMES.get(metrics.get('lemma4_certificate'), 'no certificate')} [1/s]"),
+                       ("lambda_d", f"λ_d, {CERTIFICATE_NAMES.get(metrics.get('lemma4_certificate'), 'no certificate')} [1/s]"),
                        ("duration_s", "duration [s]"), ("control_hz", "control rate [Hz]")]:
         out.append(f"| {label} | {_g(metrics[key], 6)} |")
 
+    tx = metrics.get("transmit") or {"mode": "periodic"}
+    out += ["", "## Coordination over the acoustic link", "",
+            f"- neighbour estimator: `{metrics.get('estimator', 'unknown')}`; transmission: "
+            f"`{tx['mode']}`" + ("" if tx["mode"] == "periodic" else
+                                 f" (c0 = {_g(tx['c0'])}, c1 = {_g(tx['c1'])}, "
+                                 f"α = {_g(tx['alpha_per_s'])} 1/s, max silence "
+                                 f"{_g(tx['max_silence_s'])} s)"),
+            f"- packets sent: {metrics['packets_sent_total']} ("
+            + ", ".join(f"vehicle {vid}: {v['packets_sent']}" for vid, v in metrics["vehicles"].items())
+            + f"); saved against one per control period: {_g(metrics['packets_saved_fraction'], 3)}"]
+    d = metrics.get("diverged")
+    if d:
+        out += [f"- **DIVERGED** at t = {_g(d['t_s'])} s: vehicle {d['vehicle']}: {d['what']} "
+                "(the run stopped there; the series ends before it)"]
+
     holds = r["lemma4_holds"]
+    cert = CERTIFICATE_NAMES.get(metrics.get("lemma4_certificate"), None)
+    if holds is None:
+        lemma4 = ("- Lemma 4: no certificate for this graph and these gains (neither eq. (14) nor "
+                  "the LMIs (13)): it says nothing here (it is sufficient, not necessary)")
+    else:
+        lemma4 = (f"- Lemma 4, certificate {cert}: bound λ_c/(λ_c + λ_d) = {_g(r['lemma4_bound'])}: "
+                  f"condition α̂ < bound " + ("HOLDS: exponential convergence is guaranteed" if holds
+                                              else "does not hold: no guarantee (Lemma 4 is "
+                                                   "sufficient, not necessary)"))
     out += ["", "## Connectivity (eq. 5) and Lemma 4", "",
             f"- α̂ = {_g(r['alpha_measured'])} (fraction of the run with the graph of links "
             f"heard both ways disconnected)",
             f"- T0 = {_g(r['T0_measured'])} s (smallest T0 for which eq. (5) holds with α = α̂)",
             f"- outage period: {_g(metrics['outage_period_s'])} s",
-            f"- Lemma 4 bound λ_c/(λ_c + λ_d) = {_g(r['lemma4_bound'])}: condition α̂ < bound "
-            f"{'HOLDS' if holds else 'DOES NOT HOLD'}"]
+            lemma4]
     ev = r["link_events"]
     if ev["delivered"] or ev["dropped"]:
         out += ["", "Packets routed by netem (link events):", "",
                 "| link | delivered | dropped |", "|---|---|---|"]
         for link in sorted(set(ev["delivered"]) | set(ev["dropped"])):
             out.append(f"| {link} | {ev['delivered'].get(link, 0)} | {ev['dropped'].get(link, 0)} |")
+    if ev.get("dropped_by_reason"):
+        out += ["", "Packets dropped, by cause: " + ", ".join(
+            f"{k} × {n}" for k, n in ev["dropped_by_reason"].items())]
+    if r.get("delivery_by_range"):
+        out += ["", "Delivery ratio against range, measured beside the channel model: "
+                "![delivery against range](delivery_range.png)"]
     if ev["other_events"]:
         out += ["", "Other link events: " + ", ".join(f"{k} × {n}"
                                                      for k, n in ev["other_events"].items())]
@@ -271,6 +318,10 @@ def render_markdown(metrics: dict) -> str:
     if rec["invalid_messages"]:
         out += ["", "Invalid (undecodable) messages: " + ", ".join(
             f"`{t}` × {n}" for t, n in rec["invalid_messages"].items())]
+    if rec["not_decoded_channels"]:
+        out += ["", "Not decoded by the report (views for Foxglove and other tools, each in its "
+                "own schema encoding): " + ", ".join(
+                    f"`{t}` ({enc})" for t, enc in rec["not_decoded_channels"].items())]
 
     out += ["", "## Notes", ""]
     out += [f"- {n}" for n in r["notes"]] or ["- none: the recording is complete and every tick "
@@ -297,11 +348,12 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
         scenario = recording_scenario(rec)
         fleet = rec.fleet or keys.fleet_name(scenario.name)
         notes: list[str] = []
-        ts = series_from_recording(rec, scenario=scenario, notes=notes)
+        params, vehicle_file, vehicle_source = vehicle_params(scenario, notes)
+        ts = series_from_recording(rec, scenario=scenario, notes=notes, u_max=params.u_max)
         if rec.truncated:
             notes.insert(0, _truncation_note(rec, scenario, ts))
-        params, vehicle_file, vehicle_source = vehicle_params(scenario, notes)
-        metrics = simulate_metrics(ts, scenario, params)
+        metrics = simulate_metrics(ts, scenario, params,
+                                   divergence_from_recording(rec, scenario=scenario))
     except GraphError as exc:
         raise ConfigError(f"recording {mcap_path}: {_one_line(exc)}") from None
     except ConfigError as exc:
@@ -328,6 +380,16 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     plot_errors(ts, files["errors.png"])
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
+    if scenario.link.channel is not None:           # the physical channel: measured vs model
+        from cpf.acoustics import ChannelParams
+        from ground_station.delivery_range import delivery_by_range, plot_delivery_by_range
+
+        params = ChannelParams(**scenario.link.channel.model_dump())
+        metrics["report"]["delivery_by_range"] = delivery_by_range(
+            rec, fleet, ts, params, scenario.rates.control_hz)
+        files["delivery_range.png"] = plot_delivery_by_range(
+            metrics["report"]["delivery_by_range"], params, out_dir / "delivery_range.png")
+        files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
     files["report.md"].write_text(render_markdown(metrics))
     return ReportResult(out_dir=out_dir, metrics=metrics, files=files, notes=tuple(notes),
                         truncated=rec.truncated, series=ts)
@@ -342,9 +404,16 @@ def report_main(mcap_path: str | Path, out_dir: str | Path, *, allow_truncated: 
           f"{r['recording']['messages_total']} messages, {r['ticks_in_series']} of "
           f"{r['ticks_planned']} ticks)")
     print(f"alpha_measured = {_g(r['alpha_measured'])}, T0_measured = {_g(r['T0_measured'])} s, "
-          f"Lemma 4 {'holds' if r['lemma4_holds'] else 'does not hold'} "
-          f"(bound {_g(r['lemma4_bound'])}); coordination_error = "
-          f"{_g(res.metrics['coordination_error'], 3)}")
+          + ("no Lemma 4 certificate" if r["lemma4_holds"] is None else
+             f"Lemma 4 ({CERTIFICATE_NAMES[res.metrics['lemma4_certificate']]}) "
+             f"{'holds' if r['lemma4_holds'] else 'does not hold'} (bound {_g(r['lemma4_bound'])})")
+          + "; coordination_error = "
+          f"{_g(res.metrics['coordination_error'], 3)}; packets saved "
+          f"{_g(res.metrics['packets_saved_fraction'], 3)} ({res.metrics['estimator']}, "
+          f"{(res.metrics.get('transmit') or {}).get('mode', 'periodic')})")
+    d = res.metrics.get("diverged")
+    if d:
+        print(f"DIVERGED at t = {d['t_s']:.2f} s: vehicle {d['vehicle']}: {d['what']}")
     for note in res.notes:
         print(f"note: {note}")
     print("wrote " + ", ".join(str(p) for p in res.files.values()))

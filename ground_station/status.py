@@ -114,6 +114,17 @@ class VehicleStatus:
     overruns: int | None = None      # realtime deadlines missed so far
     late_ms: float | None = None     # realtime: wall-clock lateness of tick k's start [ms]
     telemetry_age_s: float | None = None  # wall seconds since the last telemetry arrived
+    outcome: str | None = None       # "finished" | "diverged" once the agent said so
+    estimator: str | None = None     # coordination.estimator the agent runs
+    transmit_mode: str | None = None # periodic | event
+    packets_sent: int | None = None  # coordination packets sent up to tick k
+
+    @property
+    def packets_saved(self) -> float | None:
+        """Fraction of packets not sent against one per control period (ticks 0..k)."""
+        if self.packets_sent is None or self.k is None:
+            return None
+        return max(0.0, 1.0 - self.packets_sent / (self.k + 1))
 
     def to_dict(self) -> dict:
         return {"vehicle": self.vehicle, "alive": self.alive, "lost": self.lost,
@@ -121,7 +132,10 @@ class VehicleStatus:
                 "gamma_dot": self.gamma_dot, "e_norm_m": self.e_norm_m, "heard": list(self.heard),
                 "ages_s": {str(j): a for j, a in sorted(self.ages_s.items())},
                 "overruns": self.overruns, "late_ms": self.late_ms,
-                "telemetry_age_s": self.telemetry_age_s}
+                "telemetry_age_s": self.telemetry_age_s, "outcome": self.outcome,
+                "estimator": self.estimator,
+                "transmit_mode": self.transmit_mode, "packets_sent": self.packets_sent,
+                "packets_saved": self.packets_saved}
 
 
 @dataclass(frozen=True)
@@ -143,6 +157,11 @@ class FleetStatus:
     def vehicle(self, vid: int) -> VehicleStatus:
         return next(v for v in self.vehicles if v.vehicle == vid)
 
+    @property
+    def mission_over(self) -> bool:
+        """Every vehicle's agent has ended the mission (finished or diverged) and left."""
+        return bool(self.vehicles) and all(v.outcome and not v.alive for v in self.vehicles)
+
     def to_dict(self) -> dict:
         return {"fleet": self.fleet, "endpoints": list(self.endpoints),
                 "netem_alive": self.netem_alive, "recorder_alive": self.recorder_alive,
@@ -151,6 +170,7 @@ class FleetStatus:
                 "coordination": {"k": self.coordination_k, "t_s": self.coordination_t_s,
                                  "gamma": {str(v): g for v, g in sorted(self.coordination_gamma.items())},
                                  "max_abs_gamma_diff": self.coordination_error},
+                "mission_over": self.mission_over,
                 "vehicles": {str(v.vehicle): v.to_dict() for v in self.vehicles}}
 
     def renderable(self):
@@ -173,19 +193,31 @@ class FleetStatus:
             + (f" at t = {self.coordination_t_s:.1f} s" if self.coordination_t_s is not None else ""))
         table = Table(show_lines=False)
         for col in ("id", "agent", "plant", "k", "t s", "gamma", "rate 1/s", "|e| m", "heard (age s)",
-                    "silent (age s)", "overruns"):
+                    "silent (age s)", "tx (saved)", "overruns"):
             table.add_column(col, no_wrap=True, justify="left" if col in (
                 "agent", "plant", "heard (age s)", "silent (age s)") else "right")
         for v in self.vehicles:
-            agent = "[green]alive[/]" if v.alive else ("[red]LOST[/]" if v.lost else "[yellow]absent[/]")
+            if v.alive:
+                agent = "[green]alive[/]"
+            elif v.outcome == "finished":
+                agent = "[blue]finished[/]"
+            elif v.outcome == "diverged":
+                agent = "[red]DIVERGED[/]"
+            else:
+                agent = "[red]LOST[/]" if v.lost else "[yellow]absent[/]"
 
             def ages(ids) -> str:
                 return " ".join(f"{j} ({v.ages_s[j]:.2f})" if j in v.ages_s else str(j) for j in ids) or "-"
 
             silent = [j for j in sorted(v.ages_s) if j not in v.heard]
+            tx = "-" if v.packets_sent is None else (
+                f"{v.transmit_mode or '?'} {v.packets_sent} ({_fmt(v.packets_saved, '.0%')})")
             table.add_row(str(v.vehicle), agent, yes(v.plant_alive), _fmt(v.k, "d"), _fmt(v.t_s, ".1f"),
                           _fmt(v.gamma, ".4f"), _fmt(v.gamma_dot, ".4f"), _fmt(v.e_norm_m, ".3f"),
-                          ages(v.heard), ages(silent), _fmt(v.overruns, "d"))
+                          ages(v.heard), ages(silent), tx, _fmt(v.overruns, "d"))
+        estimators = sorted({v.estimator for v in self.vehicles if v.estimator})
+        if estimators:
+            head.append(f"\nneighbour estimator: {', '.join(estimators)}")
         return Group(head, table)
 
 
@@ -208,7 +240,9 @@ class FleetWatch:
         self._gamma: dict[int, OrderedDict] = {}
         self._liveliness = session.liveliness().declare_subscriber(
             keys.alive(fleet, "**"), self._on_alive, history=True)
+        self._outcome: dict[int, str] = {}
         self.bus.subscribe(keys.telemetry(fleet, "*"), self._on_telemetry)
+        self.bus.subscribe(keys.events(fleet, "*"), self._on_event)
 
     # zenoh thread: record and return
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -236,7 +270,9 @@ class FleetWatch:
                    "heard": tuple(int(j) for j in msg.get("heard") or ()),
                    "ages_s": {int(j): float(a) for j, a in (msg.get("ages_s") or {}).items()},
                    "overruns": msg.get("overruns") if isinstance(msg.get("overruns"), int) else None,
-                   "late_ms": _num(msg.get("late_ms"))}
+                   "late_ms": _num(msg.get("late_ms")),
+                   "estimator": _str(msg.get("estimator")), "transmit_mode": _str(msg.get("transmit_mode")),
+                   "packets_sent": _int(msg.get("packets_sent"))}
         except (TypeError, ValueError, AttributeError):
             return
         self._telemetry[vid] = msg
@@ -246,6 +282,13 @@ class FleetWatch:
             hist[msg["k"]] = (msg["t_s"], msg["gamma"], msg["gamma_dot"] or 0.0)
             while len(hist) > GAMMA_HISTORY_TICKS:
                 hist.popitem(last=False)
+
+    # owner thread (drained by the bus)
+    def _on_event(self, key: str, payload: bytes) -> None:
+        msg = decode_json(payload)
+        vid = keys.trailing_id(key.rsplit("/", 1)[0])
+        if msg and vid is not None and msg.get("event") in ("finished", "diverged"):
+            self._outcome[vid] = msg["event"]
 
     def listen(self, duration_s: float) -> None:
         """Take in what arrives for duration_s wall seconds."""
@@ -275,7 +318,10 @@ class FleetWatch:
                 plant_alive=vid in plants, k=msg.get("k"), t_s=msg.get("t_s"), gamma=msg.get("gamma"),
                 gamma_dot=msg.get("gamma_dot"), e_norm_m=msg.get("e_norm_m"), heard=msg.get("heard", ()),
                 ages_s=dict(msg.get("ages_s", {})), overruns=msg.get("overruns"), late_ms=msg.get("late_ms"),
-                telemetry_age_s=(now - self._received_at[vid]) if vid in self._received_at else None))
+                telemetry_age_s=(now - self._received_at[vid]) if vid in self._received_at else None,
+                outcome=self._outcome.get(vid),
+                estimator=msg.get("estimator"), transmit_mode=msg.get("transmit_mode"),
+                packets_sent=msg.get("packets_sent")))
         netem = keys.alive(self.fleet, "netem") in tokens
         links: dict = {}
         links_error = None if netem else "netem is not running"
@@ -339,6 +385,14 @@ def _role_id(key: str, fleet: str, role: str) -> int | None:
     return None
 
 
+def _str(value) -> str | None:
+    return value if isinstance(value, str) and len(value) <= 32 else None
+
+
+def _int(value) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
 def _num(value) -> float | None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
     return float(value) if ok else None
@@ -381,7 +435,10 @@ def status(fleet: str | None, *, connect: Iterable[str] | None, once: bool, as_j
             return 0
         return _live(fleet, connect, as_json, refresh_s, stop, console, listen_s)
     except FleetNotRunning as exc:
-        print(f"cpf: {no_fleet_message(fleet, connect, exc)}", file=sys.stderr, flush=True)
+        message = no_fleet_message(fleet, connect, exc)
+        if as_json:          # a JSON consumer gets JSON, whatever happened
+            console.out(json.dumps({"fleet": fleet, "running": False, "error": message}), highlight=False)
+        print(f"cpf: {message}", file=sys.stderr, flush=True)
         return 2
     except ValueError as exc:
         print(f"cpf: error: {exc}", file=sys.stderr, flush=True)
@@ -402,13 +459,21 @@ def _live(fleet, connect, as_json, refresh_s, stop, console, listen_s) -> int:
                     raise _no_tokens(name)
             if as_json:          # a JSON line per refresh (for piping)
                 while not stop.is_set():
-                    console.out(json.dumps(watch.snapshot().to_dict()), highlight=False)
+                    snap = watch.snapshot()
+                    console.out(json.dumps(snap.to_dict()), highlight=False)
+                    if snap.mission_over:
+                        return 0
                     watch.listen(refresh_s)
                 return 0
             with Live(watch.snapshot().renderable(), console=console, auto_refresh=False) as live:
                 while not stop.is_set():
                     watch.listen(refresh_s)
-                    live.update(watch.snapshot().renderable(), refresh=True)
+                    snap = watch.snapshot()
+                    live.update(snap.renderable(), refresh=True)
+                    if snap.mission_over:
+                        break
+            if not stop.is_set():
+                console.print("mission over: every agent has ended the mission", highlight=False)
             return 0
         finally:
             watch.close()

@@ -5,7 +5,8 @@ decides per directed edge with the scenario's link model whether it arrives, del
 ``acoustic/rx/<dst>/<src>`` and publishes link events (``net/links``). It answers queries on
 ``ctl/links`` to cut and restore edges, partition, heal or change the link model live.
 
-- lockstep: tick k closes when every live agent's packet for tick k is in: netem routes them,
+- lockstep: tick k closes when every live agent's packet for tick k is in (or its word, on
+  ``acoustic/idle``, that it does not transmit at this tick: event mode): netem routes them,
   delivers what is due and publishes the clock message of tick k (with the number of packets
   delivered to each vehicle so far), which lets the agents start tick k. An agent whose
   liveliness goes is no longer waited for.
@@ -161,11 +162,12 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
         def flush_events(t_s: float, decisions) -> None:
             """Link events: every packet's fate, then edge_up / edge_down when an edge's state
             (its last packets delivered both ways) changes."""
-            for src, dst, ok in decisions:
-                reason = "" if ok else ("cut" if (src, dst) in relay.cut else "link")
-                bus.publish(links_key, encode_json({"t_s": t_s, "event": "delivered" if ok else "dropped",
-                                                    "src": src, "dst": dst, "reason": reason}))
-                last_ok[(src, dst)] = ok
+            for d in decisions:      # netem.relay.Decision: reason of a loss, send time, delay
+                bus.publish(links_key, encode_json({"t_s": d.t_s, "event": "delivered" if d.ok else "dropped",
+                                                    "src": d.src, "dst": d.dst, "reason": d.reason,
+                                                    "delay_s": d.delay_s}))
+                if d.reason != "outside_slot":       # the modem never sent it: not the edge's state
+                    last_ok[(d.src, d.dst)] = d.ok
             for i, j in edges:
                 if (i, j) in last_ok and (j, i) in last_ok:
                     up = last_ok[(i, j)] and last_ok[(j, i)]
@@ -178,6 +180,18 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
 
         if rt.clock == "lockstep":
             k = 0
+            idle_k: dict[int, int] = {}      # event mode: the last tick an agent said it skips
+
+            def on_idle(key: str, payload: bytes) -> None:
+                src, msg = keys.trailing_id(key), decode_json(payload)
+                tick = msg.get("k") if msg else None
+                if src in agents and isinstance(tick, int) and not isinstance(tick, bool) \
+                        and k <= tick <= k + 1:
+                    idle_k[src] = max(idle_k.get(src, -1), tick)
+                else:
+                    relay.stats["dropped_bad_idle"] += 1
+
+            bus.subscribe(keys.acoustic_idle(fleet, "*"), on_idle)
             while k <= K and not stop.is_set():
                 relay.decoder.expect_exactly(k)   # only the packets of the tick it waits for
                 if positions is not None:
@@ -185,7 +199,8 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
 
                 def ready() -> bool:
                     waiting = live_agents()
-                    return (all(relay.last_seq.get(vid, -1) >= k for vid in waiting)
+                    return (all(max(relay.last_seq.get(vid, -1), idle_k.get(vid, -1)) >= k
+                                for vid in waiting)
                             and (positions is None or positions.have(waiting, max(k - 1, 0))))
 
                 if not bus.wait_until(ready, 1.0, stop):
@@ -193,8 +208,8 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                         break                              # every agent is gone
                     continue
                 where = positions.at(max(k - 1, 0)) if positions else None
-                flush_events(k * dt, relay.route(k, where))
-                relay.deliver(k)
+                decisions = relay.route(k, where)
+                flush_events(k * dt, decisions + relay.deliver(k))
                 bus.publish(clock_key, encode_json({"k": k, "t_s": k * dt,
                                                     "delivered": {str(v): relay.delivered_to[v] for v in sc.ids}}))
                 k += 1
@@ -219,7 +234,9 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                 where = positions.latest() if positions else None
                 if positions is None or positions.have(live_agents(), 0):
                     flush_events(t_mission, relay.route(max(t_mission, 0.0) / dt, where))
-                relay.deliver(t_mission / dt)
+                late = relay.deliver(t_mission / dt)       # medium losses are decided on arrival
+                if late:
+                    flush_events(t_mission, late)
                 if t_mission > sc.duration_s + 1.0 and not (live_agents() & seen_alive):
                     break
         print(f"netem: {dict(relay.stats)}", flush=True)

@@ -85,10 +85,10 @@ def bench_costs(ns=(1, 3, 10, 100, 1000)) -> list[dict]:
         t_fast = _best(lambda: [fast_step(x, u, 0.1, 10, params) for _ in range(reps)], 3) / reps / (10 * n)
         reps_np = max(2, int(200 / n))
         t_np = _best(lambda: [step(x, u, 0.1, 10, params) for _ in range(reps_np)], 3) / reps_np / (10 * n)
-        nbr_sum, nbr_n = np.full(n, 80.0), np.ones(n)
+        nbr_at, nbr_n = 80.0 + np.array([0.0, 0.025, 0.05]) * np.ones((n, 1)), np.ones(n)
 
         def control():
-            gd, _, _ = cc_step(gamma, np.zeros(n), nbr_sum, nbr_n * 0.5, nbr_n, 0.5, cc, 0.1)
+            gd, _, _ = cc_step(gamma, np.zeros(n), nbr_at, nbr_n, 0.5, cc, 0.1)
             p, R, v, w = unpack(x)
             pf_control(p, R, v, w, paths.eval(gamma), 0.5, 0.0, 0.0, gd, params, gains)
 
@@ -114,7 +114,8 @@ NOTES = """## Where the remaining time goes
 """
 
 
-def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> str:
+def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
+                 relay: list[str] | None = None) -> str:
     r1000 = next(r for r in rows if r["n"] == 1000)
     ls, lat, rec = runtime["lockstep"], runtime["latency"], runtime["recorder"]
     lsn, recn = runtime["lockstep_noviews"], runtime["recorder_noviews"]
@@ -194,6 +195,10 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> 
         f"{met(rec['fleet_recorded'] == rec['fleet_sent'])} |",
         "",
     ]
+    lines += relay or []
+    if "mavlink" in runtime:
+        from tests.bench import mavlink_bench as mb
+        lines += mb.report_lines(*runtime["mavlink"])
     text = "\n".join(lines) + "\n" + NOTES
     path.write_text(text)
     return text
@@ -210,7 +215,11 @@ def main() -> None:
     runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
                "recorder": rb.bench_recorder(), "recorder_noviews": rb.bench_recorder(views=False)}
-    print(write_report(args.out, mission, rows, runtime))
+    from tests.bench import mavlink_bench as mb
+    from tests.bench.relay_bench import bench_relay, relay_section
+
+    runtime["mavlink"] = (mb.bench_round_trip(), mb.bench_lockstep_loop())
+    print(write_report(args.out, mission, rows, runtime, relay_section(bench_relay())))
 
 
 if __name__ == "__main__":

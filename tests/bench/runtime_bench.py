@@ -70,7 +70,7 @@ def _launch(scenario: Path, out: Path, *extra: str) -> float:
     done = subprocess.run([PY, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out), "--listen",
                            endpoint, *extra], cwd=ROOT, stdout=subprocess.DEVNULL,
                           env={**os.environ, "MPLBACKEND": "Agg"})
-    if done.returncode not in (0, 3):      # 3: the run degraded (overruns): what a bench measures
+    if done.returncode not in (0, 4):      # 4: the run degraded (overruns): what a bench measures
         raise subprocess.CalledProcessError(done.returncode, done.args)
     return time.perf_counter() - t0
 
@@ -78,7 +78,7 @@ def _launch(scenario: Path, out: Path, *extra: str) -> float:
 def _telemetry(out: Path, fleet: str):
     from ground_station.recording import read_recording
     rec = read_recording(out / "run.mcap")
-    return {t: (rec.messages[t], rec.log_time_ns[t]) for t in rec.messages if t.endswith("/telemetry")}
+    return {t: (rec.messages[t], rec.publish_time_ns[t]) for t in rec.messages if t.endswith("/telemetry")}
 
 
 def bench_lockstep(views: bool = True) -> dict:

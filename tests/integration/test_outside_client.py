@@ -152,13 +152,13 @@ def test_realtime_mission_survives_an_outside_client(tmp_path, launch):
 def test_a_realtime_run_that_cannot_keep_up_says_so(tmp_path, launch):
     """Defect 9: realtime at 1000 Hz (here x10: 10 kHz of wall clock) overruns nearly every
     tick; the run must not exit 0 silently: metrics' run section, the last line and the exit
-    code (3) say it degraded."""
+    code (4) say it degraded."""
     sc = write_scenario(tmp_path, "paper", "fast", duration_s=2,
                         rates={"control_hz": 1000, "plant_hz": 1000, "state_hz": 1000})
     run_ = launch(sc, "fast", "--clock", "realtime", "--time-scale", "10", "--no-views")
     code = run_.wait(180)
     log = run_.log()
-    assert code == 3, log[-3000:]
+    assert code == 4, log[-3000:]
     assert "run DEGRADED" in log.strip().splitlines()[-1]
     run = run_.run_section()
     assert any("overran" in reason for reason in run["degraded"])

@@ -26,7 +26,7 @@ from ground_station.status import FleetWatch
 from netem.links import AlwaysUp, LinkPlan
 from netem.process import LinkControl
 from netem.relay import AcousticRelay
-from vehicle_agent.neighbours import NeighbourTable
+from vehicle_agent.neighbours import EstimatorSpec, NeighbourTable
 
 SETTINGS = settings(max_examples=300, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -73,7 +73,7 @@ def test_binary_decoders_never_raise(items, window):
     decs = [SealedDecoder("state", 1), SealedDecoder("command", 1), SealedDecoder("state", None)]
     for d in decs:
         d.expect(*window)
-    table = NeighbourTable(1, (2, 3), 0.1)
+    table = NeighbourTable(1, (2, 3), 0.1, EstimatorSpec("symmetric", 0.5, 0.1))
     for data in items:
         got = pkt.decode(data, expected_sender=2)
         assert got is None or (got.sender == 2 and (window[1] is None or got.seq <= window[1]))

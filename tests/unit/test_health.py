@@ -29,7 +29,7 @@ def test_a_sound_run_is_ok():
     run = run_health(_rec({v: _tel(K) for v in sc.ids}), sc, "f", K, clock="realtime")
     assert run["degraded"] == [] and run["complete"]
     assert summary_line(run).startswith("cpf launch: run ok (4000/4000 ticks")
-    assert DEGRADED_EXIT_CODE not in (0, 1, 2, 130)
+    assert DEGRADED_EXIT_CODE not in (0, 1, 2, 3, 130)      # 3: diverged
 
 
 def test_overruns_partial_coverage_and_lost_processes_degrade_the_run():
