@@ -379,19 +379,31 @@ _JSON_TYPES = {
     "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
     "number": lambda v: (isinstance(v, (int, float)) and not isinstance(v, bool)
                          and math.isfinite(v)),
+    "null": lambda v: v is None,
 }
 
 
 def schema_problem(obj, schema: dict, where: str = "") -> str | None:
-    """Why ``obj`` does not fit ``schema`` (the subset of JSON Schema the schemas above use:
-    type, properties, required, items, minItems, maxItems, additionalProperties, enum; numbers
-    must be finite), or None when it fits. Never raises."""
+    """Why ``obj`` does not fit ``schema`` (the subset of JSON Schema cpf's schemas use: type
+    (one or a list), properties, required, items, minItems, maxItems, additionalProperties (a
+    schema), enum, minimum, maximum, maxLength; numbers must be finite), or None when it fits.
+    Keywords it does not know are not checked. Never raises on a schema of that subset."""
     name = where or "message"
     kind = schema.get("type")
-    if kind is not None and not _JSON_TYPES[kind](obj):
-        return f"{name}: expected {'a finite ' if kind == 'number' else ''}{kind}"
+    kinds = kind if isinstance(kind, list) else [kind] if isinstance(kind, str) else []
+    checks = [_JSON_TYPES.get(k) for k in kinds]
+    if checks and all(c is not None for c in checks) and not any(c(obj) for c in checks):
+        what = " or ".join(("a finite number" if k == "number" else k) for k in kinds)
+        return f"{name}: expected {what}"
     if "enum" in schema and obj not in schema["enum"]:
         return f"{name}: not one of {schema['enum']}"
+    if _JSON_TYPES["number"](obj):
+        if "minimum" in schema and obj < schema["minimum"]:
+            return f"{name}: below {schema['minimum']}"
+        if "maximum" in schema and obj > schema["maximum"]:
+            return f"{name}: above {schema['maximum']}"
+    if isinstance(obj, str) and len(obj) > schema.get("maxLength", len(obj)):
+        return f"{name}: longer than {schema['maxLength']} characters"
     if isinstance(obj, dict):
         missing = [k for k in schema.get("required", ()) if k not in obj]
         if missing:
