@@ -9,17 +9,19 @@ from it.
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
+import time
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import zenoh
 
 from cpf import keys
 from cpf.wire import decode_json
-from cpf.zbus import ZenohBus, client_config
+from cpf.zbus import CONNECT_RETRY_S, ZenohBus, open_client
 
 START_TIMEOUT_S = 60.0
 
@@ -33,6 +35,7 @@ class Runtime:
     time_scale: float = 1.0
     connect: tuple[str, ...] | None = None
     zenoh_config: str | None = None
+    connect_retry_s: float = CONNECT_RETRY_S   # how long to wait for the router at start
 
 
 def stop_on_signals() -> threading.Event:
@@ -44,9 +47,11 @@ def stop_on_signals() -> threading.Event:
 
 
 @contextmanager
-def open_bus(rt: Runtime) -> Iterator[ZenohBus]:
-    """A client session to the router and its bus; both closed on every path out."""
-    with zenoh.open(client_config(rt.connect, rt.zenoh_config)) as session:
+def open_bus(rt: Runtime, stop: threading.Event | None = None) -> Iterator[ZenohBus]:
+    """A client session to the router and its bus; both closed on every path out. The router
+    is retried for ``rt.connect_retry_s`` (RouterUnreachable naming the endpoints after that);
+    ``stop`` set meanwhile ends the wait (KeyboardInterrupt: the process exits 0)."""
+    with open_client(rt.connect, rt.zenoh_config, rt.connect_retry_s, stop) as session:
         bus = ZenohBus(session)
         try:
             yield bus
@@ -67,14 +72,36 @@ def wait_alive(bus: ZenohBus, tokens: Iterable[str], stop: threading.Event,
         raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {', '.join(missing)}")
 
 
-class EpochListener:
-    """Realtime: receives the mission epoch from netem's clock key."""
+EPOCH_SKEW_S = 10.0   # an announced epoch further than this from the local wall clock is refused
 
-    def __init__(self, bus: ZenohBus, fleet: str) -> None:
+
+class EpochListener:
+    """Realtime: receives the mission epoch from netem's clock key.
+
+    netem announces the epoch (its wall clock plus half a second) once every agent is up, and
+    again every second; every process waits for it before its first tick. An epoch is taken
+    only when it is a finite Unix time within ``EPOCH_SKEW_S`` of this process's wall clock
+    (every process of a mission starts within seconds of the others, on synchronised clocks),
+    and only the first one: a forged epoch 10**6 s ahead is refused (``rejected["epoch_far"]``),
+    a later different one counted (``rejected["epoch_conflict"]``)."""
+
+    def __init__(self, bus: ZenohBus, fleet: str, skew_s: float = EPOCH_SKEW_S,
+                 wall_clock=time.time) -> None:
         self.epoch_unix_s: float | None = None
+        self.skew_s, self._wall = skew_s, wall_clock
+        self.rejected: Counter = Counter()
         bus.subscribe(keys.clock(fleet), self._on_clock)
 
     def _on_clock(self, _key: str, payload: bytes) -> None:
         msg = decode_json(payload)
-        if msg and isinstance(msg.get("epoch_unix_s"), (int, float)) and self.epoch_unix_s is None:
-            self.epoch_unix_s = float(msg["epoch_unix_s"])
+        if msg is None or "epoch_unix_s" not in msg:
+            return                               # a lockstep clock message, or garbage
+        epoch = msg["epoch_unix_s"]
+        if isinstance(epoch, bool) or not isinstance(epoch, (int, float)) or not math.isfinite(epoch):
+            self.rejected["epoch_malformed"] += 1
+        elif abs(float(epoch) - self._wall()) > self.skew_s:
+            self.rejected["epoch_far"] += 1
+        elif self.epoch_unix_s is None:
+            self.epoch_unix_s = float(epoch)
+        elif float(epoch) != self.epoch_unix_s:
+            self.rejected["epoch_conflict"] += 1

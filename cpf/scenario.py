@@ -51,37 +51,82 @@ from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, Validati
                       field_validator, model_validator)
 
 from cpf.errors import ScenarioError
+from cpf.yamlfile import read_yaml_file
 from cpf.wire import PACKET_SIZE
 from cpf.vehicle import format_validation_error
 
-Vec3 = tuple[float, float, float]
+# Ranges: far beyond any AUV mission, near enough that nothing overflows downstream.
+MAX_DISTANCE_M = 1e6                   # |coordinate|, radius, length [m]
+MAX_SPEED_M_S = 100.0                  # |initial body velocity| per axis [m/s]
+MAX_RATE_RAD_S = 100.0                 # |initial angular velocity| per axis [rad/s]
+MAX_GAMMA = 1e9                        # |initial gamma|
+MAX_GAIN = 1e9                         # controller gains and scales
+MAX_ANGLE_RAD = 1e3                    # |path angles| [rad]
+_Meters = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
+Vec3 = tuple[_Meters, _Meters, _Meters]            # positions, offsets, directions [m]
+_Speed = Annotated[float, Field(ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)]
+_Rate = Annotated[float, Field(ge=-MAX_RATE_RAD_S, le=MAX_RATE_RAD_S)]
+_Degrees = Annotated[float, Field(ge=-360.0, le=360.0)]
+
+# What a scenario may ask for. A mission keeps every signal of every tick: the in-process run
+# (cpf simulate, and the launcher's series of a recording) about MISSION_BYTES_PER_TICK per vehicle
+# and control tick (its arrays and the metrics' working copies), plus the n x n "heard" matrix. A
+# scenario whose estimate exceeds MAX_MISSION_BYTES is refused before anything starts (with the
+# numbers), instead of a MemoryError after minutes.
+MAX_MISSION_BYTES = 4 * 1024**3
+MISSION_BYTES_PER_TICK = 1024          # per vehicle and control tick [B]
+MAX_LAWNMOWER_LEGS = 10_000
+MIN_TICKS = 4                          # metrics take the last quarter of the run
 
 _OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
         ast.Div: operator.truediv, ast.USub: operator.neg, ast.UAdd: operator.pos,
         ast.Pow: operator.pow}
 
 
+MAX_ANGLE_EXPRESSION_CHARS = 200
+
+
 def _eval_angle(text: str) -> float:
-    """Evaluate a tiny arithmetic expression in ``pi`` (e.g. ``"-3*pi/4"``)."""
+    """Evaluate a tiny arithmetic expression in ``pi`` (e.g. ``"-3*pi/4"``); ValueError (naming
+    the expression) for anything else, a division by zero, or a result that is not a finite
+    real number (``"9**9**9"``)."""
+    shown = text if len(text) <= 40 else text[:37] + "..."
+    if len(text) > MAX_ANGLE_EXPRESSION_CHARS:
+        raise ValueError(f"angle expression of {len(text)} characters (at most "
+                         f"{MAX_ANGLE_EXPRESSION_CHARS}): {shown!r}")
 
     def ev(node: ast.AST) -> float:
         if isinstance(node, ast.Expression):
             return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, (int, float))
+                and not isinstance(node.value, bool)):
             return float(node.value)
         if isinstance(node, ast.Name) and node.id == "pi":
             return math.pi
         if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.operand))
-        raise ValueError(f"not an arithmetic expression in pi: {text!r}")
+            value = _OPS[type(node.op)](ev(node.left), ev(node.right))
+        elif isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
+            value = _OPS[type(node.op)](ev(node.operand))
+        else:
+            raise ValueError(f"not an arithmetic expression in pi: {shown!r}")
+        if not isinstance(value, float) or not math.isfinite(value):
+            raise ValueError(f"angle expression {shown!r} is not a finite real number")
+        return value
 
-    return ev(ast.parse(text, mode="eval"))
+    try:
+        return ev(ast.parse(text.strip(), mode="eval"))
+    except (SyntaxError, RecursionError, MemoryError):
+        raise ValueError(f"not an arithmetic expression in pi: {shown!r}") from None
+    except ZeroDivisionError:
+        raise ValueError(f"angle expression {shown!r} divides by zero") from None
+    except OverflowError:
+        raise ValueError(f"angle expression {shown!r} is not a finite real number") from None
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    """Every scenario section: unknown keys refused, and no .inf or .nan for any number."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def _finite(value: float) -> float:
@@ -101,10 +146,10 @@ class _AngleMixin(_Strict):
 
 class HelixSpec(_AngleMixin):
     type: Literal["helix"]
-    radius_m: float = Field(gt=0)
-    climb_m: float
-    period: float = Field(gt=0)
-    phase_rad: float = 0.0
+    radius_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    climb_m: float = Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)
+    period: float = Field(gt=0, le=MAX_DISTANCE_M)
+    phase_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     center_m: Vec3 = (0.0, 0.0, 0.0)
 
 
@@ -124,19 +169,19 @@ class LineSpec(_Strict):
 class ArcSpec(_AngleMixin):
     type: Literal["arc"]
     center_m: Vec3
-    radius_m: float = Field(gt=0)
-    start_angle_rad: float = 0.0
+    radius_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    start_angle_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     turn: Literal[1, -1] = 1
-    climb_per_m: float = 0.0
+    climb_per_m: float = Field(default=0.0, ge=-1e3, le=1e3)
 
 
 class LawnmowerSpec(_AngleMixin):
     type: Literal["lawnmower"]
     origin_m: Vec3
-    heading_rad: float = 0.0
-    leg_length_m: float = Field(gt=0)
-    spacing_m: float = Field(gt=0)
-    n_legs: int = Field(ge=1)
+    heading_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
+    leg_length_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    spacing_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    n_legs: int = Field(ge=1, le=MAX_LAWNMOWER_LEGS)
     turn: Literal[1, -1] = 1
 
 
@@ -324,7 +369,7 @@ class LinkSpec(_Strict):
 
 class ClockSpec(_Strict):
     mode: Literal["lockstep", "realtime"] = "lockstep"
-    time_scale: float = Field(default=1.0, gt=0)
+    time_scale: float = Field(default=1.0, gt=0, le=1e4)
 
 
 class RatesSpec(_Strict):
@@ -384,11 +429,11 @@ class CoordinationSpec(_Strict):
 
 
 class ControllerSpec(_Strict):
-    k_e: float = Field(default=800.0, gt=0)
-    delta1_m_s: float = Field(default=-0.5)
-    K_phi_scale: float = Field(default=0.2, gt=0)
-    K_z_scale: float = Field(default=1.0, gt=0)
-    kappa: float = Field(default=2000.0, gt=0)
+    k_e: float = Field(default=800.0, gt=0, le=MAX_GAIN)
+    delta1_m_s: float = Field(default=-0.5, ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)
+    K_phi_scale: float = Field(default=0.2, gt=0, le=MAX_GAIN)
+    K_z_scale: float = Field(default=1.0, gt=0, le=MAX_GAIN)
+    kappa: float = Field(default=2000.0, gt=0, le=MAX_GAIN)
 
     @field_validator("delta1_m_s")
     @classmethod
@@ -404,10 +449,10 @@ class GraphSpec(_Strict):
 
 class InitialSpec(_Strict):
     p_ned_m: Vec3
-    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
-    v_body_m_s: Vec3 = (0.0, 0.0, 0.0)
-    omega_body_rad_s: Vec3 = (0.0, 0.0, 0.0)
-    gamma: float | None = None
+    rpy_deg: tuple[_Degrees, _Degrees, _Degrees] = (0.0, 0.0, 0.0)
+    v_body_m_s: tuple[_Speed, _Speed, _Speed] = (0.0, 0.0, 0.0)
+    omega_body_rad_s: tuple[_Rate, _Rate, _Rate] = (0.0, 0.0, 0.0)
+    gamma: float | None = Field(default=None, ge=-MAX_GAMMA, le=MAX_GAMMA)
 
 
 class VehicleSpec(_Strict):
@@ -478,7 +523,7 @@ class Scenario(_Strict):
     """A validated mission (see the module docstring)."""
 
     name: str
-    duration_s: float = Field(gt=0)
+    duration_s: float = Field(gt=0, le=1e9)
     seed: int = Field(default=0, ge=0)
     clock: ClockSpec = ClockSpec()
     rates: RatesSpec = RatesSpec()
@@ -494,6 +539,16 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "Scenario":
+        ticks = self.duration_s * self.rates.control_hz
+        if ticks < MIN_TICKS:
+            raise ValueError(f"duration_s: {self.duration_s:g} s is fewer than {MIN_TICKS} control "
+                             f"periods of 1/{self.rates.control_hz:g} s")
+        need = self.memory_estimate_bytes
+        if need > MAX_MISSION_BYTES:
+            raise ValueError(
+                f"duration_s: {self.duration_s:g} s at {self.rates.control_hz:g} Hz for "
+                f"{len(self.vehicles)} vehicles needs about {need / 2**30:.3g} GiB to keep "
+                f"(at most {MAX_MISSION_BYTES / 2**30:g} GiB); shorten the mission or lower the rates")
         ids = [v.id for v in self.vehicles]
         if len(set(ids)) != len(ids):
             raise ValueError(f"vehicles: duplicate ids {sorted(i for i in ids if ids.count(i) > 1)}")
@@ -543,6 +598,13 @@ class Scenario(_Strict):
         return self
 
     @property
+    def memory_estimate_bytes(self) -> float:
+        """What keeping every signal of the mission takes, roughly [B] (see MAX_MISSION_BYTES)."""
+        n = len(self.vehicles)
+        ticks = self.duration_s * self.rates.control_hz
+        return ticks * (n * MISSION_BYTES_PER_TICK + 8.0 * n * n)
+
+    @property
     def ids(self) -> tuple[int, ...]:
         return tuple(v.id for v in self.vehicles)
 
@@ -590,7 +652,7 @@ def parse_scenario(raw: Any, *, source: str = "scenario", base_dir: str | Path =
     try:
         return Scenario.model_validate({**raw, "base_dir": str(base_dir)})
     except ValidationError as exc:
-        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC)}") from None
+        raise ScenarioError(f"{source}: {format_validation_error(exc, hidden=_HIDDEN_LOC, mappings=frozenset({'path_templates'}))}") from None
 
 
 # A mapping tagged by one of these keys describes one variant (a link model, a path type);
@@ -627,14 +689,7 @@ def _merge(base: dict, override: dict) -> dict:
 
 
 def _read_raw(path: Path, seen: tuple[Path, ...] = ()) -> dict:
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(f"scenario {path}: cannot read ({exc.strerror})") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"scenario {path}: not valid YAML ({exc})") from None
+    raw = read_yaml_file(path, "scenario", ScenarioError)
     if not isinstance(raw, dict):
         raise ScenarioError(f"scenario {path}: expected a mapping at the top level")
     base = raw.pop("extends", None)

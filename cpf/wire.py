@@ -15,7 +15,18 @@ Coordination packet: what an acoustic modem carries between vehicles, 31 bytes (
 Receivers extrapolate gamma_j to their own time with gamma_dot_j when a packet is not fresh.
 
 A ``PacketDecoder`` validates everything (length, version, CRC, finite numbers, known sender,
-sequence not replayed) and counts what it rejects by reason; it never raises on bad input.
+sequence not replayed, sequence inside the receiver's acceptance window) and counts what it
+rejects by reason; it never raises on bad input.
+
+Acceptance window (``SealedDecoder`` and ``PacketDecoder``). A sequence number (a tick k or a
+packet's seq) is accepted only when it is newer than the last one accepted from that sender and
+lies in ``[lo, hi]``, a window the *receiver* sets from what it expects (``expect``,
+``expect_exactly``, ``expect_realtime``), never from what arrives: in lockstep exactly the tick it
+waits for; in realtime at most ``REALTIME_AHEAD_S`` of mission time ahead of its own clock. One
+forged message (k = 2**32 - 1, say) is then refused (``future_seq``) instead of making every
+real one look replayed, and even one inside the window moves the last accepted number only as
+far as the receiver allowed. Refusals are counted: ``replayed_seq`` (not newer than the last
+accepted), ``stale_seq`` (below ``lo``), ``future_seq`` (above ``hi``).
 """
 
 from __future__ import annotations
@@ -30,6 +41,7 @@ from dataclasses import dataclass, field
 import orjson
 
 PACKET_VERSION = 1
+REALTIME_AHEAD_S = 1.0   # realtime: how far ahead of the receiver's clock a tick may be [s]
 _BODY = struct.Struct("<BHIddf")
 PACKET_SIZE = _BODY.size + 4
 MAX_ACOUSTIC_FRAME_BYTES = 32
@@ -78,7 +90,22 @@ class PacketDecoder:
     known_senders: frozenset[int]
     rejected: Counter = field(default_factory=Counter)
     accepted: int = 0
+    lo: int | None = None     # acceptance window of sequence numbers (None: open on that side)
+    hi: int | None = None
     _last_seq: dict[int, int] = field(default_factory=dict)
+
+    def expect(self, lo: int | None, hi: int | None) -> None:
+        """Accept from now on only sequence numbers in [lo, hi] (None: no bound on that side)."""
+        self.lo, self.hi = lo, hi
+
+    def expect_exactly(self, seq: int) -> None:
+        """Lockstep: accept only this sequence number (the tick the receiver waits for)."""
+        self.expect(seq, seq)
+
+    def expect_realtime(self, now_s: float, dt_s: float, lead: int = 0) -> None:
+        """Realtime: accept sequence numbers up to REALTIME_AHEAD_S of mission time ahead of
+        the receiver's clock ``now_s`` (``lead``: ticks the sender stamps ahead of its own)."""
+        self.expect(None, realtime_limit(now_s, dt_s) + lead)
 
     @classmethod
     def for_senders(cls, senders: Iterable[int]) -> "PacketDecoder":
@@ -105,6 +132,10 @@ class PacketDecoder:
         last = self._last_seq.get(sender)
         if last is not None and seq <= last:
             return self._reject("replayed_seq")
+        if self.lo is not None and seq < self.lo:
+            return self._reject("stale_seq")
+        if self.hi is not None and seq > self.hi:
+            return self._reject("future_seq")
         self._last_seq[sender] = seq
         self.accepted += 1
         return CoordinationPacket(sender, seq, t_s, gamma, gamma_dot)
@@ -112,6 +143,13 @@ class PacketDecoder:
     def _reject(self, reason: str) -> None:
         self.rejected[reason] += 1
         return None
+
+
+def realtime_limit(now_s: float, dt_s: float) -> int:
+    """The highest tick a realtime receiver at mission time ``now_s`` accepts (ticks of dt_s)."""
+    if not (math.isfinite(now_s) and math.isfinite(dt_s) and dt_s > 0):
+        return -1
+    return max(0, math.floor(now_s / dt_s)) + math.ceil(REALTIME_AHEAD_S / dt_s) + 1
 
 
 # ---- plant state and command (binary, CRC-checked) ---------------------------------------
@@ -178,6 +216,21 @@ class SealedDecoder:
     rejected: Counter = field(default_factory=Counter)
     accepted: int = 0
     last_k: int = -1
+    lo: int | None = None     # acceptance window of k (None: open on that side), see above
+    hi: int | None = None
+
+    def expect(self, lo: int | None, hi: int | None) -> None:
+        """Accept from now on only k in [lo, hi] (None: no bound on that side)."""
+        self.lo, self.hi = lo, hi
+
+    def expect_exactly(self, k: int) -> None:
+        """Lockstep: accept only tick k (the one the receiver waits for)."""
+        self.expect(k, k)
+
+    def expect_realtime(self, now_s: float, dt_s: float) -> None:
+        """Realtime: accept k up to REALTIME_AHEAD_S of mission time ahead of ``now_s``
+        (k counts ticks of dt_s)."""
+        self.expect(None, realtime_limit(now_s, dt_s))
 
     def decode(self, data: bytes) -> StateMsg | CommandMsg | None:
         size, layout = (STATE_SIZE, _STATE) if self.kind == "state" else (CMD_SIZE, _CMD)
@@ -192,6 +245,10 @@ class SealedDecoder:
             return self._reject("not_finite")
         if k <= self.last_k:
             return self._reject("replayed_seq")
+        if self.lo is not None and k < self.lo:
+            return self._reject("stale_seq")
+        if self.hi is not None and k > self.hi:
+            return self._reject("future_seq")
         self.last_k = k
         self.accepted += 1
         if self.kind == "state":
@@ -310,3 +367,79 @@ STATE_SCHEMA = {
                    "u_applied": _vec(3, "after saturation")},
     "required": ["vehicle", "k", "t_s", "x"],
 }
+
+
+# ---- checking a decoded JSON message against its schema ----------------------------------
+
+_JSON_TYPES = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list),
+    "string": lambda v: isinstance(v, str),
+    "boolean": lambda v: isinstance(v, bool),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": lambda v: (isinstance(v, (int, float)) and not isinstance(v, bool)
+                         and math.isfinite(v)),
+    "null": lambda v: v is None,
+}
+
+
+def schema_problem(obj, schema: dict, where: str = "") -> str | None:
+    """Why ``obj`` does not fit ``schema`` (the subset of JSON Schema cpf's schemas use: type
+    (one or a list), properties, required, items, minItems, maxItems, additionalProperties (a
+    schema), enum, minimum, maximum, maxLength; numbers must be finite), or None when it fits.
+    Keywords it does not know are not checked. Never raises on a schema of that subset."""
+    name = where or "message"
+    kind = schema.get("type")
+    kinds = kind if isinstance(kind, list) else [kind] if isinstance(kind, str) else []
+    checks = [_JSON_TYPES.get(k) for k in kinds]
+    if checks and all(c is not None for c in checks) and not any(c(obj) for c in checks):
+        what = " or ".join(("a finite number" if k == "number" else k) for k in kinds)
+        return f"{name}: expected {what}"
+    if "enum" in schema and obj not in schema["enum"]:
+        return f"{name}: not one of {schema['enum']}"
+    if _JSON_TYPES["number"](obj):
+        if "minimum" in schema and obj < schema["minimum"]:
+            return f"{name}: below {schema['minimum']}"
+        if "maximum" in schema and obj > schema["maximum"]:
+            return f"{name}: above {schema['maximum']}"
+    if isinstance(obj, str) and len(obj) > schema.get("maxLength", len(obj)):
+        return f"{name}: longer than {schema['maxLength']} characters"
+    if isinstance(obj, dict):
+        missing = [k for k in schema.get("required", ()) if k not in obj]
+        if missing:
+            return f"{name}: missing {', '.join(missing)}"
+        props = schema.get("properties", {})
+        extra = schema.get("additionalProperties")
+        for key, value in obj.items():
+            sub = props.get(key, extra if isinstance(extra, dict) else None)
+            if sub is not None:
+                problem = schema_problem(value, sub, f"{where}.{key}" if where else key)
+                if problem:
+                    return problem
+    elif isinstance(obj, list):
+        if len(obj) < schema.get("minItems", 0) or len(obj) > schema.get("maxItems", len(obj)):
+            return f"{name}: wrong length {len(obj)}"
+        items = schema.get("items")
+        if items is not None:
+            for n, value in enumerate(obj):
+                problem = schema_problem(value, items, f"{name}[{n}]")
+                if problem:
+                    return problem
+    return None
+
+
+# ---- payload size limits, per key kind -------------------------------------------------------
+
+MAX_JSON_BYTES = 64 * 1024     # telemetry, link events, clock: ~1-2 kB each
+
+
+def max_payload_bytes(key: str) -> int:
+    """The largest payload a receiver takes on ``key`` (``cpf/<fleet>/...``): the binary layouts
+    exactly (a state or command, one acoustic frame), MAX_JSON_BYTES for anything else. Larger
+    payloads are dropped, counted, before they are queued (cpf.zbus, the recorder)."""
+    parts = key.split("/")
+    if len(parts) >= 3 and parts[-3] == "v" and parts[-1] in ("state", "cmd"):
+        return STATE_SIZE if parts[-1] == "state" else CMD_SIZE
+    if len(parts) >= 4 and parts[2] == "acoustic":
+        return MAX_ACOUSTIC_FRAME_BYTES
+    return MAX_JSON_BYTES

@@ -3,7 +3,9 @@
 Zenoh calls subscriber callbacks on its own threads; those callbacks only put the sample on
 a queue (never call Zenoh, never block). The owning loop runs the handlers on its own thread
 with ``drain`` / ``wait_until``, so components written for the in-memory bus (which calls
-handlers synchronously) run unchanged.
+handlers synchronously) run unchanged. A handler that raises (a bug, or input nobody
+foresaw) loses that one message, counted in ``handler_errors``; the loop goes on. A
+queryable whose answer raises replies ``{"ok": false, "error": ...}``.
 
 Endpoints: every process is a client of the router endpoints given by ``--connect`` or the
 environment variable ``CPF_ZENOH_CONNECT`` (comma-separated, default ``tcp/127.0.0.1:7447``);
@@ -16,16 +18,21 @@ from __future__ import annotations
 import json
 import os
 import queue
+import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import zenoh
 
 from cpf.bus import Handler, key_matches
+from cpf.wire import max_payload_bytes
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+MAX_PENDING = 200_000      # samples waiting for the owner's loop beyond which new ones are dropped
+MAX_QUERY_BYTES = 64 * 1024   # a query payload beyond this is answered ok: false unread
 
 
 def default_endpoints() -> list[str]:
@@ -52,6 +59,37 @@ def client_config(connect: Iterable[str] | None = None, config_file: str | None 
                         config_file=config_file)
 
 
+CONNECT_RETRY_S = 10.0
+
+
+def open_client(connect: Iterable[str] | None = None, config_file: str | None = None,
+                retry_s: float = CONNECT_RETRY_S, stop: threading.Event | None = None) -> zenoh.Session:
+    """A client session to the router, retried for ``retry_s`` (the router may be starting);
+    ConfigError for endpoints or a configuration file Zenoh refuses, RouterUnreachable (naming
+    the endpoints) when none answered in time, KeyboardInterrupt when ``stop`` is set first."""
+    from cpf.errors import ConfigError, RouterUnreachable
+
+    eps = list(connect) if connect else default_endpoints()
+    try:
+        cfg = client_config(eps, config_file)
+    except zenoh.ZError as exc:
+        where = f"--zenoh-config {config_file}" if config_file else f"endpoints {', '.join(eps)}"
+        raise ConfigError(f"{where}: refused by Zenoh ({' '.join(str(exc).split())[:200]})") from None
+    deadline = time.monotonic() + retry_s
+    waiter = stop or threading.Event()
+    while True:
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError:
+            if waiter.is_set():
+                raise KeyboardInterrupt from None        # stopped while waiting: not an error
+            if time.monotonic() >= deadline:
+                raise RouterUnreachable(
+                    f"no Zenoh router reachable at {', '.join(eps)} (tried for {retry_s:g} s); "
+                    f"start one with `cpf router` or give --connect") from None
+            waiter.wait(0.2)
+
+
 @dataclass
 class ZenohBus:
     """Bus over an open Zenoh session (the caller owns and closes the session)."""
@@ -63,6 +101,8 @@ class ZenohBus:
     _handlers: list = field(default_factory=list)
     _alive: dict[str, set] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    handler_errors: Counter = field(default_factory=Counter)   # "key: ExcType" -> count
+    dropped: Counter = field(default_factory=Counter)          # oversize / backlog samples
 
     # -- Bus interface -------------------------------------------------------------------
     def publish(self, key: str, payload: bytes) -> None:
@@ -75,13 +115,23 @@ class ZenohBus:
         pub.put(payload)
 
     def subscribe(self, pattern: str, handler: Handler) -> None:
-        """Handler runs on the owner's thread, from ``drain``/``wait_until``."""
+        """Handler runs on the owner's thread, from ``drain``/``wait_until``. A payload larger
+        than its key kind allows (``cpf.wire.max_payload_bytes``), or one arriving while
+        MAX_PENDING samples already wait, is dropped before it is queued (``dropped``)."""
         slot = len(self._handlers)
         self._handlers.append(handler)
         inbox = self._inbox
+        dropped = self.dropped
 
         def callback(sample: zenoh.Sample) -> None:
-            inbox.put((slot, str(sample.key_expr), sample.payload.to_bytes()))
+            key = str(sample.key_expr)
+            payload = sample.payload
+            if len(payload) > max_payload_bytes(key):
+                dropped["oversize"] += 1
+            elif inbox.qsize() >= MAX_PENDING:
+                dropped["backlog"] += 1
+            else:
+                inbox.put((slot, key, payload.to_bytes()))
 
         self._handles.append(self.session.declare_subscriber(pattern, callback))
 
@@ -92,7 +142,10 @@ class ZenohBus:
             item = self._inbox.get(timeout=timeout_s) if timeout_s else self._inbox.get_nowait()
             while True:
                 slot, key, payload = item
-                self._handlers[slot](key, payload)
+                try:
+                    self._handlers[slot](key, payload)
+                except Exception as exc:  # noqa: BLE001 - one bad message never ends a loop
+                    self._handler_failed(key, exc)
                 count += 1
                 item = self._inbox.get_nowait()
         except queue.Empty:
@@ -110,6 +163,14 @@ class ZenohBus:
                 return False
             self.drain(min(left, 0.05))
         return True
+
+    def _handler_failed(self, key: str, exc: Exception) -> None:
+        """A handler raised: count it by key and exception type, report the first of each."""
+        what = f"{key}: {type(exc).__name__}"
+        self.handler_errors[what] += 1
+        if self.handler_errors[what] == 1:
+            print(f"cpf: dropped a message on {key} whose handler raised "
+                  f"{type(exc).__name__}: {exc} (further ones counted)", file=sys.stderr, flush=True)
 
     # -- liveliness and queries ----------------------------------------------------------
     def declare_token(self, key: str) -> None:
@@ -142,7 +203,14 @@ class ZenohBus:
         def handler(_key: str, token: bytes) -> None:
             q = replies.pop(int(token))
             try:
-                reply = answer(str(q.key_expr), q.payload.to_bytes() if q.payload else b"")
+                try:
+                    size = len(q.payload) if q.payload else 0
+                    if size > MAX_QUERY_BYTES:
+                        raise ValueError(f"query payload of {size} bytes (at most {MAX_QUERY_BYTES})")
+                    reply = answer(str(q.key_expr), q.payload.to_bytes() if q.payload else b"")
+                except Exception as exc:  # noqa: BLE001 - a query never takes the process down
+                    self._handler_failed(key, exc)
+                    reply = json.dumps({"ok": False, "error": f"{type(exc).__name__}: {exc}"[:300]}).encode()
                 q.reply(q.key_expr, reply)
             finally:
                 q.drop()

@@ -3,7 +3,11 @@
 Validates the scenario first (nothing starts on a bad one), starts router, netem, recorder,
 plants and agents in order (each waiting for the previous one's liveliness), waits for the
 agents to finish the mission, stops everything, and turns the recording into
-``DIR/metrics.json`` and the two figures (the same code as ``cpf simulate``).
+``DIR/metrics.json`` and the two figures (the same code as ``cpf simulate``), with a ``run``
+section saying how the run went (ground_station.health: coverage, overruns, lateness, inputs
+refused, failed and lost processes). Its last line says "run ok" or "run DEGRADED" and why;
+exit code 3 if an agent diverged, 1 if a child failed or was lost, 4 if the run degraded
+otherwise, else 0.
 """
 
 from __future__ import annotations
@@ -13,9 +17,14 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
+from cpf import keys
+from cpf.checks import check_endpoint, check_runtime, make_out_dir
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
+from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
 
 SETTLE_S = 0.5
 EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_agent.process)
@@ -31,11 +40,13 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                                           series_from_recording)
     from vehicle_agent.envelope import Divergence
 
+    # one validation, the one cpf simulate does, before anything starts
+    check_runtime(clock, time_scale)
+    check_endpoint(listen, "--listen", listen=True)
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
-    out_dir = Path(out_dir).resolve()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_out_dir(Path(out_dir).resolve())
     links = None
     if plant == "mavlink":        # one UDP port per vehicle on this host
         ports = {vid: _free_udp_port() for vid in scenario.ids}
@@ -79,9 +90,16 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
         return 1
     rec = read_recording(mcap_path)
-    ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max)
+    notes: list[str] = []
+    ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
     diverged = divergence_from_recording(rec, scenario=scenario)
-    metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged))
+    run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
+                     int(np.asarray(ts.t_s).size), clock=clock,
+                     failed=[name for name, _ in outcome.failed if name not in diverged_agents],
+                     lost=list(outcome.lost))
+    run["notes"] = notes
+    metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
+                            extra={"run": run})
     print(f"coordination_error = {_g(metrics['coordination_error'])}, "
           f"speed_error = {_g(metrics['speed_error'])}, "
           f"packets saved = {_g(metrics['packets_saved_fraction'])}")
@@ -92,7 +110,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                 if diverged else f"{', '.join(diverged_agents)} left the envelope")
         print(f"cpf launch: diverged: {what}; every process stopped", file=sys.stderr)
         return EXIT_DIVERGED
-    return outcome.exit_code()
+    print(summary_line(run), file=sys.stderr if run["degraded"] else sys.stdout, flush=True)
+    code = outcome.exit_code()
+    return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)
 
 
 def _free_udp_port() -> int:

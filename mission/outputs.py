@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpf.checks import make_out_dir
 from cpf.scenario import Scenario, load_scenario
 from cpf.timeseries import MissionSeries
 from ground_station.figures import plot_errors, plot_trajectories
@@ -24,8 +25,10 @@ def expected_e_norm_m(setup: MissionSetup) -> float:
 
 
 def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
-                  diverged: Divergence | None = None, refused: dict | None = None) -> dict:
-    """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics."""
+                  diverged: Divergence | None = None, refused: dict | None = None,
+                  extra: dict | None = None) -> dict:
+    """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics.
+    ``extra``: keys added to metrics.json (the launcher's ``run`` section)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     sc = setup.scenario
     back = mission_certificate(setup.edges, sc.coordination.a1, sc.coordination.a2,
@@ -37,6 +40,7 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     metrics.update(coordination_config(sc))
     if refused:
         metrics["packets_refused"] = {str(v): r for v, r in refused.items()}
+    metrics.update(extra or {})
     ts.save(out_dir / "timeseries.npz")
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     plot_trajectories(ts, out_dir / "trajectories.png")
@@ -56,5 +60,6 @@ def simulate(scenario_path: str | Path, out_dir: str | Path,
     """Validate, run and write a mission; raises ConfigError before running on bad input.
     A mission that diverges still writes everything up to the divergence (``metrics["diverged"]``)."""
     setup = MissionSetup.build(load_scenario(scenario_path))
+    make_out_dir(out_dir)                    # --out is usable, before the mission runs
     outcome = run_mission(setup, progress)
     return write_outputs(setup, outcome.series, Path(out_dir), outcome.diverged, outcome.refused)

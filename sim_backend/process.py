@@ -8,7 +8,9 @@ injected clock:
 - realtime: every plant period it integrates one sub-step with the held command on the
   mission clock netem starts, publishing the state first at ``rates.state_hz`` (default: every
   sub-step).
-Malformed commands are counted and dropped (``SealedDecoder``).
+Malformed commands are counted and dropped (``SealedDecoder``), and so are commands of a tick
+the plant does not expect (lockstep: any but the one it waits for; realtime: one from more than
+``cpf.wire.REALTIME_AHEAD_S`` ahead of its clock), so a forged k = 2**32 - 1 cannot lock it.
 """
 
 from __future__ import annotations
@@ -19,12 +21,11 @@ import numpy as np
 
 from cpf import keys
 from cpf.clock import RealtimeClock, Ticker
-from cpf.proc import EpochListener, Runtime, open_bus
-from cpf.scenario import load_scenario
-from cpf.vehicle import load_vehicle_file
 from cpf.errors import CpfError
-from cpf.scenario import parse_disturbance
-from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json
+from cpf.proc import EpochListener, Runtime, open_bus
+from cpf.scenario import load_scenario, parse_disturbance
+from cpf.vehicle import load_vehicle_file
+from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json, realtime_limit
 from sim_backend.disturbance import disturbed_step
 from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state
@@ -43,8 +44,9 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     state_key = keys.state(fleet, vehicle)
 
     fast_step(x.copy(), np.zeros((1, 3)), dt, 1, params)     # load the compiled kernel now
-    with open_bus(rt) as bus:
+    with open_bus(rt, stop) as bus:
         decoder = SealedDecoder("command", vehicle)
+        decoder.expect(0, 0 if rt.clock == "lockstep" else realtime_limit(0.0, dt))
         commands: dict[int, CommandMsg] = {}
 
         disturbances = list(sc.disturbances)
@@ -91,6 +93,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
             now_s = lambda: k * dt
             publish(0, 0.0, u_applied)
             while k < K and not stop.is_set():
+                decoder.expect_exactly(k)         # only the command of the tick it waits for
                 if not bus.wait_until(lambda: k in commands, 0.5, stop):
                     if agent_gone():
                         print(f"plant {vehicle}: agent gone at tick {k}; stopping", flush=True)
@@ -109,13 +112,14 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s)
             now_s = clock.now
             dt_plant = 1.0 / sc.rates.plant_hz
-            ticker = Ticker(clock, dt_plant)
+            ticker = Ticker(clock, dt_plant, stop=stop)
             u, u_app = np.zeros((1, 3)), np.zeros((1, 3))
             latest = -1
             while not stop.is_set():
                 t = ticker.wait_next()
-                if t >= sc.duration_s:
+                if t >= sc.duration_s or stop.is_set():
                     break
+                decoder.expect_realtime(clock.now(), dt)   # no command from the future
                 bus.drain()
                 if commands:
                     newest = max(commands)

@@ -33,7 +33,7 @@ from cpf.proc import EpochListener, Runtime, open_bus, wait_alive
 from cpf.scenario import load_scenario
 from cpf.state import unpack
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import StateMsg, decode_json, encode_json
+from cpf.wire import SealedDecoder, StateMsg, decode_json, encode_json, realtime_limit
 from vehicle_agent.backend_zenoh import ZenohPlant
 from vehicle_agent.control import control_tick, warm_up
 from vehicle_agent.coordinator import VehicleCoordinator
@@ -128,16 +128,26 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     given = sc.vehicles[i].initial.gamma
 
     warm_up(own_path, params, gains_pf, gains_cc)
-    with open_bus(rt) as bus, ExitStack() as stack:
+    with open_bus(rt, stop) as bus, ExitStack() as stack:
         plant, forward = _open_plant(stack, bus, rt, sc, params, vehicle, mavlink)
         coord = VehicleCoordinator.build(sc, vehicle, edges, gamma0_all[i])
         table = coord.table
+        # acceptance windows (cpf.wire) until the first tick: lockstep tick 0; realtime 1 s
+        lockstep = rt.clock == "lockstep"
+        states_in = plant.decoder if isinstance(plant.decoder, SealedDecoder) else None  # Zenoh plant
+        if states_in is not None:
+            states_in.expect(0, 0 if lockstep else realtime_limit(0.0, 1.0 / sc.rates.plant_hz))
+        table.decoder.expect(None, 0 if lockstep else realtime_limit(0.0, dt) + 1)
         clock_delivered: dict[int, int] = {}
 
         def on_clock(_key: str, payload: bytes) -> None:
             msg = decode_json(payload)
             if msg and isinstance(msg.get("k"), int) and isinstance(msg.get("delivered"), dict):
-                clock_delivered[msg["k"]] = int(msg["delivered"].get(str(vehicle), 0))
+                k_, n = msg["k"], msg["delivered"].get(str(vehicle), 0)
+                # a tick of the mission, and no more packets than the neighbours can have sent
+                if (0 <= k_ <= K and isinstance(n, int) and not isinstance(n, bool)
+                        and 0 <= n <= (k_ + 1) * len(table.neighbours)):
+                    clock_delivered[k_] = n
 
         bus.subscribe(keys.acoustic_rx(fleet, vehicle, "*"), lambda key, p: table.receive(p, keys.trailing_id(key)))
         epoch = EpochListener(bus, fleet) if rt.clock == "realtime" else None
@@ -174,13 +184,16 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         if rt.clock == "realtime":
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail(vehicle, "no mission epoch from netem")
-            ticker = Ticker(RealtimeClock(rt.time_scale, epoch.epoch_unix_s), dt)
+            ticker = Ticker(RealtimeClock(rt.time_scale, epoch.epoch_unix_s), dt, stop=stop)
 
         for k in range(K):
             if stop.is_set():
                 break
             t = k * dt
             if ticker is None:
+                if states_in is not None:
+                    states_in.expect_exactly(k)    # only the state of the tick it waits for
+                table.decoder.expect(None, k)      # a packet delivered by tick k has seq <= k
                 state = None
                 while state is None:
                     state = plant.wait_state(k, 5.0, stop)
@@ -194,7 +207,12 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                         return 0
             else:
                 deadline = ticker.wait_next()
+                if stop.is_set():
+                    break
                 late_ms = (ticker.clock.now() - deadline) / rt.time_scale * 1e3
+                if states_in is not None:
+                    states_in.expect_realtime(ticker.clock.now(), 1.0 / sc.rates.plant_hz)
+                table.decoder.expect_realtime(ticker.clock.now(), dt, lead=1)
                 bus.drain()
                 state = plant.latest_state()
                 if forward is not None and state is not None:
