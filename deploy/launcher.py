@@ -182,6 +182,8 @@ class Supervisor:
     log: where ``[name] line`` output goes (written whole lines, flushed, under a lock).
     start_timeout_s: per-service readiness timeout [s].
     lost_grace_s: how long a ready service's token may be absent while its process runs [s]
+        (long enough for a process that has closed its session at the end of the mission to
+        exit on a loaded machine: it is then "exited", not "lost")
         (covers a child that closes its session just before exiting 0).
     ordered_grace_s: during stop, how long each child gets to exit before the next (earlier
         started) one is signalled [s].
@@ -191,7 +193,7 @@ class Supervisor:
     def __init__(self, services: list[Service], *, connect: list[str], python: str = sys.executable,
                  env: dict[str, str] | None = None, log: TextIO = sys.stdout,
                  start_timeout_s: float = 30.0, command: Command | None = None,
-                 lost_grace_s: float = 2.0, ordered_grace_s: float = 1.0, cwd: str | None = None):
+                 lost_grace_s: float = 8.0, ordered_grace_s: float = 1.0, cwd: str | None = None):
         names = [s.name for s in services]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:

@@ -97,9 +97,12 @@ def test_status_and_link_control_on_a_live_fleet(tmp_path, launch, capsys):
         assert cut.cut == ((1, 2),) and cut.vehicle(1).heard == ()
         t_cut = cut.coordination_t_s
 
-        # -- netem refuses a bad model, and a bad edge never leaves the ground station --------
+        # -- a bad model never leaves the ground station; netem refuses an edge it lacks -------
         assert links_command(FLEET, "set", connect=[ep], model="periodic",
                              params=["period_s=-1", "down_fraction=0.5"], console=_console()) == 2
+        err = capsys.readouterr().err
+        assert "links set periodic: period_s" in err and "netem" not in err
+        assert links_command(FLEET, "down", connect=[ep], edge="1-3", console=_console()) == 2
         assert "netem refused" in capsys.readouterr().err
 
         # -- hold the cut for 60 s of mission time ---------------------------------------------

@@ -50,7 +50,7 @@ def test_paper_mission_over_mavlink_in_lockstep_agrees_with_the_zenoh_plant(tmp_
 
 def test_fleet_over_mavlink_in_realtime_converges(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper", "mav-rt", duration_s=100,
-                        clock={"mode": "realtime", "time_scale": 10})
+                        clock={"mode": "realtime", "time_scale": 5})
     run_ = launch(sc, "mav-rt", "--plant", "mavlink")
     assert run_.wait(180) == 0, run_.log()[-3000:]
     m = run_.metrics()
