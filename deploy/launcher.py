@@ -182,9 +182,8 @@ class Supervisor:
     log: where ``[name] line`` output goes (written whole lines, flushed, under a lock).
     start_timeout_s: per-service readiness timeout [s].
     lost_grace_s: how long a ready service's token may be absent while its process runs [s]
-        (long enough for a process that has closed its session at the end of the mission to
-        exit on a loaded machine: it is then "exited", not "lost")
-        (covers a child that closes its session just before exiting 0).
+        (covers a child that closes its session at the end of the mission and is slow to exit
+        0 on a loaded machine: it is then "exited", not "lost").
     ordered_grace_s: during stop, how long each child gets to exit before the next (earlier
         started) one is signalled [s].
     cwd: working directory of the children.
