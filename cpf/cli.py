@@ -99,7 +99,7 @@ def gains(
 
 @app.command()
 def router(
-    listen: list[str] = typer.Option(["tcp/127.0.0.1:7447"], "--listen", help="endpoint(s) to listen on"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on (default: the --config file's, else tcp/127.0.0.1:7447)"),
     config: Optional[Path] = typer.Option(None, "--config", help="Zenoh JSON5 configuration file"),
 ) -> None:
     """Run the Zenoh router every other process connects to."""
@@ -107,7 +107,7 @@ def router(
     from cpf.router import serve
 
     try:
-        serve(list(listen), str(config) if config else None, stop_on_signals())
+        serve(list(listen) if listen else None, str(config) if config else None, stop_on_signals())
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
         _fail(f"router: {exc}")
 
@@ -279,7 +279,8 @@ def gs_replay(recording: Path = typer.Argument(..., help="run.mcap"),
 def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, then exit"),
               as_json: bool = typer.Option(False, "--json", help="JSON instead of a table"),
               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
-              refresh_s: float = typer.Option(0.5, "--refresh", help="refresh period [s]")) -> None:
+              refresh_s: float = typer.Option(0.5, "--refresh", help="refresh period [s]"),
+              zenoh_config: Optional[Path] = ZConfigOpt) -> None:
     """The fleet: gamma, gamma_dot, |e|, neighbours heard and their age, overruns, alive/lost."""
     from cpf import keys
     from cpf.proc import stop_on_signals
@@ -287,7 +288,8 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 
     try:
         code = status(keys.fleet_name(fleet) if fleet else None, connect=connect, once=once,
-                      as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals())
+                      as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals(),
+                      zenoh_config=str(zenoh_config) if zenoh_config else None)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -297,7 +299,8 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
              args: Optional[list[str]] = typer.Argument(None),
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
-             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply")) -> None:
+             as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
+             zenoh_config: Optional[Path] = ZConfigOpt) -> None:
     """Change the emulated acoustic channel live (through netem's query interface)."""
     from cpf import keys
     from ground_station.links import links_command
@@ -308,7 +311,8 @@ def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set 
             keys.fleet_name(fleet) if fleet else None, op, connect=connect,
             edge=a[0] if op in ("down", "up") and a else None,
             model=a[0] if op == "set" and a else None, params=a[1:] if op == "set" else [],
-            groups=a[0] if op == "partition" and a else None, as_json=as_json)
+            groups=a[0] if op == "partition" and a else None, as_json=as_json,
+            zenoh_config=str(zenoh_config) if zenoh_config else None)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -333,15 +337,52 @@ def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
 @app.command()
 def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
            out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
-           listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="router endpoint"),
+           listen: Optional[str] = typer.Option(
+               None, "--listen", help="router endpoint (default tcp/127.0.0.1:7447; with --secure "
+                                      "the one `cpf secure init` wrote)"),
            views: bool = typer.Option(True, "--views/--no-views",
-                                      help="recorder views: Foxglove channels in run.mcap, run.rrd")) -> None:
+                                      help="recorder views: Foxglove channels in run.mcap, run.rrd"),
+           secure: Optional[Path] = typer.Option(
+               None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
+                                      "control, each service with its own certificate")) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
     from deploy.launch import launch_mission
 
-    _serve(lambda stop: launch_mission(scenario, out, clock=clock, time_scale=time_scale,
-                                       listen=listen, stop=stop, views=views))
+    _serve(lambda stop: launch_mission(
+        scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views,
+        listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure))
+
+
+secure_app = typer.Typer(no_args_is_help=True,
+                         help="Mutual TLS and access control for a fleet (Zenoh's own).")
+app.add_typer(secure_app, name="secure")
+
+
+@secure_app.command("init")
+def secure_init(
+    directory: Path = typer.Argument(..., help="output directory (certificates, keys, Zenoh configurations)"),
+    scenario: Path = typer.Option(..., "--scenario", help="the mission whose services get an identity"),
+    listen: str = typer.Option("tls/127.0.0.1:7447", "--listen", help="the router's TLS endpoint"),
+    router_host: Optional[list[str]] = typer.Option(
+        None, "--router-host", help="another address or name the router is reached at (its certificate names it)"),
+    force: bool = typer.Option(False, "--force", help="replace a CA already in DIR (and every key)"),
+) -> None:
+    """A CA, a certificate and key per service (CN = service name) and a Zenoh configuration
+    per service: TLS only, mutual TLS, and for the router an access-control policy that denies
+    by default and grants each service exactly its keys."""
+    from deploy.secure_configs import secure_init as init
+
+    try:
+        manifest = init(directory, scenario, listen=listen, router_hosts=tuple(router_host or ()),
+                        force=force)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    names = list(manifest["services"])
+    typer.echo(f"fleet {manifest['fleet']}: CA and {len(names)} identities ({', '.join(names)}); "
+               f"router on {manifest['listen']}")
+    typer.echo(f"wrote {Path(directory).resolve()}/ (manifest.json, ca.pem, <service>/cert.pem, "
+               f"key.pem, zenoh.json5); keep ca-key.pem off the fleet")
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -15,11 +15,10 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import zenoh
 
 from cpf import keys
 from cpf.wire import decode_json
-from cpf.zbus import ZenohBus, client_config
+from cpf.zbus import ZenohBus, client_config, open_session
 
 START_TIMEOUT_S = 60.0
 
@@ -46,7 +45,7 @@ def stop_on_signals() -> threading.Event:
 @contextmanager
 def open_bus(rt: Runtime) -> Iterator[ZenohBus]:
     """A client session to the router and its bus; both closed on every path out."""
-    with zenoh.open(client_config(rt.connect, rt.zenoh_config)) as session:
+    with open_session(client_config(rt.connect, rt.zenoh_config)) as session:
         bus = ZenohBus(session)
         try:
             yield bus

@@ -10,16 +10,21 @@ import threading
 
 import zenoh
 
-from cpf.zbus import zenoh_config
+from cpf.zbus import DEFAULT_ENDPOINT, config_endpoints, zenoh_config
 
 
-def serve(listen: list[str], config_file: str | None = None,
+def serve(listen: list[str] | None, config_file: str | None = None,
           stop: threading.Event | None = None, ready: threading.Event | None = None) -> None:
-    """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set."""
+    """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set.
+    ``listen`` None: the configuration file's listen endpoints (a ``cpf secure init`` router
+    file has them), else ``tcp/127.0.0.1:7447``."""
     stop = stop or threading.Event()
-    with zenoh.open(zenoh_config("router", listen=listen, config_file=config_file)):
+    if not listen and not config_file:
+        listen = [DEFAULT_ENDPOINT]
+    cfg = zenoh_config("router", listen=listen, config_file=config_file)
+    with zenoh.open(cfg):
         if ready is not None:
             ready.set()
-        print(f"router listening on {', '.join(listen)}", flush=True)
+        print(f"router listening on {', '.join(config_endpoints(cfg, ('listen',)))}", flush=True)
         while not stop.wait(0.2):
             pass

@@ -48,8 +48,57 @@ def zenoh_config(mode: str = "client", connect: Iterable[str] | None = None,
 
 
 def client_config(connect: Iterable[str] | None = None, config_file: str | None = None) -> zenoh.Config:
-    return zenoh_config("client", list(connect) if connect else default_endpoints(),
-                        config_file=config_file)
+    """Client mode. Endpoints: ``connect``, else ``$CPF_ZENOH_CONNECT``, else the configuration
+    file's own ``connect/endpoints`` when it has some (a ``cpf secure init`` file), else
+    ``tcp/127.0.0.1:7447``."""
+    if connect:
+        endpoints: list[str] | None = list(connect)
+    elif os.environ.get("CPF_ZENOH_CONNECT", "").strip() or not config_file:
+        endpoints = default_endpoints()
+    else:
+        endpoints = None if file_endpoints(config_file) else default_endpoints()
+    return zenoh_config("client", endpoints, config_file=config_file)
+
+
+def file_endpoints(config_file: str | None) -> list[str]:
+    """The ``connect/endpoints`` of a Zenoh configuration file ([] if none or no file)."""
+    if not config_file:
+        return []
+    try:
+        return list(json.loads(zenoh.Config.from_file(config_file).get_json("connect/endpoints")) or [])
+    except (zenoh.ZError, ValueError, TypeError):
+        return []
+
+
+class SessionError(RuntimeError):
+    """No Zenoh session could be opened; the message names the endpoints (one line)."""
+
+
+def config_endpoints(cfg: zenoh.Config, sections: Iterable[str] = ("connect",)) -> list[str]:
+    """The endpoints of a configuration: of the first of ``sections`` that has some."""
+    for section in sections:
+        try:
+            found = json.loads(cfg.get_json(f"{section}/endpoints"))
+        except (zenoh.ZError, ValueError, TypeError):
+            continue
+        if isinstance(found, dict):          # {"router": [...], "peer": [...]} form
+            found = [e for v in found.values() for e in (v or [])]
+        if found:
+            return [str(e) for e in found]
+    return []
+
+
+def open_session(cfg: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open(cfg)``, or SessionError naming the endpoints: nothing listens there, or the
+    router refused the link (under mutual TLS: no certificate, or one of another CA)."""
+    try:
+        return zenoh.open(cfg)
+    except zenoh.ZError as exc:
+        where = ", ".join(config_endpoints(cfg)) or "(no endpoint configured)"
+        reason = str(exc).split(" at /", 1)[0].strip().splitlines()[0] if str(exc) else "refused"
+        raise SessionError(f"cannot open a Zenoh session to {where}: no router answers there, "
+                           f"or it refused this client (TLS: no certificate, or one from another "
+                           f"CA) [{reason}]") from None
 
 
 @dataclass

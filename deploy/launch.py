@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
@@ -22,9 +23,12 @@ EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_age
 
 
 def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str = "lockstep",
-                   time_scale: float = 1.0, listen: str = "tcp/127.0.0.1:7447",
+                   time_scale: float = 1.0, listen: str | None = "tcp/127.0.0.1:7447",
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
-                   log=sys.stdout) -> int:
+                   log=sys.stdout, secure_dir: str | Path | None = None) -> int:
+    """``secure_dir``: a ``cpf secure init`` directory; every child gets its own Zenoh
+    configuration from it (``deploy.secure_configs.secure_services``), the router listens on
+    ``listen`` (None: the directory's endpoint) with mutual TLS and access control."""
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
     from ground_station.recording import (divergence_from_recording, read_recording,
@@ -36,12 +40,25 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
+    supervisor_config = None
+    if secure_dir is not None:
+        from cpf import keys
+        from deploy.secure_configs import config_path, load_manifest, secure_services
+
+        listen = listen or load_manifest(secure_dir)["listen"]
+        if not listen.startswith("tls/"):
+            raise ConfigError(f"--listen {listen!r}: with --secure the router listens on "
+                              "tls/HOST:PORT only")
+    listen = listen or "tcp/127.0.0.1:7447"
     services = mission_services(scenario_path, scenario, out_dir=out_dir, clock=clock,
                                 time_scale=time_scale, listen=listen, views=views)
+    if secure_dir is not None:
+        services = secure_services(services, secure_dir, keys.fleet_name(scenario.name))
+        supervisor_config = config_path(secure_dir, "launch")
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     agents = [s.name for s in services if s.role == "agent"]
     vehicles = agents + [s.name for s in services if s.role == "plant"]
-    with Supervisor(services, connect=connect, log=log) as sup:
+    with Supervisor(services, connect=connect, log=log, zenoh_config=supervisor_config) as sup:
         try:
             if not sup.start(stop):
                 return 130

@@ -183,12 +183,15 @@ class Supervisor:
     ordered_grace_s: during stop, how long each child gets to exit before the next (earlier
         started) one is signalled [s].
     cwd: working directory of the children.
+    zenoh_config: Zenoh configuration file of the supervisor's own session (``cpf launch
+        --secure``: the ``launch`` identity, which may only watch liveliness).
     """
 
     def __init__(self, services: list[Service], *, connect: list[str], python: str = sys.executable,
                  env: dict[str, str] | None = None, log: TextIO = sys.stdout,
                  start_timeout_s: float = 30.0, command: Command | None = None,
-                 lost_grace_s: float = 2.0, ordered_grace_s: float = 1.0, cwd: str | None = None):
+                 lost_grace_s: float = 2.0, ordered_grace_s: float = 1.0, cwd: str | None = None,
+                 zenoh_config: str | None = None):
         names = [s.name for s in services]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
@@ -203,6 +206,7 @@ class Supervisor:
         self.lost_grace_s = float(lost_grace_s)
         self.ordered_grace_s = float(ordered_grace_s)
         self.cwd = cwd
+        self.zenoh_config = zenoh_config
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1",
                     "CPF_ZENOH_CONNECT": ",".join(self.connect), **(env or {})}
         self.children: dict[str, Child] = {}     # start order
@@ -287,7 +291,7 @@ class Supervisor:
 
     def _open(self) -> zenoh.Session | None:
         """A client session to ``connect``, or None (refused, or no Zenoh handshake in time)."""
-        cfg = client_config(self.connect)
+        cfg = client_config(self.connect, self.zenoh_config)
         cfg.insert_json5("transport/unicast/open_timeout", str(int(SESSION_OPEN_TIMEOUT_S * 1000)))
         try:
             return zenoh.open(cfg)

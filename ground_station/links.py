@@ -24,6 +24,7 @@ import sys
 from collections.abc import Iterable
 
 from cpf import keys
+from cpf.zbus import file_endpoints
 from ground_station.status import (FleetNotRunning, ask_links, discover_fleet, endpoints,
                                    no_fleet_message, open_session)
 
@@ -106,12 +107,13 @@ def format_reply(reply: dict) -> str:
 
 def links_command(fleet: str | None, op: str, *, connect: Iterable[str] | None, edge: str | None = None,
                   model: str | None = None, params: Iterable[str] = (), groups: str | None = None,
-                  console=None, as_json: bool = False) -> int:
+                  console=None, as_json: bool = False, zenoh_config: str | None = None) -> int:
     """Send one link-control request to netem and print its reply. 0 on success; 2 with one
     line on stderr on bad syntax, no fleet/netem answering, or netem refusing the request."""
     from rich.console import Console
 
     console = console or Console()
+    connect = list(connect or file_endpoints(zenoh_config)) or None
 
     def fail(msg: str) -> int:
         print(f"cpf: {msg}", file=sys.stderr, flush=True)
@@ -122,7 +124,7 @@ def links_command(fleet: str | None, op: str, *, connect: Iterable[str] | None, 
     except ValueError as exc:
         return fail(f"error: {exc}")
     try:
-        with open_session(connect) as session:
+        with open_session(connect, zenoh_config) as session:
             name = fleet or discover_fleet(session, connect, DISCOVERY_TIMEOUT_S)
             reply, why = ask_links(session, name, request, QUERY_TIMEOUT_S)
     except FleetNotRunning as exc:

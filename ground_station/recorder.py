@@ -55,7 +55,7 @@ from cpf.errors import ScenarioError
 from cpf.scenario import Scenario, load_scenario
 from cpf.wire import (CLOCK_SCHEMA, EVENT_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_SCHEMA,
                       PacketDecoder, SealedDecoder, decode_json, encode_json)
-from cpf.zbus import client_config
+from cpf.zbus import client_config, open_session
 
 RECORDING_NAME = "run.mcap"
 RERUN_NAME = "run.rrd"
@@ -504,7 +504,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
             if lens is not None:
                 lens.start(sink, started_ns)
                 sink.sync(True)     # the paths scene is on disk before anything else
-            with zenoh.open(client_config(connect, zenoh_config_file)) as session:
+            with open_session(client_config(connect, zenoh_config_file)) as session:
                 handles = [session.declare_subscriber(f"cpf/{fleet}/**", on_sample),
                            session.declare_queryable(keys.ctl(fleet, "recorder"), on_query,
                                                      complete=True)]

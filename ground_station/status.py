@@ -32,7 +32,7 @@ import zenoh
 from cpf import keys
 from cpf.errors import CpfError
 from cpf.wire import decode_json
-from cpf.zbus import ZenohBus, client_config, default_endpoints, query
+from cpf.zbus import ZenohBus, client_config, default_endpoints, file_endpoints, query
 
 OPEN_TIMEOUT_MS = 1000         # a half-open endpoint (no Zenoh answering) fails after this long
 LINKS_QUERY_TIMEOUT_S = 2.0
@@ -50,12 +50,12 @@ def endpoints(connect: Iterable[str] | None) -> list[str]:
     return list(connect) if connect else default_endpoints()
 
 
-def open_session(connect: Iterable[str] | None) -> zenoh.Session:
+def open_session(connect: Iterable[str] | None, zenoh_config: str | None = None) -> zenoh.Session:
     """A client session to the router, one connection attempt (as every cpf process):
     FleetNotRunning at once if nothing listens there, after ~1 s if something that is not a
     Zenoh router does."""
-    eps = endpoints(connect)
-    cfg = client_config(eps)
+    eps = endpoints(connect or file_endpoints(zenoh_config) or None)
+    cfg = client_config(eps, zenoh_config)
     cfg.insert_json5("transport/unicast/open_timeout", str(OPEN_TIMEOUT_MS))
     try:
         return zenoh.open(cfg)
@@ -373,10 +373,11 @@ def _num(value) -> float | None:
     return float(value) if ok else None
 
 
-def fleet_status(fleet: str | None, *, connect: Iterable[str] | None, listen_s: float = 1.0) -> FleetStatus:
+def fleet_status(fleet: str | None, *, connect: Iterable[str] | None, listen_s: float = 1.0,
+                 zenoh_config: str | None = None) -> FleetStatus:
     """A snapshot of a running fleet (None: the only one running). FleetNotRunning if there is
     no router at the endpoint or no liveliness token of the fleet within listen_s."""
-    with open_session(connect) as session:
+    with open_session(connect, zenoh_config) as session:
         name = fleet or discover_fleet(session, connect, listen_s)
         watch = FleetWatch(session, name, connect)
         try:
@@ -392,7 +393,7 @@ def fleet_status(fleet: str | None, *, connect: Iterable[str] | None, listen_s: 
 
 def status(fleet: str | None, *, connect: Iterable[str] | None, once: bool, as_json: bool,
            refresh_s: float = 0.5, stop: threading.Event | None = None, console=None,
-           listen_s: float = 1.0) -> int:
+           listen_s: float = 1.0, zenoh_config: str | None = None) -> int:
     """``cpf gs status``: one snapshot (``once``: a table, or JSON with ``as_json``), or a live
     table refreshed every refresh_s until ``stop`` is set. 0, or 2 with one line on stderr when
     no fleet is running (or, fleet None, when several are)."""
@@ -400,15 +401,16 @@ def status(fleet: str | None, *, connect: Iterable[str] | None, once: bool, as_j
 
     console = console or Console()
     stop = stop or threading.Event()
+    connect = list(connect or file_endpoints(zenoh_config)) or None
     try:
         if once:
-            snap = fleet_status(fleet, connect=connect, listen_s=listen_s)
+            snap = fleet_status(fleet, connect=connect, listen_s=listen_s, zenoh_config=zenoh_config)
             if as_json:
                 console.out(json.dumps(snap.to_dict(), indent=2), highlight=False)
             else:
                 console.print(snap.renderable())
             return 0
-        return _live(fleet, connect, as_json, refresh_s, stop, console, listen_s)
+        return _live(fleet, connect, as_json, refresh_s, stop, console, listen_s, zenoh_config)
     except FleetNotRunning as exc:
         print(f"cpf: {no_fleet_message(fleet, connect, exc)}", file=sys.stderr, flush=True)
         return 2
@@ -417,10 +419,10 @@ def status(fleet: str | None, *, connect: Iterable[str] | None, once: bool, as_j
         return 2
 
 
-def _live(fleet, connect, as_json, refresh_s, stop, console, listen_s) -> int:
+def _live(fleet, connect, as_json, refresh_s, stop, console, listen_s, zenoh_config=None) -> int:
     from rich.live import Live
 
-    with open_session(connect) as session:
+    with open_session(connect, zenoh_config) as session:
         name = fleet or discover_fleet(session, connect, listen_s)
         watch = FleetWatch(session, name, connect)
         try:

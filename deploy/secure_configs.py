@@ -1,0 +1,291 @@
+"""``cpf secure init DIR --scenario SCENARIO``: a fleet's certificates and Zenoh configurations.
+
+Zenoh does the security (mutual TLS, access control by certificate common name); this module
+only writes its configuration, one file per service, from the one service description
+(``deploy.services``) and the key layout (``cpf.keys``).
+
+Layout of DIR::
+
+    manifest.json          fleet, scenario, router endpoint(s), every service and its files
+    ca.pem                 the fleet's CA certificate (every service trusts only this CA)
+    ca-key.pem             the CA's private key (0600): only to issue more; keep it off the fleet
+    <service>/cert.pem     certificate, CN = the service name (router, netem, recorder, gs,
+                           launch, plant-<id>, agent-<id>)
+    <service>/key.pem      its private key (0600)
+    <service>/zenoh.json5  its Zenoh configuration (absolute paths to the files above)
+
+Every configuration allows TLS links only (``transport/link/protocols: ["tls"]``), requires
+mutual TLS (``enable_mtls``, ``root_ca_certificate`` = ca.pem), checks the router's name on
+connect, and turns multicast scouting off. The router's configuration carries the access
+control: ``default_permission: deny``, one subject per service (its certificate's CN), and per
+service the rules of its :class:`Grants`, nothing else. A client with no certificate, or one
+from another CA, has no session at all; a client with a valid certificate can do exactly what
+its grants say. Zenoh's ACL checks each message on the router's side of the client's link:
+``ingress`` what the client sends, ``egress`` what the router forwards to it, and a rule
+applies to a message whose key expression the rule's key expression includes.
+
+What each grant means as Zenoh ACL rules (a subscription works only if both halves hold):
+
+    publish    ingress put; egress declare_subscriber on cpf/<fleet>/** (a declared publisher
+               sends only once the router has told it of a matching subscriber, and a wildcard
+               subscriber is told under its own key expression: this says only that someone
+               subscribes, no data)
+    subscribe  ingress declare_subscriber; egress put
+    token      ingress liveliness_token (declare / undeclare its own token)
+    watch      ingress declare_liveliness_subscriber, liveliness_query; egress liveliness_token
+    serve      ingress declare_queryable, reply; egress query
+    ask        ingress query; egress reply, declare_queryable
+
+The routers of a mesh (``router``, ``router-<host>``) are allowed everything on ``**`` with
+each other: each one already filters its own clients.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from cpf import keys, pki
+from cpf.errors import ConfigError
+from cpf.scenario import Scenario, load_scenario
+from deploy.services import Service, mission_services
+
+MANIFEST = "manifest.json"
+CA_CERT = "ca.pem"
+CA_KEY = "ca-key.pem"
+CERT, KEY, ZCONFIG = "cert.pem", "key.pem", "zenoh.json5"
+DEFAULT_LISTEN = "tls/127.0.0.1:7447"
+ROUTER = "router"
+LAUNCHER = "launch"        # the supervisor's own session (it watches liveliness only)
+GROUND_STATION = "gs"      # operator tools: status, links (the only identity that may query ctl/**)
+
+
+class SecureDirError(ConfigError):
+    """A secure directory is missing, incomplete, or made for another fleet."""
+
+
+@dataclass(frozen=True)
+class Grants:
+    """What one identity may do, as key expressions (see the module docstring)."""
+
+    publish: tuple[str, ...] = ()
+    subscribe: tuple[str, ...] = ()
+    token: tuple[str, ...] = ()
+    watch: tuple[str, ...] = ()
+    serve: tuple[str, ...] = ()
+    ask: tuple[str, ...] = ()
+    everything: bool = False   # a router of the mesh
+
+    def rules(self, prefix: str, fleet: str) -> list[dict]:
+        """The Zenoh ACL rules of these grants, ids ``<prefix>/<grant>/<flow>``."""
+        if self.everything:
+            every = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                     "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
+            return [_rule(f"{prefix}/all", every, ["ingress", "egress"], ["**"])]
+        table = (("publish", self.publish, ["put"], ["declare_subscriber"]),
+                 ("subscribe", self.subscribe, ["declare_subscriber"], ["put"]),
+                 ("token", self.token, ["liveliness_token"], []),
+                 ("watch", self.watch, ["declare_liveliness_subscriber", "liveliness_query"],
+                  ["liveliness_token"]),
+                 ("serve", self.serve, ["declare_queryable", "reply"], ["query"]),
+                 ("ask", self.ask, ["query"], ["reply", "declare_queryable"]))
+        out = []
+        for name, key_exprs, ingress, egress in table:
+            if not key_exprs:
+                continue
+            if ingress:
+                out.append(_rule(f"{prefix}/{name}/ingress", ingress, ["ingress"], key_exprs))
+            if egress:
+                # a wildcard subscription (the recorder's cpf/<fleet>/**) reaches a publisher
+                # declared under that key expression, not under the publisher's own key
+                on = (f"cpf/{fleet}/**",) if name == "publish" else key_exprs
+                out.append(_rule(f"{prefix}/{name}/egress", egress, ["egress"], on))
+        return out
+
+
+def _rule(rule_id: str, messages: list[str], flows: list[str], key_exprs: Iterable[str]) -> dict:
+    return {"id": rule_id, "messages": list(messages), "flows": list(flows),
+            "permission": "allow", "key_exprs": list(key_exprs)}
+
+
+def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None) -> Grants:
+    """Exactly what service ``name`` (its role, and its vehicle for plants and agents) needs."""
+    f = fleet
+    alive_all = (keys.alive(f, "**"),)
+    if role == "agent":
+        v = vehicle
+        return Grants(
+            publish=(keys.cmd(f, v), keys.acoustic_tx(f, v), keys.acoustic_idle(f, v),
+                     keys.telemetry(f, v), keys.events(f, v)),
+            subscribe=(keys.state(f, v), keys.acoustic_rx(f, v, "*"), keys.clock(f)),
+            token=(keys.alive(f, "agent", v),), watch=alive_all)
+    if role == "plant":
+        v = vehicle
+        return Grants(publish=(keys.state(f, v),), subscribe=(keys.cmd(f, v),),
+                      token=(keys.alive(f, "plant", v),), watch=alive_all)
+    if role == "netem":
+        return Grants(
+            publish=(keys.acoustic_rx(f, "*", "*"), keys.clock(f), keys.links(f)),
+            # tx and idle: the packets it routes; state: positions for propagation delays
+            subscribe=(keys.acoustic_tx(f, "*"), keys.acoustic_idle(f, "*"), keys.state(f, "*")),
+            token=(keys.alive(f, "netem"),), watch=alive_all, serve=(keys.ctl(f, "links"),))
+    if role == "recorder":
+        return Grants(subscribe=(f"cpf/{f}/**",), token=(keys.alive(f, "recorder"),),
+                      watch=alive_all, serve=(keys.ctl(f, "recorder"),))
+    if role == "gs":
+        # status discovers a running fleet with a liveliness query on cpf/*/alive/**
+        return Grants(subscribe=(f"cpf/{f}/**",), watch=alive_all + ("cpf/*/alive/**",),
+                      ask=(keys.ctl(f, "**"),))
+    if role == "launch":
+        return Grants(watch=alive_all)
+    if role == "router":
+        return Grants(everything=True)
+    raise ValueError(f"no grants for role {role!r} (service {name!r})")
+
+
+@dataclass(frozen=True)
+class Identity:
+    """One certificate's holder: its CN, its role, and its vehicle."""
+
+    name: str
+    role: str
+    vehicle: int | None = None
+    hosts: tuple[str, ...] = field(default=())
+
+
+def fleet_identities(services: Sequence[Service], router_hosts: Iterable[str] = ()) -> list[Identity]:
+    """Every service of the mission, plus ``gs`` and ``launch``; the router's certificate names
+    127.0.0.1, localhost and ``router_hosts`` (the addresses clients reach it at)."""
+    out = []
+    for s in services:
+        hosts = ("127.0.0.1", "localhost", *router_hosts) if s.role == "router" else ()
+        out.append(Identity(s.name, s.role, s.vehicle, hosts))
+    names = {i.name for i in out}
+    if ROUTER not in names:
+        out.insert(0, Identity(ROUTER, "router", None, ("127.0.0.1", "localhost", *router_hosts)))
+    out += [Identity(GROUND_STATION, "gs"), Identity(LAUNCHER, "launch")]
+    return out
+
+
+def access_control(identities: Sequence[Identity], fleet: str) -> dict:
+    """The router's ``access_control`` section: deny by default, a subject and a policy per
+    identity."""
+    rules, subjects, policies = [], [], []
+    for ident in identities:
+        own = grants_for(ident.name, ident.role, fleet, ident.vehicle).rules(ident.name, fleet)
+        rules += own
+        subjects.append({"id": ident.name, "cert_common_names": [ident.name]})
+        policies.append({"id": ident.name, "rules": [r["id"] for r in own], "subjects": [ident.name]})
+    return {"enabled": True, "default_permission": "deny",
+            "rules": rules, "subjects": subjects, "policies": policies}
+
+
+def _tls(ca: Path, cert: Path, key: Path, *, listen: bool) -> dict:
+    tls = {"root_ca_certificate": str(ca), "enable_mtls": True, "verify_name_on_connect": True,
+           "connect_certificate": str(cert), "connect_private_key": str(key)}
+    if listen:
+        tls.update(listen_certificate=str(cert), listen_private_key=str(key))
+    return tls
+
+
+def zenoh_config_dict(mode: str, *, ca: Path, cert: Path, key: Path, listen: Sequence[str] = (),
+                      connect: Sequence[str] = (), acl: dict | None = None) -> dict:
+    """A Zenoh configuration: TLS links only, mutual TLS, multicast scouting off."""
+    cfg: dict = {"mode": mode,
+                 "scouting": {"multicast": {"enabled": False}},
+                 "transport": {"link": {"protocols": ["tls"],
+                                        "tls": _tls(ca, cert, key, listen=mode == "router")}}}
+    if connect:
+        cfg["connect"] = {"endpoints": list(connect)}
+    if listen:
+        cfg["listen"] = {"endpoints": list(listen)}
+    if acl is not None:
+        cfg["access_control"] = acl
+    return cfg
+
+
+def _check_endpoint(endpoint: str) -> str:
+    if not endpoint.startswith("tls/"):
+        raise ConfigError(f"--listen {endpoint!r}: a secure router listens on tls/HOST:PORT only")
+    return endpoint
+
+
+def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str = DEFAULT_LISTEN,
+                router_hosts: Sequence[str] = (), force: bool = False) -> dict:
+    """Write DIR (module docstring) for the scenario's mission; returns the manifest."""
+    scenario = load_scenario(scenario_path)
+    out = Path(out_dir).resolve()
+    _check_endpoint(listen)
+    if (out / CA_CERT).exists() and not force:
+        raise SecureDirError(f"{out} already holds a CA ({CA_CERT}); pass --force to replace "
+                             "every certificate and key in it")
+    fleet = keys.fleet_name(scenario.name)
+    services = mission_services(Path(scenario_path).resolve(), scenario, out_dir=out / "run",
+                                listen=listen)
+    host = listen.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
+    identities = fleet_identities(services, [host, *router_hosts])
+    out.mkdir(parents=True, exist_ok=True)
+    ca = pki.make_ca(f"cpf fleet {fleet} CA")
+    ca.write(out / CA_CERT, out / CA_KEY)
+    acl = access_control(identities, fleet)
+    connect = [listen.replace("0.0.0.0", "127.0.0.1")]
+    entries = {}
+    for ident in identities:
+        d = out / ident.name
+        if d.exists() and force:
+            shutil.rmtree(d)
+        pki.issue(ca, ident.name, ident.hosts).write(d / CERT, d / KEY)
+        if ident.role == "router":
+            cfg = zenoh_config_dict("router", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
+                                    listen=[listen], acl=acl)
+        else:
+            cfg = zenoh_config_dict("client", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
+                                    connect=connect)
+        (d / ZCONFIG).write_text(json.dumps(cfg, indent=2) + "\n")
+        entries[ident.name] = {"role": ident.role, "vehicle": ident.vehicle,
+                               "config": str(d / ZCONFIG)}
+    manifest = {"fleet": fleet, "scenario": str(Path(scenario_path).resolve()),
+                "listen": listen, "services": entries}
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def load_manifest(secure_dir: str | Path) -> dict:
+    d = Path(secure_dir)
+    try:
+        return json.loads((d / MANIFEST).read_text())
+    except FileNotFoundError:
+        raise SecureDirError(f"--secure {d}: no {MANIFEST} (make it with `cpf secure init {d} "
+                             "--scenario SCENARIO`)") from None
+    except ValueError as exc:
+        raise SecureDirError(f"--secure {d}: {MANIFEST} is not JSON: {exc}") from None
+
+
+def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: str) -> list[Service]:
+    """The services with each one's own Zenoh configuration (``--config`` for the router,
+    ``--zenoh-config`` for the rest); SecureDirError if DIR is for another fleet or lacks one."""
+    manifest = load_manifest(secure_dir)
+    if manifest.get("fleet") != fleet:
+        raise SecureDirError(f"--secure {secure_dir}: made for fleet {manifest.get('fleet')!r}, "
+                             f"this scenario's fleet is {fleet!r}")
+    entries = manifest.get("services", {})
+    out = []
+    for s in services:
+        path = config_path(secure_dir, s.name, entries)
+        flag = "--config" if s.role == "router" else "--zenoh-config"
+        out.append(replace(s, argv=(*s.argv, flag, path)))
+    return out
+
+
+def config_path(secure_dir: str | Path, name: str, entries: dict | None = None) -> str:
+    """The Zenoh configuration of identity ``name`` in DIR; SecureDirError if it has none."""
+    if entries is None:
+        entries = load_manifest(secure_dir).get("services", {})
+    path = entries.get(name, {}).get("config")
+    if not path or not Path(path).is_file():
+        raise SecureDirError(f"--secure {secure_dir}: no Zenoh configuration for {name!r} "
+                             f"(services there: {', '.join(sorted(entries)) or 'none'})")
+    return path
