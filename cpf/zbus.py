@@ -8,7 +8,8 @@ handlers synchronously) run unchanged.
 Endpoints: every process is a client of the router endpoints given by ``--connect`` or the
 environment variable ``CPF_ZENOH_CONNECT`` (comma-separated, default ``tcp/127.0.0.1:7447``);
 multicast scouting is off; ``--zenoh-config FILE`` loads a Zenoh JSON5 configuration instead
-(then the endpoint options are applied on top of it).
+(then the endpoint options are applied on top of it; with neither, the file's own endpoints).
+:func:`open_session` turns a refused session into one line naming the endpoints.
 """
 
 from __future__ import annotations

@@ -1,0 +1,196 @@
+"""``cpf secure init``: the CA, one identity per service, TLS-only configs, and an access-control
+policy that denies by default and grants each service exactly its keys (what Zenoh enforces
+with it is tested against a real router in tests/integration/test_secure.py)."""
+
+from __future__ import annotations
+
+import json
+import stat
+from pathlib import Path
+
+import pytest
+import zenoh
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID
+from cryptography import x509
+from typer.testing import CliRunner
+
+from cpf import keys, pki
+from cpf.cli import app
+from cpf.scenario import load_scenario
+from deploy.secure_configs import SecureDirError, secure_init, secure_services
+from deploy.services import mission_services
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
+PAPER = SCENARIOS / "paper.yaml"
+F = "paper"
+
+
+@pytest.fixture(scope="module")
+def secure_dir(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("secure")
+    secure_init(d, PAPER, listen="tls/127.0.0.1:7999", router_hosts=("10.0.0.5", "topside"))
+    return d
+
+
+def _services():
+    sc = load_scenario(PAPER)
+    return mission_services(PAPER, sc, out_dir="out")
+
+
+def _allowed(acl: dict, cn: str, flow: str, message: str, key: str) -> bool:
+    """Zenoh's decision (zenoh/src/net/routing/interceptor/authorization.rs): default deny; a
+    message is allowed if a rule of a policy of the subject, for that flow and message kind,
+    has a key expression that includes the message's."""
+    assert acl["default_permission"] == "deny"
+    subjects = {s["id"] for s in acl["subjects"] if cn in s.get("cert_common_names", [])}
+    rule_ids = {r for p in acl["policies"] if set(p["subjects"]) & subjects for r in p["rules"]}
+    ke = zenoh.KeyExpr(key)
+    for rule in acl["rules"]:
+        if (rule["id"] in rule_ids and rule["permission"] == "allow" and flow in rule["flows"]
+                and message in rule["messages"]
+                and any(zenoh.KeyExpr(k).includes(ke) for k in rule["key_exprs"])):
+            return True
+    return False
+
+
+def _acl(secure_dir: Path) -> dict:
+    return json.loads((secure_dir / "router" / "zenoh.json5").read_text())["access_control"]
+
+
+def test_every_service_has_its_own_certificate_signed_by_the_fleet_ca(secure_dir):
+    manifest = json.loads((secure_dir / "manifest.json").read_text())
+    names = [s.name for s in _services()] + ["gs", "launch"]
+    assert sorted(manifest["services"]) == sorted(names)
+    ca = pki.load_cert(secure_dir / "ca.pem")
+    assert ca.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
+    for name in names:
+        cert = pki.load_cert(secure_dir / name / "cert.pem")
+        assert pki.common_name_of(secure_dir / name / "cert.pem") == name
+        assert cert.issuer == ca.subject
+        ca.public_key().verify(cert.signature, cert.tbs_certificate_bytes,
+                               ec.ECDSA(cert.signature_hash_algorithm))
+        eku = cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+        assert ExtendedKeyUsageOID.CLIENT_AUTH in eku and ExtendedKeyUsageOID.SERVER_AUTH in eku
+        mode = stat.S_IMODE((secure_dir / name / "key.pem").stat().st_mode)
+        assert mode == 0o600, (name, oct(mode))
+    assert stat.S_IMODE((secure_dir / "ca-key.pem").stat().st_mode) == 0o600
+    san = pki.load_cert(secure_dir / "router" / "cert.pem").extensions.get_extension_for_class(
+        x509.SubjectAlternativeName).value
+    assert {str(ip) for ip in san.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "10.0.0.5"}
+    assert {"router", "localhost", "topside"} <= set(san.get_values_for_type(x509.DNSName))
+
+
+def test_configs_allow_tls_only_with_mutual_authentication(secure_dir):
+    for name in [s.name for s in _services()] + ["gs", "launch"]:
+        cfg = json.loads((secure_dir / name / "zenoh.json5").read_text())
+        link = cfg["transport"]["link"]
+        assert link["protocols"] == ["tls"], name
+        tls = link["tls"]
+        assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
+        assert tls["root_ca_certificate"] == str(secure_dir / "ca.pem")
+        assert tls["connect_certificate"] == str(secure_dir / name / "cert.pem")
+        assert cfg["scouting"]["multicast"]["enabled"] is False
+        assert (cfg["listen"] if name == "router" else cfg["connect"])["endpoints"] == \
+            ["tls/127.0.0.1:7999"]
+        zenoh.Config.from_file(str(secure_dir / name / "zenoh.json5"))   # Zenoh reads it
+    router = json.loads((secure_dir / "router" / "zenoh.json5").read_text())
+    assert router["mode"] == "router" and router["access_control"]["enabled"] is True
+    assert "access_control" not in json.loads((secure_dir / "agent-1" / "zenoh.json5").read_text())
+
+
+@pytest.mark.parametrize("flow, message, key", [
+    ("ingress", "put", keys.cmd(F, 1)),
+    ("ingress", "put", keys.acoustic_tx(F, 1)),
+    ("ingress", "put", keys.acoustic_idle(F, 1)),
+    ("ingress", "put", keys.telemetry(F, 1)),
+    ("ingress", "put", keys.events(F, 1)),
+    ("ingress", "liveliness_token", keys.alive(F, "agent", 1)),
+    ("ingress", "declare_subscriber", keys.state(F, 1)),
+    ("egress", "put", keys.state(F, 1)),
+    ("ingress", "declare_subscriber", keys.acoustic_rx(F, 1, "*")),
+    ("egress", "put", keys.acoustic_rx(F, 1, 2)),
+    ("egress", "put", keys.clock(F)),
+    ("ingress", "declare_liveliness_subscriber", keys.alive(F, "**")),
+])
+def test_agent_1_may_do_what_its_role_needs(secure_dir, flow, message, key):
+    assert _allowed(_acl(secure_dir), "agent-1", flow, message, key)
+
+
+@pytest.mark.parametrize("message, key", [
+    ("put", keys.cmd(F, 2)),                 # another vehicle's command
+    ("put", keys.state(F, 1)),               # its own plant's state (a fake pose)
+    ("put", keys.acoustic_rx(F, 2, 1)),      # straight into a vehicle's inbox
+    ("put", keys.acoustic_rx(F, 1, 2)),      # a forged packet to itself
+    ("put", keys.acoustic_tx(F, 2)),         # as another sender
+    ("put", keys.clock(F)),                  # as netem's clock
+    ("put", keys.telemetry(F, 2)),           # another vehicle's telemetry
+    ("put", keys.links(F)),
+    ("delete", keys.telemetry(F, 1)),
+    ("query", keys.ctl(F, "links")),         # link control
+    ("query", keys.ctl(F, "recorder")),
+    ("declare_queryable", keys.ctl(F, "links")),
+    ("declare_subscriber", keys.state(F, 2)),
+    ("declare_subscriber", keys.acoustic_rx(F, 2, "*")),
+    ("declare_subscriber", f"cpf/{F}/**"),
+    ("liveliness_token", keys.alive(F, "netem")),
+    ("put", "cpf/other/v/1/cmd"),            # another fleet
+])
+def test_agent_1_may_not(secure_dir, message, key):
+    assert not _allowed(_acl(secure_dir), "agent-1", "ingress", message, key)
+
+
+def test_each_role_gets_exactly_its_keys(secure_dir):
+    acl = _acl(secure_dir)
+    ok = lambda cn, msg, key, flow="ingress": _allowed(acl, cn, flow, msg, key)  # noqa: E731
+    # plant i: its own state out, its own command in; nothing else
+    assert ok("plant-2", "put", keys.state(F, 2)) and not ok("plant-2", "put", keys.state(F, 1))
+    assert ok("plant-2", "declare_subscriber", keys.cmd(F, 2))
+    assert not ok("plant-2", "declare_subscriber", keys.cmd(F, 1))
+    assert not ok("plant-2", "put", keys.cmd(F, 2)) and not ok("plant-2", "query", keys.ctl(F, "links"))
+    # netem: the acoustic rx side, clock, link events, the link-control queryable
+    for key in (keys.acoustic_rx(F, 2, 1), keys.clock(F), keys.links(F)):
+        assert ok("netem", "put", key)
+    assert ok("netem", "declare_queryable", keys.ctl(F, "links")) and ok("netem", "query", keys.ctl(F, "links"), "egress")
+    assert not ok("netem", "put", keys.cmd(F, 1)) and not ok("netem", "put", keys.acoustic_tx(F, 1))
+    assert not ok("netem", "declare_queryable", keys.ctl(F, "recorder"))
+    # recorder and gs: subscribe everything; only gs may query the control queryables
+    for cn in ("recorder", "gs"):
+        assert ok(cn, "declare_subscriber", f"cpf/{F}/**") and ok(cn, "put", keys.cmd(F, 3), "egress")
+        assert not ok(cn, "put", keys.cmd(F, 1))
+    assert ok("gs", "query", keys.ctl(F, "links")) and ok("gs", "reply", keys.ctl(F, "links"), "egress")
+    assert not ok("recorder", "query", keys.ctl(F, "links"))
+    for cn in ("agent-1", "plant-1", "netem", "recorder", "launch"):
+        assert not ok(cn, "query", keys.ctl(F, "links")), cn
+    # the supervisor only watches liveliness
+    assert ok("launch", "declare_liveliness_subscriber", keys.alive(F, "**"))
+    assert not ok("launch", "declare_subscriber", keys.telemetry(F, 1))
+    # no identity outside the fleet's list is granted anything
+    assert not ok("intruder", "put", keys.cmd(F, 1)) and not ok("intruder", "declare_subscriber", "**")
+
+
+def test_launch_gives_each_service_its_own_config(secure_dir):
+    out = secure_services(_services(), secure_dir, F)
+    for s in out:
+        flag = "--config" if s.role == "router" else "--zenoh-config"
+        assert s.argv[-2:] == (flag, str(secure_dir / s.name / "zenoh.json5"))
+    with pytest.raises(SecureDirError, match="fleet 'paper'"):
+        secure_services(_services(), secure_dir, "other")
+
+
+def test_init_refuses_to_replace_a_ca_and_plain_endpoints(secure_dir, tmp_path):
+    with pytest.raises(SecureDirError, match="--force"):
+        secure_init(secure_dir, PAPER)
+    with pytest.raises(ValueError, match="tls/"):
+        secure_init(tmp_path / "x", PAPER, listen="tcp/127.0.0.1:7447")
+
+
+def test_cli_secure_init(tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(app, ["secure", "init", str(tmp_path / "s"), "--scenario", str(PAPER)])
+    assert res.exit_code == 0, res.output
+    assert "11 identities" in res.output and (tmp_path / "s" / "agent-3" / "key.pem").exists()
+    res = runner.invoke(app, ["secure", "init", str(tmp_path / "s"), "--scenario", str(PAPER)])
+    assert res.exit_code == 2 and "already holds a CA" in res.output
+    res = runner.invoke(app, ["secure", "init", str(tmp_path / "t"), "--scenario", "nope.yaml"])
+    assert res.exit_code == 2
