@@ -119,7 +119,7 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
     a forged clock and another vehicle's telemetry; with plant 1's identity: a link cut. None
     of it reaches anyone: the recorder has none of it, plant 2's decoder saw nothing, the links
     did not change, and the mission's metrics are cpf simulate's to 1e-9."""
-    sc = write_scenario(tmp_path, "paper", "secure-attack", duration_s=120)
+    sc = write_scenario(tmp_path, "paper", "secure-attack", duration_s=300)
     endpoint = _tls_endpoint()
     pki_dir = tmp_path / "pki"
     secure_init(pki_dir, sc, listen=endpoint)
@@ -148,6 +148,16 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
         for p in pubs.values():
             p.undeclare()
         sub.undeclare()
+    # the operator CLI by hand: with gs's identity it answers; with a plant's, netem is mute
+    def gs_links(identity: str, *args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "cpf.cli", "gs", "links", *args, "--fleet",
+                               fleet, "--zenoh-config", str(pki_dir / identity / "zenoh.json5")],
+                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+
+    res = gs_links("plant-1", "down", "1-2")
+    assert res.returncode == 2 and "no netem is answering" in res.stderr, res.stderr
+    res = gs_links("gs", "show", "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["cut"] == [], res.stderr
     with _session(pki_dir, "plant-1", endpoint) as s:
         for op in ({"op": "down", "edge": [1, 2]}, {"op": "partition", "groups": [[1], [2, 3]]}):
             assert query(s, keys.ctl(fleet, "links"), json.dumps(op).encode(), 1.0) == []
@@ -164,7 +174,7 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
     for key in (keys.acoustic_rx(fleet, 2, 1), keys.acoustic_rx(fleet, 3, 2)):
         assert rec.messages[key] and not any(m.get("seq") == 10**6 for m in rec.messages[key]), key
     assert all(m.get("valid", True) for m in rec.messages[keys.state(fleet, 1)])
-    K = 120 * 10
+    K = 300 * 10
     assert len(rec.messages[keys.telemetry(fleet, 2)]) == K       # agent 2's own, nothing more
     assert len(rec.messages[keys.clock(fleet)]) == K + 1          # netem's ticks 0..K, nothing more
     assert len(rec.messages[keys.cmd(fleet, 2)]) == K             # agent 2's commands only
