@@ -101,13 +101,15 @@ def gains(
 def router(
     listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on (default: the --config file's, else tcp/127.0.0.1:7447)"),
     config: Optional[Path] = typer.Option(None, "--config", help="Zenoh JSON5 configuration file"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="other routers to link to (a router per host)"),
 ) -> None:
     """Run the Zenoh router every other process connects to."""
     from cpf.proc import stop_on_signals
     from cpf.router import serve
 
     try:
-        serve(list(listen) if listen else None, str(config) if config else None, stop_on_signals())
+        serve(list(listen) if listen else None, str(config) if config else None, stop_on_signals(),
+              connect=list(connect) if connect else None)
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
         _fail(f"router: {exc}")
 
@@ -344,14 +346,19 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
            secure: Optional[Path] = typer.Option(
                None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
-                                      "control, each service with its own certificate")) -> None:
+                                      "control, each service with its own certificate"),
+           hosts: Optional[Path] = typer.Option(
+               None, "--hosts", help="hosts file: a router per host and which services run where"),
+           host: Optional[str] = typer.Option(
+               None, "--host", help="with --hosts: start this host's router and services only")) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
     from deploy.launch import launch_mission
 
     _serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views,
-        listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure))
+        listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
+        hosts_file=hosts, host=host))
 
 
 secure_app = typer.Typer(no_args_is_help=True,

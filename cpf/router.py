@@ -14,14 +14,16 @@ from cpf.zbus import DEFAULT_ENDPOINT, config_endpoints, zenoh_config
 
 
 def serve(listen: list[str] | None, config_file: str | None = None,
-          stop: threading.Event | None = None, ready: threading.Event | None = None) -> None:
+          stop: threading.Event | None = None, ready: threading.Event | None = None,
+          connect: list[str] | None = None) -> None:
     """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set.
     ``listen`` None: the configuration file's listen endpoints (a ``cpf secure init`` router
-    file has them), else ``tcp/127.0.0.1:7447``."""
+    file has them), else ``tcp/127.0.0.1:7447``. ``connect``: other routers to link to (a
+    router per host, ``deploy.hosts``)."""
     stop = stop or threading.Event()
     if not listen and not config_file:
         listen = [DEFAULT_ENDPOINT]
-    cfg = zenoh_config("router", listen=listen, config_file=config_file)
+    cfg = zenoh_config("router", connect=connect or None, listen=listen, config_file=config_file)
     with zenoh.open(cfg):
         if ready is not None:
             ready.set()

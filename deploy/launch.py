@@ -25,10 +25,15 @@ EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_age
 def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str = "lockstep",
                    time_scale: float = 1.0, listen: str | None = "tcp/127.0.0.1:7447",
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
-                   log=sys.stdout, secure_dir: str | Path | None = None) -> int:
+                   log=sys.stdout, secure_dir: str | Path | None = None,
+                   hosts_file: str | Path | None = None, host: str | None = None) -> int:
     """``secure_dir``: a ``cpf secure init`` directory; every child gets its own Zenoh
     configuration from it (``deploy.secure_configs.secure_services``), the router listens on
-    ``listen`` (None: the directory's endpoint) with mutual TLS and access control."""
+    ``listen`` (None: the directory's endpoint) with mutual TLS and access control.
+
+    ``hosts_file`` and ``host`` (``deploy.hosts``): start only that host's router and services;
+    the mission ends for it when its own vehicles have finished (and, on the recorder's host,
+    when no vehicle of the fleet is left anywhere); outputs are written where the recorder is."""
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
     from ground_station.recording import (divergence_from_recording, read_recording,
@@ -56,6 +61,15 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         services = secure_services(services, secure_dir, keys.fleet_name(scenario.name))
         supervisor_config = config_path(secure_dir, "launch")
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
+    if (hosts_file is None) != (host is None):
+        raise ConfigError("--hosts and --host go together (a hosts file, and which host this is)")
+    if hosts_file is not None:
+        from deploy.hosts import host_services, load_hosts
+
+        hosts = load_hosts(hosts_file, services)
+        services = host_services(services, hosts, host)
+        connect = [hosts[host].local_endpoint]
+    recorder_here = any(s.role == "recorder" for s in services)
     agents = [s.name for s in services if s.role == "agent"]
     vehicles = agents + [s.name for s in services if s.role == "plant"]
     with Supervisor(services, connect=connect, log=log, zenoh_config=supervisor_config) as sup:
@@ -69,6 +83,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         sup.note(f"all {len(services)} services up; mission of {scenario.duration_s:g} s ({clock})")
         outcome = sup.wait(stop, until_exit=vehicles, on_failure=on_failure,
                            ends_mission=(EXIT_DIVERGED,))
+        if hosts_file is not None and recorder_here and not outcome.stopped_by_signal:
+            _wait_fleet_gone(connect, supervisor_config, keys_fleet(scenario), stop, sup)
         if not outcome.stopped_by_signal:
             time.sleep(SETTLE_S)                    # let the recorder take the last messages
         sup.stop_all()
@@ -84,6 +100,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if outcome.stopped_by_signal:
         print("cpf launch: stopped; every child stopped", file=sys.stderr)
         return 130
+    if hosts_file is not None and not recorder_here:
+        print(f"cpf launch: host {host}: its share of the mission is done")
+        return outcome.exit_code()
     mcap_path = out_dir / "run.mcap"
     if not mcap_path.exists():
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
@@ -103,6 +122,31 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         print(f"cpf launch: diverged: {what}; every process stopped", file=sys.stderr)
         return EXIT_DIVERGED
     return outcome.exit_code()
+
+
+def keys_fleet(scenario) -> str:
+    from cpf import keys
+
+    return keys.fleet_name(scenario.name)
+
+
+def _wait_fleet_gone(connect, zenoh_config, fleet: str, stop: threading.Event, sup,
+                     timeout_s: float = 120.0) -> None:
+    """Until no plant or agent of the fleet has a liveliness token on any host (the recorder's
+    host of a multi-host launch: remote vehicles may finish a little after the local ones)."""
+    from cpf import keys
+    from cpf.zbus import client_config, open_session
+
+    sup.note("waiting for the vehicles on the other hosts to finish")
+    patterns = [keys.alive(fleet, "agent", "*"), keys.alive(fleet, "plant", "*")]
+    waiter = threading.Event()
+    deadline = time.monotonic() + timeout_s
+    with open_session(client_config(connect, zenoh_config)) as session:
+        while not stop.is_set() and time.monotonic() < deadline:
+            if not any(r.ok is not None for p in patterns
+                       for r in session.liveliness().get(p, timeout=1.0)):
+                return
+            waiter.wait(0.2)
 
 
 def _g(x) -> str:
