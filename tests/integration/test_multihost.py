@@ -1,0 +1,172 @@
+"""A fleet over three hosts, each a network namespace this test makes (``ip netns``), joined by
+veth links to a topside host, one Zenoh router per host (``cpf launch --hosts FILE --host
+NAME``): vehicle 1 on auv1, vehicle 2 on auv2, netem, vehicle 3 and the recorder on topside.
+
+The namespaces, their links and addresses exist only for the test and are removed on every path
+out; every address used is inside them (nothing is routed out of a namespace)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+import yaml
+
+from .conftest import ROOT, SCENARIOS, write_scenario
+from .test_distributed import _assert_close, _simulate
+
+PORT = 7447          # each namespace has its own loopback and addresses: no clash with the host
+SUBNETS = {"auv1": ("10.211.1.1", "10.211.1.2"), "auv2": ("10.211.2.1", "10.211.2.2")}
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, text=True, timeout=10)
+
+
+def _netns_usable() -> str | None:
+    if shutil.which("ip") is None:
+        return "no ip command"
+    if os.geteuid() != 0:
+        return "network namespaces need root"
+    return None
+
+
+class Hosts:
+    """auv1, auv2 and topside as namespaces; auv<i> has a veth link to topside."""
+
+    def __init__(self) -> None:
+        tag = uuid.uuid4().hex[:6]
+        self.ns = {h: f"cpf{tag}{h[0]}{h[-1]}" for h in ("auv1", "auv2", "topside")}
+        self.links: dict[str, tuple[str, str]] = {}
+        self.made: list[str] = []
+        try:
+            for name in self.ns.values():
+                _ip("netns", "add", name)
+                self.made.append(name)
+                _ip("-n", name, "link", "set", "lo", "up")
+            top = self.ns["topside"]
+            for host, (addr, top_addr) in SUBNETS.items():
+                a, b = f"v{tag}{host[-1]}a", f"v{tag}{host[-1]}b"
+                _ip("link", "add", a, "netns", self.ns[host], "type", "veth", "peer", "name", b,
+                    "netns", top)
+                _ip("-n", self.ns[host], "addr", "add", f"{addr}/30", "dev", a)
+                _ip("-n", top, "addr", "add", f"{top_addr}/30", "dev", b)
+                _ip("-n", self.ns[host], "link", "set", a, "up")
+                _ip("-n", top, "link", "set", b, "up")
+                self.links[host] = (a, b)
+        except BaseException:
+            self.remove()
+            raise
+
+    def set_link(self, host: str, up: bool) -> None:
+        """Take auv<i>'s link to topside down (both ends) or bring it back."""
+        a, b = self.links[host]
+        _ip("-n", self.ns[host], "link", "set", a, "up" if up else "down")
+        _ip("-n", self.ns["topside"], "link", "set", b, "up" if up else "down")
+
+    def remove(self) -> None:
+        """Delete every namespace made (their veth links go with them)."""
+        for name in reversed(self.made):
+            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=10)
+        self.made.clear()
+
+    def hosts_file(self, path: Path) -> Path:
+        top = [f"tcp/{SUBNETS[h][1]}:{PORT}" for h in SUBNETS]
+        data = {"hosts": {
+            "topside": {"listen": [f"tcp/127.0.0.1:{PORT}", *top],
+                        "services": ["netem", "recorder", "plant-3", "agent-3"]},
+            **{h: {"listen": [f"tcp/127.0.0.1:{PORT}", f"tcp/{SUBNETS[h][0]}:{PORT}"],
+                   "connect": [f"tcp/{SUBNETS[h][1]}:{PORT}"],
+                   "services": [f"plant-{h[-1]}", f"agent-{h[-1]}"]} for h in SUBNETS}}}
+        path.write_text(yaml.safe_dump(data))
+        return path
+
+
+class HostLaunch:
+    """``cpf launch --hosts FILE --host NAME`` inside a host's namespace, always stopped."""
+
+    def __init__(self, hosts: Hosts, host: str, scenario: Path, hosts_file: Path, out: Path,
+                 *extra: str) -> None:
+        self.log_path = out.parent / f"{host}.log"
+        self._log = open(self.log_path, "w")
+        self.out = out
+        env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
+        env.pop("CPF_ZENOH_CONNECT", None)
+        self.proc = subprocess.Popen(
+            ["ip", "netns", "exec", hosts.ns[host], sys.executable, "-m", "cpf.cli", "launch",
+             str(scenario), "--out", str(out), "--hosts", str(hosts_file), "--host", host,
+             "--no-views", *extra],
+            stdout=self._log, stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+    def wait(self, timeout_s: float) -> int:
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"launch did not finish in {timeout_s} s; log:\n{self.log()[-3000:]}")
+
+    def stop(self) -> None:
+        pids = [int(p) for p in re.findall(r"started \S+ \(pid (\d+)\)", self.log())]
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+                self.proc.wait(8)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
+                pass
+        for pid in [self.proc.pid, *pids]:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+        self._log.close()
+
+
+@pytest.fixture
+def hosts():
+    why = _netns_usable()
+    if why:
+        pytest.skip(why)
+    made = Hosts()
+    launches: list[HostLaunch] = []
+    try:
+        yield made, launches
+    finally:
+        for run in launches:
+            run.stop()
+        made.remove()
+        listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        assert not any(name in listed for name in made.ns.values()), listed
+
+
+def _start_fleet(made: Hosts, launches: list, scenario: Path, tmp_path: Path, *extra: str):
+    hosts_file = made.hosts_file(tmp_path / "hosts.yaml")
+    runs = {}
+    for host in ("topside", "auv1", "auv2"):
+        runs[host] = HostLaunch(made, host, scenario, hosts_file, tmp_path / host, *extra)
+        launches.append(runs[host])
+    return runs
+
+
+def test_lockstep_paper_mission_over_three_hosts_equals_simulate(tmp_path, hosts):
+    made, launches = hosts
+    runs = _start_fleet(made, launches, SCENARIOS / "paper.yaml", tmp_path)
+    for host in ("auv1", "auv2", "topside"):
+        assert runs[host].wait(300) == 0, f"{host}:\n{runs[host].log()[-3000:]}"
+    for host in ("auv1", "auv2"):
+        assert f"host {host}: its share of the mission is done" in runs[host].log()
+    assert "router-topside" in runs["topside"].log()
+    metrics = __import__("json").loads((tmp_path / "topside" / "metrics.json").read_text())
+    _assert_close(_simulate(SCENARIOS / "paper.yaml", tmp_path), metrics)
