@@ -170,3 +170,87 @@ def test_lockstep_paper_mission_over_three_hosts_equals_simulate(tmp_path, hosts
     assert "router-topside" in runs["topside"].log()
     metrics = __import__("json").loads((tmp_path / "topside" / "metrics.json").read_text())
     _assert_close(_simulate(SCENARIOS / "paper.yaml", tmp_path), metrics)
+
+
+_WATCH = """
+import sys, time, zenoh
+from cpf.zbus import client_config
+with zenoh.open(client_config([sys.argv[1]])) as s:
+    def on(sample):
+        print(("up " if sample.kind == zenoh.SampleKind.PUT else "gone ") + str(sample.key_expr),
+              flush=True)
+    sub = s.liveliness().declare_subscriber(sys.argv[2], on, history=True)
+    sys.stdin.read()          # until the test closes our stdin
+"""
+
+
+def test_realtime_partition_of_one_host_and_rejoin(tmp_path, hosts):
+    """auv1's link to topside goes down mid-run, then comes back: topside sees agent 1's
+    liveliness go, vehicles 2 and 3 keep coordinating without it, agent 1 rejoins and the fleet
+    reconverges."""
+    import json
+    import select
+    import time
+
+    made, launches = hosts
+    sc = write_scenario(tmp_path, "paper_noloss", "partition", duration_s=400,
+                        rates={"state_hz": 20})
+    runs = _start_fleet(made, launches, sc, tmp_path, "--clock", "realtime", "--time-scale", "10")
+    for host in runs:
+        deadline = time.monotonic() + 90
+        while "all " not in runs[host].log() or "services up" not in runs[host].log():
+            assert runs[host].proc.poll() is None and time.monotonic() < deadline, runs[host].log()[-3000:]
+            time.sleep(0.1)
+    fleet = "partition"
+    watcher = subprocess.Popen(
+        ["ip", "netns", "exec", made.ns["topside"], sys.executable, "-c", _WATCH,
+         f"tcp/127.0.0.1:{PORT}", f"cpf/{fleet}/alive/agent/1"],
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen: list[tuple[float, str]] = []
+
+    def watch_until(word: str, timeout_s: float) -> float:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if select.select([watcher.stdout], [], [], 0.2)[0]:
+                line = watcher.stdout.readline().strip()
+                seen.append((time.monotonic(), line))
+                if line.startswith(word):
+                    return time.monotonic()
+        pytest.fail(f"topside never saw agent 1 {word!r}; seen {seen}")
+
+    try:
+        watch_until("up", 20)
+        time.sleep(5.0)                                   # 50 s of mission, coordinated
+        made.set_link("auv1", False)
+        t_down = time.monotonic()
+        watch_until("gone", 25)                           # within Zenoh's lease
+        time.sleep(3.0)
+        made.set_link("auv1", True)
+        t_up = time.monotonic()
+        watch_until("up", 30)                             # agent 1 rejoins
+        for host in ("auv1", "auv2", "topside"):
+            assert runs[host].wait(120) == 0, f"{host}:\n{runs[host].log()[-3000:]}"
+    finally:
+        watcher.stdin.close()
+        watcher.kill()
+        watcher.wait(5)
+        watcher.stdout.close()
+    metrics = json.loads((tmp_path / "topside" / "metrics.json").read_text())
+    assert metrics["coordination_error"] < 1e-2, metrics["coordination_error"]
+    from ground_station.recording import read_recording
+    rec = read_recording(tmp_path / "topside" / "run.mcap")
+    tel = {v: rec.messages[f"cpf/{fleet}/v/{v}/telemetry"] for v in (1, 2, 3)}
+    K = 400 * 10
+    assert len(tel[2]) == len(tel[3]) == K             # 2 and 3 ran the whole mission
+    # once coordinated (t > 30 s), while cut off vehicle 2 did not hear vehicle 1 and stayed
+    # with vehicle 3
+    cut = [m for m in tel[2] if m["k"] >= 300 and 1 not in m["heard"]]
+    assert len(cut) > 50, "vehicle 2 never lost vehicle 1"
+    gamma3 = {m["k"]: m["gamma"] for m in tel[3]}
+    assert max(abs(m["gamma"] - gamma3[m["k"]]) for m in cut) < 1e-2
+    # the recorder lost vehicle 1's telemetry while it was cut off, then had it again
+    ks1 = [m["k"] for m in tel[1]]
+    assert len(ks1) < K and max(ks1) >= K - 10
+    last = tel[2][-200:]                               # and vehicle 2 hears it again
+    assert sum(1 in m["heard"] for m in last) > 0.9 * len(last)
+    assert t_up > t_down
