@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_ENDPOINT ?= tcp/127.0.0.1:7447
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench soak venv clean
 
 venv: $(STAMP)
 
@@ -24,6 +24,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m tests.bench.run_bench --out BENCHMARKS.md
+
+# 2 h of mission time at x20 (about 6 min of wall time per 2 h / 20 plus start-up); never in `make test`
+SOAK_MISSION_S ?= 7200
+SOAK_TIME_SCALE ?= 20
+soak: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m tests.bench.soak --mission-s $(SOAK_MISSION_S) --time-scale $(SOAK_TIME_SCALE) --out SOAK.md
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,271 @@
+"""``make soak``: a long realtime mission as processes, watched from outside.
+
+Runs ``cpf launch SCENARIO --clock realtime --time-scale K`` with the mission lengthened to
+``--mission-s`` (default 7200 s: 2 h of mission time), samples every child's resident memory
+and CPU time from /proc every ``--sample-s`` wall seconds, and writes ``--out`` (SOAK.md) with
+a figure beside it (``soak.png``): per process the RSS at the start, after the warm-up (the
+first 10 minutes of mission time, or the first quarter of a shorter run) and at the end, the
+RSS growth after the warm-up, the mean CPU; the recorder's drops (messages the agents and
+netem say they published that are not in the recording) and each agent's loop overruns.
+
+    python -m tests.bench.soak [--scenario S] [--mission-s 7200] [--time-scale 20]
+                               [--sample-s 2] [--out SOAK.md] [--work DIR]
+
+The test suite runs it with a mission of a minute (tests/integration/test_soak.py); the 2 h
+soak is only ever run by hand (``make soak``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIOS = ROOT / "deploy" / "scenarios"
+WARMUP_MISSION_S = 600.0
+PAGE = os.sysconf("SC_PAGE_SIZE")
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def read_proc(pid: int) -> tuple[float, float] | None:
+    """(RSS [MiB], CPU time user + system [s]) of a process from /proc; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/statm") as f:
+            rss_pages = int(f.read().split()[1])
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        if rss_pages == 0 or fields[0] == "Z":         # exited, not yet reaped
+            return None
+        return rss_pages * PAGE / 2**20, (int(fields[11]) + int(fields[12])) / TICKS
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+@dataclass
+class Series:
+    """One process's samples: wall time since start [s], RSS [MiB], CPU time [s]."""
+
+    t_s: list[float] = field(default_factory=list)
+    rss_mib: list[float] = field(default_factory=list)
+    cpu_s: list[float] = field(default_factory=list)
+
+
+def sample_children(log_path: Path, proc: subprocess.Popen, every_s: float,
+                    done: threading.Event) -> tuple[dict[str, Series], float | None]:
+    """Sample every child the launcher names in its log (``started NAME (pid N)``); also the
+    wall time [s since start] at which every service was up (the mission's start)."""
+    series: dict[str, Series] = {}
+    pids: dict[str, int] = {}
+    t0 = time.monotonic()
+    all_up: float | None = None
+    tick = threading.Event()
+    while not done.is_set() and proc.poll() is None:
+        text = log_path.read_text()
+        for name, pid in re.findall(r"started (\S+) \(pid (\d+)\)", text):
+            pids.setdefault(name, int(pid))
+        now = time.monotonic() - t0
+        if all_up is None and re.search(r"all \d+ services up", text):
+            all_up = now
+        for name, pid in pids.items():
+            got = read_proc(pid)
+            if got is not None:
+                s = series.setdefault(name, Series())
+                s.t_s.append(now)
+                s.rss_mib.append(got[0])
+                s.cpu_s.append(got[1])
+        tick.wait(every_s)
+    return series, all_up
+
+
+def soak_scenario(base: Path, mission_s: float, work: Path) -> Path:
+    """The scenario with its duration set to mission_s (and the plant state at 20 Hz of
+    mission time, as the realtime tests run it)."""
+    path = work / "soak.yaml"
+    path.write_text(yaml.safe_dump({"extends": str(base.resolve()), "name": "soak",
+                                    "duration_s": float(mission_s), "rates": {"state_hz": 20}}))
+    return path
+
+
+def recorder_drops(mcap: Path, fleet: str, ids, K: int) -> dict[str, int]:
+    """Per published stream, how many messages the publishers sent that are not recorded:
+    telemetry (one per tick per agent) and commands (one per tick per agent)."""
+    from ground_station.recording import read_recording
+
+    rec = read_recording(mcap)
+    drops = {}
+    for vid in ids:
+        tel = rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", [])
+        published = max((m.get("published", 0) for m in tel), default=0)
+        drops[f"v/{vid}/telemetry"] = max(0, published - len(tel))
+        drops[f"v/{vid}/cmd"] = max(0, published - len(rec.messages.get(f"cpf/{fleet}/v/{vid}/cmd", [])))
+    return drops
+
+
+def agent_overruns(mcap: Path, fleet: str, ids) -> dict[int, int]:
+    from ground_station.recording import read_recording
+
+    rec = read_recording(mcap)
+    out = {}
+    for vid in ids:
+        tel = rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", [])
+        out[vid] = int(tel[-1].get("overruns", 0)) if tel else -1
+    return out
+
+
+def summarize(series: dict[str, Series], warmup_wall_s: float) -> list[dict]:
+    rows = []
+    for name, s in series.items():
+        if not s.t_s:
+            continue
+        after = [i for i, t in enumerate(s.t_s) if t >= warmup_wall_s] or [len(s.t_s) - 1]
+        base = s.rss_mib[after[0]]
+        end = s.rss_mib[-1]
+        span = s.t_s[-1] - s.t_s[0]
+        rows.append({"process": name, "rss_start_mib": s.rss_mib[0], "rss_warm_mib": base,
+                     "rss_end_mib": end, "rss_max_mib": max(s.rss_mib),
+                     "growth_after_warmup": (end - base) / base if base > 0 else 0.0,
+                     "cpu_mean": (s.cpu_s[-1] - s.cpu_s[0]) / span if span > 0 else 0.0})
+    return rows
+
+
+def plot(series: dict[str, Series], path: Path, warmup_wall_s: float) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for name, s in series.items():
+        ax1.plot(s.t_s, s.rss_mib, label=name)
+        cpu = [0.0] + [(s.cpu_s[i] - s.cpu_s[i - 1]) / max(s.t_s[i] - s.t_s[i - 1], 1e-9) * 100
+                       for i in range(1, len(s.t_s))]
+        ax2.plot(s.t_s, cpu, label=name)
+    for ax in (ax1, ax2):
+        ax.axvline(warmup_wall_s, color="k", ls=":", lw=1)
+        ax.grid(alpha=0.3)
+    ax1.set_ylabel("RSS [MiB]")
+    ax2.set_ylabel("CPU [% of one core]")
+    ax2.set_xlabel("wall time [s]  (dotted: end of warm-up)")
+    ax1.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: float,
+             out: Path, work: Path) -> dict:
+    """Run the soak; write ``out`` (Markdown) and ``soak.png`` beside it; return the numbers."""
+    from cpf.scenario import load_scenario
+
+    work.mkdir(parents=True, exist_ok=True)
+    sc_path = soak_scenario(scenario, mission_s, work)
+    sc = load_scenario(sc_path)
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    log_path = work / "launch.log"
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
+    started = time.time()
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "launch", str(sc_path), "--out",
+                                 str(work / "run"), "--listen", endpoint, "--clock", "realtime",
+                                 "--time-scale", repr(float(time_scale)), "--no-views"],
+                                stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT,
+                                start_new_session=True)
+        done = threading.Event()
+        try:
+            series, all_up = sample_children(log_path, proc, sample_s, done)
+            code = proc.wait(mission_s / time_scale + 120)
+        finally:
+            done.set()
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
+    if code != 0:
+        raise RuntimeError(f"the soak's launch exited {code}; log: {log_path}")
+    warmup_wall_s = (all_up or 0.0) + min(WARMUP_MISSION_S, mission_s / 4) / time_scale
+    rows = summarize(series, warmup_wall_s)
+    fleet = "soak"
+    K = int(round(sc.duration_s * sc.rates.control_hz))
+    mcap = work / "run" / "run.mcap"
+    drops = recorder_drops(mcap, fleet, sc.ids, K)
+    overruns = agent_overruns(mcap, fleet, sc.ids)
+    metrics = json.loads((work / "run" / "metrics.json").read_text())
+    figure = out.with_name("soak.png")
+    plot(series, figure, warmup_wall_s)
+    result = {"mission_s": mission_s, "time_scale": time_scale, "wall_s": time.time() - started,
+              "rows": rows, "recorder_drops": drops, "agent_overruns": overruns,
+              "coordination_error": metrics["coordination_error"], "figure": str(figure)}
+    out.write_text(_markdown(result, scenario, warmup_wall_s))
+    return result
+
+
+def _markdown(r: dict, scenario: Path, warmup_wall_s: float) -> str:
+    lines = [
+        "# Soak",
+        "",
+        f"`python -m tests.bench.soak` (`make soak`) on {platform.node()} "
+        f"({os.cpu_count()} cores, Python {platform.python_version()}), "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: `{scenario.name}` as processes, "
+        f"realtime at x{r['time_scale']:g}, {r['mission_s']:g} s of mission time "
+        f"({r['wall_s']:.0f} s of wall time, the start of every process included). Warm-up: the "
+        f"first {min(WARMUP_MISSION_S, r['mission_s'] / 4):g} s of mission time. Targets (issue 11, for 2 h at x20): RSS growth below 5 % after the "
+        "first 10 minutes in every process, zero recorder drops, zero overruns.",
+        "",
+        "| process | RSS start [MiB] | after warm-up | end | max | growth after warm-up | mean CPU [cores] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in r["rows"]:
+        lines.append(f"| {row['process']} | {row['rss_start_mib']:.1f} | {row['rss_warm_mib']:.1f} | "
+                     f"{row['rss_end_mib']:.1f} | {row['rss_max_mib']:.1f} | "
+                     f"{row['growth_after_warmup'] * 100:+.2f} % | {row['cpu_mean']:.3f} |")
+    total_drops = sum(r["recorder_drops"].values())
+    lines += ["", f"Recorder drops: {total_drops} "
+              f"({', '.join(f'{k} {v}' for k, v in r['recorder_drops'].items())}).",
+              f"Agent overruns: {', '.join(f'agent {k}: {v}' for k, v in r['agent_overruns'].items())}.",
+              f"coordination_error of the run: {r['coordination_error']:.3g}.", "",
+              f"![RSS and CPU over time]({Path(r['figure']).name})", ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", type=Path, default=SCENARIOS / "paper.yaml")
+    ap.add_argument("--mission-s", type=float, default=7200.0)
+    ap.add_argument("--time-scale", type=float, default=20.0)
+    ap.add_argument("--sample-s", type=float, default=2.0)
+    ap.add_argument("--out", type=Path, default=ROOT / "SOAK.md")
+    ap.add_argument("--work", type=Path, default=None, help="run directory (default: a temporary one)")
+    a = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="cpf-soak-") as tmp:
+        r = run_soak(a.scenario, mission_s=a.mission_s, time_scale=a.time_scale,
+                     sample_s=a.sample_s, out=a.out, work=a.work or Path(tmp))
+    worst = max((row["growth_after_warmup"] for row in r["rows"]), default=0.0)
+    print(f"wrote {a.out} and {r['figure']}: worst RSS growth after warm-up {worst * 100:+.2f} %, "
+          f"recorder drops {sum(r['recorder_drops'].values())}, overruns {r['agent_overruns']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
