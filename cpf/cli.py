@@ -374,6 +374,7 @@ def secure_init(
     router_host: Optional[list[str]] = typer.Option(
         None, "--router-host", help="another address or name the router is reached at (its certificate names it)"),
     force: bool = typer.Option(False, "--force", help="replace a CA already in DIR (and every key)"),
+    hosts: Optional[Path] = typer.Option(None, "--hosts", help="hosts file: also a router identity per host (router-<host>)"),
 ) -> None:
     """A CA, a certificate and key per service (CN = service name) and a Zenoh configuration
     per service: TLS only, mutual TLS, and for the router an access-control policy that denies
@@ -382,7 +383,7 @@ def secure_init(
 
     try:
         manifest = init(directory, scenario, listen=listen, router_hosts=tuple(router_host or ()),
-                        force=force)
+                        force=force, hosts_file=hosts)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     names = list(manifest["services"])

@@ -57,9 +57,6 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     listen = listen or "tcp/127.0.0.1:7447"
     services = mission_services(scenario_path, scenario, out_dir=out_dir, clock=clock,
                                 time_scale=time_scale, listen=listen, views=views)
-    if secure_dir is not None:
-        services = secure_services(services, secure_dir, keys.fleet_name(scenario.name))
-        supervisor_config = config_path(secure_dir, "launch")
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     if (hosts_file is None) != (host is None):
         raise ConfigError("--hosts and --host go together (a hosts file, and which host this is)")
@@ -69,6 +66,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         hosts = load_hosts(hosts_file, services)
         services = host_services(services, hosts, host)
         connect = [hosts[host].local_endpoint]
+    if secure_dir is not None:
+        services = secure_services(services, secure_dir, keys.fleet_name(scenario.name))
+        supervisor_config = config_path(secure_dir, "launch")
     recorder_here = any(s.role == "recorder" for s in services)
     agents = [s.name for s in services if s.role == "agent"]
     vehicles = agents + [s.name for s in services if s.role == "plant"]

@@ -36,8 +36,8 @@ What each grant means as Zenoh ACL rules (a subscription works only if both halv
     serve      ingress declare_queryable, reply; egress query
     ask        ingress query; egress reply, declare_queryable
 
-The routers of a mesh (``router``, ``router-<host>``) are allowed everything on ``**`` with
-each other: each one already filters its own clients.
+The routers of a mesh (``router``, ``router-<host>`` with ``--hosts FILE``) are allowed
+everything on ``**`` with each other: each one already filters its own clients.
 """
 
 from __future__ import annotations
@@ -207,15 +207,24 @@ def zenoh_config_dict(mode: str, *, ca: Path, cert: Path, key: Path, listen: Seq
     return cfg
 
 
-def _check_endpoint(endpoint: str) -> str:
+def _check_endpoint(endpoint: str, what: str = "--listen") -> str:
     if not endpoint.startswith("tls/"):
-        raise ConfigError(f"--listen {endpoint!r}: a secure router listens on tls/HOST:PORT only")
+        raise ConfigError(f"{what} {endpoint!r}: a secure fleet's links are tls/HOST:PORT only")
     return endpoint
 
 
+def _endpoint_host(endpoint: str) -> str:
+    return endpoint.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
+
+
 def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str = DEFAULT_LISTEN,
-                router_hosts: Sequence[str] = (), force: bool = False) -> dict:
-    """Write DIR (module docstring) for the scenario's mission; returns the manifest."""
+                router_hosts: Sequence[str] = (), force: bool = False,
+                hosts_file: str | Path | None = None) -> dict:
+    """Write DIR (module docstring) for the scenario's mission; returns the manifest.
+
+    ``hosts_file`` (``deploy.hosts``, every endpoint ``tls/``): also a router identity per host,
+    ``router-<host>``, its certificate naming the addresses it listens on, its configuration
+    listening and connecting as the file says; the routers of the mesh trust each other."""
     scenario = load_scenario(scenario_path)
     out = Path(out_dir).resolve()
     _check_endpoint(listen)
@@ -225,8 +234,18 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
     fleet = keys.fleet_name(scenario.name)
     services = mission_services(Path(scenario_path).resolve(), scenario, out_dir=out / "run",
                                 listen=listen)
-    host = listen.split("/", 1)[1].rsplit(":", 1)[0].strip("[]")
-    identities = fleet_identities(services, [host, *router_hosts])
+    identities = fleet_identities(services, [_endpoint_host(listen), *router_hosts])
+    mesh = {}
+    if hosts_file is not None:
+        from deploy.hosts import load_hosts
+
+        mesh = load_hosts(hosts_file, services)
+        for h in mesh.values():
+            for e in (*h.listen, *h.connect):
+                _check_endpoint(e, f"hosts file {hosts_file}: hosts.{h.name}")
+            addrs = tuple(dict.fromkeys(_endpoint_host(e) for e in h.listen))
+            identities.insert(1, Identity(f"router-{h.name}", "router", None,
+                                          ("127.0.0.1", "localhost", *addrs)))
     out.mkdir(parents=True, exist_ok=True)
     ca = pki.make_ca(f"cpf fleet {fleet} CA")
     ca.write(out / CA_CERT, out / CA_KEY)
@@ -238,7 +257,11 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
         if d.exists() and force:
             shutil.rmtree(d)
         pki.issue(ca, ident.name, ident.hosts).write(d / CERT, d / KEY)
-        if ident.role == "router":
+        if ident.role == "router" and ident.name.startswith("router-"):
+            h = mesh[ident.name[len("router-"):]]
+            cfg = zenoh_config_dict("router", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
+                                    listen=h.listen, connect=h.connect, acl=acl)
+        elif ident.role == "router":
             cfg = zenoh_config_dict("router", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
                                     listen=[listen], acl=acl)
         else:
