@@ -15,7 +15,6 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-
 from cpf import keys
 from cpf.wire import decode_json
 from cpf.zbus import ZenohBus, client_config, open_session

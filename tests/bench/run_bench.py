@@ -118,6 +118,7 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> 
     r1000 = next(r for r in rows if r["n"] == 1000)
     ls, lat, rec = runtime["lockstep"], runtime["latency"], runtime["recorder"]
     lsn, recn = runtime["lockstep_noviews"], runtime["recorder_noviews"]
+    lss, lats = runtime["lockstep_secure"], runtime["latency_secure"]
     j10, j50 = runtime["jitter10"], runtime["jitter50"]
     lines = [
         "# Benchmarks",
@@ -172,6 +173,13 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict) -> 
         f"| coordination packet latency agent → netem → agent (realtime, no emulated delay) | "
         f"p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms ({lat['received']}/{lat['sent']} packets) | "
         f"p50 < 1 ms, p99 < 5 ms | {met(lat['p50_ms'] < 1 and lat['p99_ms'] < 5)} |",
+        f"| with mutual TLS and access control (`cpf launch --secure`): lockstep paper mission, no views | "
+        f"{lss['mission_wall_s']:.1f} s = {lss['rtf']:.0f}× real time (plain, no views: {lsn['rtf']:.0f}×) | "
+        f"≥ 40× | {met(lss['rtf'] >= 40)} |",
+        f"| with mutual TLS and access control: packet latency agent → netem → agent | "
+        f"p50 {lats['p50_ms']:.2f} ms, p99 {lats['p99_ms']:.2f} ms ({lats['received']}/{lats['sent']} packets; "
+        f"plain p50 {lat['p50_ms']:.2f} ms) | p50 < 1 ms, p99 < 5 ms | "
+        f"{met(lats['p50_ms'] < 1 and lats['p99_ms'] < 5)} |",
         f"| agent loop lateness at 10 Hz, whole stack, realtime ×1 | p50 {j10['p50_ms']:.2f} ms, "
         f"p99 {j10['p99_ms']:.2f} ms, overruns {100 * j10['overrun_frac']:.2f} % of {j10['ticks']} ticks | "
         f"p99 < 2 ms, overruns < 0.1 % | {met(j10['p99_ms'] < 2 and j10['overrun_frac'] < 1e-3)} |",
@@ -208,6 +216,8 @@ def main() -> None:
     mission = bench_paper_mission()
     rows = bench_costs()
     runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
+               "lockstep_secure": rb.bench_lockstep(False, secure=True),
+               "latency_secure": rb.bench_latency(secure=True),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
                "recorder": rb.bench_recorder(), "recorder_noviews": rb.bench_recorder(views=False)}
     print(write_report(args.out, mission, rows, runtime))

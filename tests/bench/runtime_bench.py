@@ -10,7 +10,7 @@ import sys
 import tempfile
 import threading
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -64,8 +64,13 @@ def _scenario(tmp: Path, name: str, **overrides) -> Path:
     return path
 
 
-def _launch(scenario: Path, out: Path, *extra: str) -> float:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+def _launch(scenario: Path, out: Path, *extra: str, secure: bool = False) -> float:
+    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{_free_port()}"
+    if secure:      # every service with its own certificate, mTLS and access control
+        from deploy.secure_configs import secure_init
+
+        secure_init(out.parent / "pki", scenario, listen=endpoint)
+        extra = (*extra, "--secure", str(out.parent / "pki"))
     t0 = time.perf_counter()
     subprocess.run([PY, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out), "--listen",
                     endpoint, *extra], cwd=ROOT, check=True, stdout=subprocess.DEVNULL,
@@ -79,11 +84,13 @@ def _telemetry(out: Path, fleet: str):
     return {t: (rec.messages[t], rec.log_time_ns[t]) for t in rec.messages if t.endswith("/telemetry")}
 
 
-def bench_lockstep(views: bool = True) -> dict:
-    """The paper mission (400 s) as processes in lockstep: mission-time / wall-time."""
+def bench_lockstep(views: bool = True, secure: bool = False) -> dict:
+    """The paper mission (400 s) as processes in lockstep: mission-time / wall-time
+    (``secure``: with mutual TLS and access control, ``cpf launch --secure``)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
-        wall_total = _launch(SCENARIOS / "paper.yaml", out, *(() if views else ("--no-views",)))
+        wall_total = _launch(SCENARIOS / "paper.yaml", out, *(() if views else ("--no-views",)),
+                             secure=secure)
         tel = _telemetry(out, "paper")
         spans = [(lt[-1] - lt[0]) / 1e9 for _, lt in tel.values()]
         mission_wall = max(spans) * 4000 / 3999
@@ -109,46 +116,67 @@ def bench_jitter(control_hz: float, duration_s: float = 30.0) -> dict:
                 "overrun_frac": overruns / ticks, "ticks": ticks}
 
 
-def bench_latency(n: int = 2000) -> dict:
-    """Coordination packet latency agent -> netem -> agent, realtime, no emulated delay."""
-    with tempfile.TemporaryDirectory() as tmp, _procs() as start:
+def bench_latency(n: int = 2000, secure: bool = False) -> dict:
+    """Coordination packet latency agent -> netem -> agent, realtime, no emulated delay
+    (``secure``: mutual TLS and access control; the measuring client then holds agent 1's
+    identity to send and agent 2's to receive)."""
+    with tempfile.TemporaryDirectory() as tmp, _procs() as start, ExitStack() as stack:
         sc = _scenario(Path(tmp), "latency", duration_s=100000, link={"model": "always"})
         port = _free_port()
-        endpoint = f"tcp/127.0.0.1:{port}"
+        endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
         env = {**os.environ, "CPF_ZENOH_CONNECT": endpoint}
-        start("router", "--listen", endpoint)
-        time.sleep(1.0)
-        start("netem", str(sc), "--clock", "realtime", env=env)
+        pki = Path(tmp) / "pki"
+        if secure:
+            from deploy.secure_configs import secure_init
+
+            secure_init(pki, sc, listen=endpoint)
+            start("router", "--config", str(pki / "router" / "zenoh.json5"))
+            time.sleep(1.0)
+            start("netem", str(sc), "--clock", "realtime", "--zenoh-config",
+                  str(pki / "netem" / "zenoh.json5"), env=env)
+        else:
+            start("router", "--listen", endpoint)
+            time.sleep(1.0)
+            start("netem", str(sc), "--clock", "realtime", env=env)
         fleet = "latency"
         got: dict[int, float] = {}
         event = threading.Event()
-        with zenoh.open(client_config([endpoint])) as s:
-            def on_rx(sample):
-                seq = int.from_bytes(sample.payload.to_bytes()[3:7], "little")
-                got[seq] = time.perf_counter()
-                event.set()
-            sub = s.declare_subscriber(keys.acoustic_rx(fleet, 2, 1), on_rx)
-            tokens = [s.liveliness().declare_token(keys.alive(fleet, "agent", v)) for v in (1, 2, 3)]
-            pub = s.declare_publisher(keys.acoustic_tx(fleet, 1))
-            sent: dict[int, float] = {}
-            deadline = time.monotonic() + 20
-            seq = 0
-            while len(got) < 5 and time.monotonic() < deadline:     # wait for netem to route
-                seq += 1
-                pub.put(CoordinationPacket(1, seq, 0.0, 1.0, 0.5).encode())
-                time.sleep(0.05)
-            for _ in range(n):
-                seq += 1
-                event.clear()
-                sent[seq] = time.perf_counter()
-                pub.put(CoordinationPacket(1, seq, 0.0, 1.0, 0.5).encode())
-                event.wait(0.5)
-                time.sleep(0.002)
-            lat = np.array([(got[q] - sent[q]) * 1e3 for q in sent if q in got])
-            for tok in tokens:
-                tok.undeclare()
-            sub.undeclare()
-            pub.undeclare()
+
+        def session(identity: str):
+            cfg = str(pki / identity / "zenoh.json5") if secure else None
+            return stack.enter_context(zenoh.open(client_config([endpoint], cfg)))
+
+        s = session("agent-2")
+        tx = session("agent-1") if secure else s
+        others = [tx, session("agent-3")] if secure else [s, s]
+
+        def on_rx(sample):
+            seq = int.from_bytes(sample.payload.to_bytes()[3:7], "little")
+            got[seq] = time.perf_counter()
+            event.set()
+        sub = s.declare_subscriber(keys.acoustic_rx(fleet, 2, 1), on_rx)
+        tokens = [who.liveliness().declare_token(keys.alive(fleet, "agent", v))
+                  for who, v in ((others[0], 1), (s, 2), (others[1], 3))]
+        pub = tx.declare_publisher(keys.acoustic_tx(fleet, 1))
+        sent: dict[int, float] = {}
+        deadline = time.monotonic() + 20
+        seq = 0
+        while len(got) < 5 and time.monotonic() < deadline:     # wait for netem to route
+            seq += 1
+            pub.put(CoordinationPacket(1, seq, 0.0, 1.0, 0.5).encode())
+            time.sleep(0.05)
+        for _ in range(n):
+            seq += 1
+            event.clear()
+            sent[seq] = time.perf_counter()
+            pub.put(CoordinationPacket(1, seq, 0.0, 1.0, 0.5).encode())
+            event.wait(0.5)
+            time.sleep(0.002)
+        lat = np.array([(got[q] - sent[q]) * 1e3 for q in sent if q in got])
+        for tok in tokens:
+            tok.undeclare()
+        sub.undeclare()
+        pub.undeclare()
         return {"p50_ms": float(np.percentile(lat, 50)), "p99_ms": float(np.percentile(lat, 99)),
                 "received": int(lat.size), "sent": n}
 

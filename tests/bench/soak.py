@@ -106,12 +106,9 @@ def soak_scenario(base: Path, mission_s: float, work: Path) -> Path:
     return path
 
 
-def recorder_drops(mcap: Path, fleet: str, ids, K: int) -> dict[str, int]:
+def recorder_drops(rec, fleet: str, ids) -> dict[str, int]:
     """Per published stream, how many messages the publishers sent that are not recorded:
     telemetry (one per tick per agent) and commands (one per tick per agent)."""
-    from ground_station.recording import read_recording
-
-    rec = read_recording(mcap)
     drops = {}
     for vid in ids:
         tel = rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", [])
@@ -121,10 +118,7 @@ def recorder_drops(mcap: Path, fleet: str, ids, K: int) -> dict[str, int]:
     return drops
 
 
-def agent_overruns(mcap: Path, fleet: str, ids) -> dict[int, int]:
-    from ground_station.recording import read_recording
-
-    rec = read_recording(mcap)
+def agent_overruns(rec, fleet: str, ids) -> dict[int, int]:
     out = {}
     for vid in ids:
         tel = rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", [])
@@ -183,6 +177,7 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
     log_path = work / "launch.log"
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
     started = time.time()
+    load_start = os.getloadavg()[0]
     with open(log_path, "w") as log:
         proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "launch", str(sc_path), "--out",
                                  str(work / "run"), "--listen", endpoint, "--clock", "realtime",
@@ -202,21 +197,26 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
                 except subprocess.TimeoutExpired:
                     os.killpg(proc.pid, signal.SIGKILL)
                     proc.wait()
+    load_end = os.getloadavg()[0]
     if code != 0:
         raise RuntimeError(f"the soak's launch exited {code}; log: {log_path}")
     warmup_wall_s = (all_up or 0.0) + min(WARMUP_MISSION_S, mission_s / 4) / time_scale
     rows = summarize(series, warmup_wall_s)
     fleet = "soak"
-    K = int(round(sc.duration_s * sc.rates.control_hz))
-    mcap = work / "run" / "run.mcap"
-    drops = recorder_drops(mcap, fleet, sc.ids, K)
-    overruns = agent_overruns(mcap, fleet, sc.ids)
+    from ground_station.recording import read_recording
+
+    rec = read_recording(work / "run" / "run.mcap")
+    drops = recorder_drops(rec, fleet, sc.ids)
+    overruns = agent_overruns(rec, fleet, sc.ids)
+    del rec
     metrics = json.loads((work / "run" / "metrics.json").read_text())
     figure = out.with_name("soak.png")
     plot(series, figure, warmup_wall_s)
     result = {"mission_s": mission_s, "time_scale": time_scale, "wall_s": time.time() - started,
               "rows": rows, "recorder_drops": drops, "agent_overruns": overruns,
-              "coordination_error": metrics["coordination_error"], "figure": str(figure)}
+              "coordination_error": metrics["coordination_error"], "figure": str(figure),
+              "ticks": int(round(sc.duration_s * sc.rates.control_hz)),
+              "load": (load_start, load_end)}
     out.write_text(_markdown(result, scenario, warmup_wall_s))
     return result
 
@@ -243,7 +243,9 @@ def _markdown(r: dict, scenario: Path, warmup_wall_s: float) -> str:
     total_drops = sum(r["recorder_drops"].values())
     lines += ["", f"Recorder drops: {total_drops} "
               f"({', '.join(f'{k} {v}' for k, v in r['recorder_drops'].items())}).",
-              f"Agent overruns: {', '.join(f'agent {k}: {v}' for k, v in r['agent_overruns'].items())}.",
+              f"Agent overruns: {', '.join(f'agent {k}: {v}' for k, v in r['agent_overruns'].items())} "
+              f"(of {r['ticks']} ticks each; load average {r['load'][0]:.1f} at the start, "
+              f"{r['load'][1]:.1f} at the end, on {os.cpu_count()} cores).",
               f"coordination_error of the run: {r['coordination_error']:.3g}.", "",
               f"![RSS and CPU over time]({Path(r['figure']).name})", ""]
     return "\n".join(lines)
