@@ -77,13 +77,13 @@ class Hosts:
             subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=10)
         self.made.clear()
 
-    def hosts_file(self, path: Path) -> Path:
-        top = [f"tcp/{SUBNETS[h][1]}:{PORT}" for h in SUBNETS]
+    def hosts_file(self, path: Path, proto: str = "tcp") -> Path:
+        top = [f"{proto}/{SUBNETS[h][1]}:{PORT}" for h in SUBNETS]
         data = {"hosts": {
-            "topside": {"listen": [f"tcp/127.0.0.1:{PORT}", *top],
+            "topside": {"listen": [f"{proto}/127.0.0.1:{PORT}", *top],
                         "services": ["netem", "recorder", "plant-3", "agent-3"]},
-            **{h: {"listen": [f"tcp/127.0.0.1:{PORT}", f"tcp/{SUBNETS[h][0]}:{PORT}"],
-                   "connect": [f"tcp/{SUBNETS[h][1]}:{PORT}"],
+            **{h: {"listen": [f"{proto}/127.0.0.1:{PORT}", f"{proto}/{SUBNETS[h][0]}:{PORT}"],
+                   "connect": [f"{proto}/{SUBNETS[h][1]}:{PORT}"],
                    "services": [f"plant-{h[-1]}", f"agent-{h[-1]}"]} for h in SUBNETS}}}
         path.write_text(yaml.safe_dump(data))
         return path
@@ -151,8 +151,15 @@ def hosts():
         assert not any(name in listed for name in made.ns.values()), listed
 
 
-def _start_fleet(made: Hosts, launches: list, scenario: Path, tmp_path: Path, *extra: str):
-    hosts_file = made.hosts_file(tmp_path / "hosts.yaml")
+def _start_fleet(made: Hosts, launches: list, scenario: Path, tmp_path: Path, *extra: str,
+                 secure: bool = False):
+    hosts_file = made.hosts_file(tmp_path / "hosts.yaml", "tls" if secure else "tcp")
+    if secure:     # a certificate per service and per host's router; mTLS and ACL everywhere
+        from deploy.secure_configs import secure_init
+
+        secure_init(tmp_path / "pki", scenario, listen=f"tls/127.0.0.1:{PORT}",
+                    hosts_file=hosts_file)
+        extra = (*extra, "--secure", str(tmp_path / "pki"))
     runs = {}
     for host in ("topside", "auv1", "auv2"):
         runs[host] = HostLaunch(made, host, scenario, hosts_file, tmp_path / host, *extra)
@@ -160,14 +167,17 @@ def _start_fleet(made: Hosts, launches: list, scenario: Path, tmp_path: Path, *e
     return runs
 
 
-def test_lockstep_paper_mission_over_three_hosts_equals_simulate(tmp_path, hosts):
+@pytest.mark.parametrize("secure", [False, True], ids=["plain", "mtls-acl"])
+def test_lockstep_paper_mission_over_three_hosts_equals_simulate(tmp_path, hosts, secure):
     made, launches = hosts
-    runs = _start_fleet(made, launches, SCENARIOS / "paper.yaml", tmp_path)
+    runs = _start_fleet(made, launches, SCENARIOS / "paper.yaml", tmp_path, secure=secure)
     for host in ("auv1", "auv2", "topside"):
         assert runs[host].wait(300) == 0, f"{host}:\n{runs[host].log()[-3000:]}"
     for host in ("auv1", "auv2"):
         assert f"host {host}: its share of the mission is done" in runs[host].log()
     assert "router-topside" in runs["topside"].log()
+    if secure:
+        assert "router-auv1/zenoh.json5" in runs["auv1"].log() and "tls/" in runs["auv1"].log()
     metrics = __import__("json").loads((tmp_path / "topside" / "metrics.json").read_text())
     _assert_close(_simulate(SCENARIOS / "paper.yaml", tmp_path), metrics)
 
