@@ -375,6 +375,8 @@ def secure_init(
         None, "--router-host", help="another address or name the router is reached at (its certificate names it)"),
     force: bool = typer.Option(False, "--force", help="replace a CA already in DIR (and every key)"),
     hosts: Optional[Path] = typer.Option(None, "--hosts", help="hosts file: also a router identity per host (router-<host>)"),
+    paths_root: Optional[str] = typer.Option(
+        None, "--paths-root", help="configs name the files under this folder (where DIR is mounted, e.g. /run/cpf-secure in containers)"),
 ) -> None:
     """A CA, a certificate and key per service (CN = service name) and a Zenoh configuration
     per service: TLS only, mutual TLS, and for the router an access-control policy that denies
@@ -383,7 +385,7 @@ def secure_init(
 
     try:
         manifest = init(directory, scenario, listen=listen, router_hosts=tuple(router_host or ()),
-                        force=force, hosts_file=hosts)
+                        force=force, hosts_file=hosts, paths_root=paths_root)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     names = list(manifest["services"])

@@ -219,12 +219,15 @@ def _endpoint_host(endpoint: str) -> str:
 
 def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str = DEFAULT_LISTEN,
                 router_hosts: Sequence[str] = (), force: bool = False,
-                hosts_file: str | Path | None = None) -> dict:
+                hosts_file: str | Path | None = None, paths_root: str | None = None) -> dict:
     """Write DIR (module docstring) for the scenario's mission; returns the manifest.
 
     ``hosts_file`` (``deploy.hosts``, every endpoint ``tls/``): also a router identity per host,
     ``router-<host>``, its certificate naming the addresses it listens on, its configuration
-    listening and connecting as the file says; the routers of the mesh trust each other."""
+    listening and connecting as the file says; the routers of the mesh trust each other.
+
+    ``paths_root``: the configurations name the files under this directory instead of DIR (where
+    DIR's files are mounted in containers: ``python -m deploy.compose --secure``)."""
     scenario = load_scenario(scenario_path)
     out = Path(out_dir).resolve()
     _check_endpoint(listen)
@@ -252,26 +255,25 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
     acl = access_control(identities, fleet)
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     entries = {}
+    named = Path(paths_root) if paths_root else out      # where the configurations find the files
     for ident in identities:
         d = out / ident.name
         if d.exists() and force:
             shutil.rmtree(d)
         pki.issue(ca, ident.name, ident.hosts).write(d / CERT, d / KEY)
+        files = dict(ca=named / CA_CERT, cert=named / ident.name / CERT, key=named / ident.name / KEY)
         if ident.role == "router" and ident.name.startswith("router-"):
             h = mesh[ident.name[len("router-"):]]
-            cfg = zenoh_config_dict("router", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
-                                    listen=h.listen, connect=h.connect, acl=acl)
+            cfg = zenoh_config_dict("router", **files, listen=h.listen, connect=h.connect, acl=acl)
         elif ident.role == "router":
-            cfg = zenoh_config_dict("router", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
-                                    listen=[listen], acl=acl)
+            cfg = zenoh_config_dict("router", **files, listen=[listen], acl=acl)
         else:
-            cfg = zenoh_config_dict("client", ca=out / CA_CERT, cert=d / CERT, key=d / KEY,
-                                    connect=connect)
+            cfg = zenoh_config_dict("client", **files, connect=connect)
         (d / ZCONFIG).write_text(json.dumps(cfg, indent=2) + "\n")
         entries[ident.name] = {"role": ident.role, "vehicle": ident.vehicle,
                                "config": str(d / ZCONFIG)}
     manifest = {"fleet": fleet, "scenario": str(Path(scenario_path).resolve()),
-                "listen": listen, "services": entries}
+                "listen": listen, "paths_root": str(named), "services": entries}
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
 

@@ -194,3 +194,40 @@ def test_cli_secure_init(tmp_path):
     assert res.exit_code == 2 and "already holds a CA" in res.output
     res = runner.invoke(app, ["secure", "init", str(tmp_path / "t"), "--scenario", "nope.yaml"])
     assert res.exit_code == 2
+
+
+def test_secure_compose_mounts_only_each_services_own_key(tmp_path):
+    """``python -m deploy.compose --secure DIR``: TLS endpoints, each container its own config,
+    the CA certificate and its own folder mounted read-only; Compose accepts the file."""
+    import shutil
+    import subprocess
+    import sys
+
+    import yaml
+
+    from deploy import compose
+
+    secure_init(tmp_path / "secure", PAPER, listen="tls/0.0.0.0:7447", paths_root="/run/cpf-secure")
+    cfg = json.loads((tmp_path / "secure" / "agent-1" / "zenoh.json5").read_text())
+    assert cfg["transport"]["link"]["tls"]["connect_private_key"] == "/run/cpf-secure/agent-1/key.pem"
+    out = tmp_path / "docker-compose.yml"
+    compose.write_compose(PAPER, out, secure_dir="./secure")
+    spec = yaml.safe_load(out.read_text())["services"]
+    assert spec["router"]["command"][:3] == ["router", "--listen", "tls/0.0.0.0:7447"]
+    assert spec["router"]["command"][-2:] == ["--config", "/run/cpf-secure/router/zenoh.json5"]
+    for name, entry in spec.items():
+        mounts = [v for v in entry.get("volumes", []) if v.startswith("./secure")]
+        assert mounts == ["./secure/ca.pem:/run/cpf-secure/ca.pem:ro",
+                          f"./secure/{name}:/run/cpf-secure/{name}:ro"], name
+        if name != "router":
+            assert entry["environment"]["CPF_ZENOH_CONNECT"] == "tls/router:7447"
+            assert entry["command"][-2:] == ["--zenoh-config", f"/run/cpf-secure/{name}/zenoh.json5"]
+    san = pki.load_cert(tmp_path / "secure" / "router" / "cert.pem").extensions \
+        .get_extension_for_class(x509.SubjectAlternativeName).value
+    assert "router" in san.get_values_for_type(x509.DNSName)   # what the clients connect to
+    binary = (shutil.which("docker-compose", path=str(Path(sys.executable).parent))
+              or shutil.which("docker-compose"))
+    if binary:
+        run = subprocess.run([binary, "-f", str(out), "config", "--quiet"], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0, run.stderr
