@@ -124,7 +124,8 @@ def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None) -> 
             token=(keys.alive(f, "agent", v),), watch=alive_all)
     if role == "plant":
         v = vehicle
-        return Grants(publish=(keys.state(f, v),), subscribe=(keys.cmd(f, v),),
+        # the clock: in realtime the plant takes the mission epoch from netem's clock message
+        return Grants(publish=(keys.state(f, v),), subscribe=(keys.cmd(f, v), keys.clock(f)),
                       token=(keys.alive(f, "plant", v),), watch=alive_all)
     if role == "netem":
         return Grants(

@@ -191,3 +191,30 @@ def test_secure_lockstep_paper_mission_equals_simulate(tmp_path, launch):
     assert run_.wait(240) == 0, run_.log()[-3000:]
     assert "--zenoh-config" in run_.log() and endpoint in run_.log()
     _assert_close(_simulate(SCENARIOS / "paper.yaml", tmp_path), run_.metrics())
+
+
+def test_secure_realtime_mission_runs_and_gs_sees_it(tmp_path, launch):
+    """Realtime (the plants and agents take the mission epoch from netem's clock): the secure
+    fleet runs the whole mission, and `cpf gs status` with gs's identity sees its telemetry."""
+    sc = write_scenario(tmp_path, "paper", "secure-rt", duration_s=100, rates={"state_hz": 20})
+    endpoint = _tls_endpoint()
+    pki_dir = tmp_path / "pki"
+    secure_init(pki_dir, sc, listen=endpoint)
+    run_ = launch(sc, "rt", "--secure", str(pki_dir), "--listen", endpoint, "--no-views",
+                  "--clock", "realtime", "--time-scale", "10")
+    run_.wait_for_line(r"all \d+ services up", 90)
+    fleet = keys.fleet_name("secure-rt")
+    with _session(pki_dir, "gs", endpoint) as gs:     # the mission has started
+        tel = threading.Event()
+        sub = gs.declare_subscriber(keys.telemetry(fleet, 3), lambda _s: tel.set())
+        assert tel.wait(30), "no telemetry: the secure realtime mission did not start"
+        sub.undeclare()
+    res = subprocess.run([sys.executable, "-m", "cpf.cli", "gs", "status", "--once", "--json",
+                          "--zenoh-config", str(pki_dir / "gs" / "zenoh.json5")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    snap = json.loads(res.stdout)
+    assert snap["fleet"] == fleet and snap["netem_alive"] and snap["recorder_alive"]
+    assert all(v["k"] is not None and v["alive"] for v in snap["vehicles"].values()), snap
+    assert run_.wait(120) == 0, run_.log()[-3000:]
+    assert run_.metrics()["coordination_error"] < 1e-2

@@ -145,7 +145,8 @@ def test_each_role_gets_exactly_its_keys(secure_dir):
     ok = lambda cn, msg, key, flow="ingress": _allowed(acl, cn, flow, msg, key)  # noqa: E731
     # plant i: its own state out, its own command in; nothing else
     assert ok("plant-2", "put", keys.state(F, 2)) and not ok("plant-2", "put", keys.state(F, 1))
-    assert ok("plant-2", "declare_subscriber", keys.cmd(F, 2))
+    assert ok("plant-2", "declare_subscriber", keys.cmd(F, 2)) and ok("plant-2", "put", keys.clock(F), "egress")
+    assert not ok("plant-2", "put", keys.clock(F))
     assert not ok("plant-2", "declare_subscriber", keys.cmd(F, 1))
     assert not ok("plant-2", "put", keys.cmd(F, 2)) and not ok("plant-2", "query", keys.ctl(F, "links"))
     # netem: the acoustic rx side, clock, link events, the link-control queryable
