@@ -99,8 +99,9 @@ def gains(
 
 @app.command()
 def router(
-    listen: list[str] = typer.Option(["tcp/127.0.0.1:7447"], "--listen", help="endpoint(s) to listen on"),
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on (default: the --config file's, else tcp/127.0.0.1:7447)"),
     config: Optional[Path] = typer.Option(None, "--config", help="Zenoh JSON5 configuration file"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="other routers to link to (a router per host)"),
 ) -> None:
     """Run the Zenoh router every other process connects to."""
     from cpf.checks import check_endpoints
@@ -109,10 +110,12 @@ def router(
 
     try:
         check_endpoints(listen, "--listen", listen=True)
+        check_endpoints(connect, "--connect")
     except CpfError as exc:
         _fail(exc)
     try:
-        serve(list(listen), str(config) if config else None, stop_on_signals())
+        serve(list(listen) if listen else None, str(config) if config else None, stop_on_signals(),
+              connect=list(connect) if connect else None)
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
         _fail(f"router: {exc}")
 
@@ -342,7 +345,8 @@ def gs_replay(recording: Path = typer.Argument(..., help="run.mcap"),
 def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, then exit"),
               as_json: bool = typer.Option(False, "--json", help="JSON instead of a table"),
               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
-              refresh_s: float = typer.Option(0.5, "--refresh", help="refresh period [s]")) -> None:
+              refresh_s: float = typer.Option(0.5, "--refresh", help="refresh period [s]"),
+              zenoh_config: Optional[Path] = ZConfigOpt) -> None:
     """The fleet: gamma, gamma_dot, |e|, neighbours heard and their age, overruns, alive/lost."""
     from cpf import keys
     from cpf.proc import stop_on_signals
@@ -355,7 +359,8 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
         if not refresh_s > 0:
             raise CpfError(f"--refresh {refresh_s}: must be > 0")
         code = status(keys.fleet_name(fleet) if fleet else None, connect=connect, once=once,
-                      as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals())
+                      as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals(),
+                      zenoh_config=str(zenoh_config) if zenoh_config else None)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -391,7 +396,8 @@ def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set 
              args: Optional[list[str]] = typer.Argument(None),
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
              as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
-             out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write")) -> None:
+             out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write"),
+             zenoh_config: Optional[Path] = ZConfigOpt) -> None:
     """Change the emulated acoustic channel live (through netem's query interface), or
     ``export RUN.mcap --out trace.csv``: a recording's packet fates as a replayable link trace."""
     from cpf import keys
@@ -418,7 +424,8 @@ def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set 
             keys.fleet_name(fleet) if fleet else None, op, connect=connect,
             edge=a[0] if op in ("down", "up") and a else None,
             model=a[0] if op == "set" and a else None, params=a[1:] if op == "set" else [],
-            groups=a[0] if op == "partition" and a else None, as_json=as_json)
+            groups=a[0] if op == "partition" and a else None, as_json=as_json,
+            zenoh_config=str(zenoh_config) if zenoh_config else None)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -465,10 +472,19 @@ def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
 @app.command()
 def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
            out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
-           listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="router endpoint"),
+           listen: Optional[str] = typer.Option(
+               None, "--listen", help="router endpoint (default tcp/127.0.0.1:7447; with --secure "
+                                      "the one `cpf secure init` wrote)"),
            views: bool = typer.Option(True, "--views/--no-views",
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
-           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP")) -> None:
+           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           secure: Optional[Path] = typer.Option(
+               None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
+                                      "control, each service with its own certificate"),
+           hosts: Optional[Path] = typer.Option(
+               None, "--hosts", help="hosts file: a router per host and which services run where"),
+           host: Optional[str] = typer.Option(
+               None, "--host", help="with --hosts: start this host's router and services only")) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
     from cpf.scenario import load_scenario
@@ -480,8 +496,44 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
             raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     except (CpfError, ValueError) as exc:
         _fail(exc)
-    _serve(lambda stop: launch_mission(scenario, out, clock=clock, time_scale=time_scale,
-                                       listen=listen, stop=stop, views=views, plant=plant))
+    _serve(lambda stop: launch_mission(
+        scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
+        listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
+        hosts_file=hosts, host=host))
+
+
+secure_app = typer.Typer(no_args_is_help=True,
+                         help="Mutual TLS and access control for a fleet (Zenoh's own).")
+app.add_typer(secure_app, name="secure")
+
+
+@secure_app.command("init")
+def secure_init(
+    directory: Path = typer.Argument(..., help="output directory (certificates, keys, Zenoh configurations)"),
+    scenario: Path = typer.Option(..., "--scenario", help="the mission whose services get an identity"),
+    listen: str = typer.Option("tls/127.0.0.1:7447", "--listen", help="the router's TLS endpoint"),
+    router_host: Optional[list[str]] = typer.Option(
+        None, "--router-host", help="another address or name the router is reached at (its certificate names it)"),
+    force: bool = typer.Option(False, "--force", help="replace a CA already in DIR (and every key)"),
+    hosts: Optional[Path] = typer.Option(None, "--hosts", help="hosts file: also a router identity per host (router-<host>)"),
+    paths_root: Optional[str] = typer.Option(
+        None, "--paths-root", help="configs name the files under this folder (where DIR is mounted, e.g. /run/cpf-secure in containers)"),
+) -> None:
+    """A CA, a certificate and key per service (CN = service name) and a Zenoh configuration
+    per service: TLS only, mutual TLS, and for the router an access-control policy that denies
+    by default and grants each service exactly its keys."""
+    from deploy.secure_configs import secure_init as init
+
+    try:
+        manifest = init(directory, scenario, listen=listen, router_hosts=tuple(router_host or ()),
+                        force=force, hosts_file=hosts, paths_root=paths_root)
+    except (CpfError, ValueError) as exc:
+        _fail(exc)
+    names = list(manifest["services"])
+    typer.echo(f"fleet {manifest['fleet']}: CA and {len(names)} identities ({', '.join(names)}); "
+               f"router on {manifest['listen']}")
+    typer.echo(f"wrote {Path(directory).resolve()}/ (manifest.json, ca.pem, <service>/cert.pem, "
+               f"key.pem, zenoh.json5); keep ca-key.pem off the fleet")
 
 
 def main() -> None:  # pragma: no cover - console entry point

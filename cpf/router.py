@@ -12,17 +12,25 @@ import threading
 
 import zenoh
 
-from cpf.zbus import zenoh_config
+from cpf.zbus import DEFAULT_ENDPOINT, config_endpoints, zenoh_config
 
 
-def serve(listen: list[str], config_file: str | None = None,
-          stop: threading.Event | None = None, ready: threading.Event | None = None) -> None:
-    """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set."""
+def serve(listen: list[str] | None, config_file: str | None = None,
+          stop: threading.Event | None = None, ready: threading.Event | None = None,
+          connect: list[str] | None = None) -> None:
+    """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set.
+    ``listen`` None: the configuration file's listen endpoints (a ``cpf secure init`` router
+    file has them), else ``tcp/127.0.0.1:7447``. ``connect``: other routers to link to (a
+    router per host, ``deploy.hosts``)."""
     stop = stop or threading.Event()
-    with zenoh.open(zenoh_config("router", listen=listen, config_file=config_file)) as session:
+    if not listen and not config_file:
+        listen = [DEFAULT_ENDPOINT]
+    cfg = zenoh_config("router", connect=connect or None, listen=listen, config_file=config_file)
+    with zenoh.open(cfg) as session:
         if ready is not None:
             ready.set()
         # the zid lets a launcher check that the router answering is the one it started
-        print(f"router listening on {', '.join(listen)} (zid {session.info.zid()})", flush=True)
+        print(f"router listening on {', '.join(config_endpoints(cfg, ('listen',)))} "
+              f"(zid {session.info.zid()})", flush=True)
         while not stop.wait(0.2):
             pass

@@ -10,7 +10,8 @@ queryable whose answer raises replies ``{"ok": false, "error": ...}``.
 Endpoints: every process is a client of the router endpoints given by ``--connect`` or the
 environment variable ``CPF_ZENOH_CONNECT`` (comma-separated, default ``tcp/127.0.0.1:7447``);
 multicast scouting is off; ``--zenoh-config FILE`` loads a Zenoh JSON5 configuration instead
-(then the endpoint options are applied on top of it).
+(then the endpoint options are applied on top of it; with neither, the file's own endpoints).
+:func:`open_session` turns a refused session into one line naming the endpoints.
 """
 
 from __future__ import annotations
@@ -55,8 +56,57 @@ def zenoh_config(mode: str = "client", connect: Iterable[str] | None = None,
 
 
 def client_config(connect: Iterable[str] | None = None, config_file: str | None = None) -> zenoh.Config:
-    return zenoh_config("client", list(connect) if connect else default_endpoints(),
-                        config_file=config_file)
+    """Client mode. Endpoints: ``connect``, else ``$CPF_ZENOH_CONNECT``, else the configuration
+    file's own ``connect/endpoints`` when it has some (a ``cpf secure init`` file), else
+    ``tcp/127.0.0.1:7447``."""
+    if connect:
+        endpoints: list[str] | None = list(connect)
+    elif os.environ.get("CPF_ZENOH_CONNECT", "").strip() or not config_file:
+        endpoints = default_endpoints()
+    else:
+        endpoints = None if file_endpoints(config_file) else default_endpoints()
+    return zenoh_config("client", endpoints, config_file=config_file)
+
+
+def file_endpoints(config_file: str | None) -> list[str]:
+    """The ``connect/endpoints`` of a Zenoh configuration file ([] if none or no file)."""
+    if not config_file:
+        return []
+    try:
+        return list(json.loads(zenoh.Config.from_file(config_file).get_json("connect/endpoints")) or [])
+    except (zenoh.ZError, ValueError, TypeError):
+        return []
+
+
+class SessionError(RuntimeError):
+    """No Zenoh session could be opened; the message names the endpoints (one line)."""
+
+
+def config_endpoints(cfg: zenoh.Config, sections: Iterable[str] = ("connect",)) -> list[str]:
+    """The endpoints of a configuration: of the first of ``sections`` that has some."""
+    for section in sections:
+        try:
+            found = json.loads(cfg.get_json(f"{section}/endpoints"))
+        except (zenoh.ZError, ValueError, TypeError):
+            continue
+        if isinstance(found, dict):          # {"router": [...], "peer": [...]} form
+            found = [e for v in found.values() for e in (v or [])]
+        if found:
+            return [str(e) for e in found]
+    return []
+
+
+def open_session(cfg: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open(cfg)``, or SessionError naming the endpoints: nothing listens there, or the
+    router refused the link (under mutual TLS: no certificate, or one of another CA)."""
+    try:
+        return zenoh.open(cfg)
+    except zenoh.ZError as exc:
+        where = ", ".join(config_endpoints(cfg)) or "(no endpoint configured)"
+        reason = str(exc).split(" at /", 1)[0].strip().splitlines()[0] if str(exc) else "refused"
+        raise SessionError(f"cannot open a Zenoh session to {where}: no router answers there, "
+                           f"or it refused this client (TLS: no certificate, or one from another "
+                           f"CA) [{reason}]") from None
 
 
 CONNECT_RETRY_S = 10.0
@@ -64,29 +114,31 @@ CONNECT_RETRY_S = 10.0
 
 def open_client(connect: Iterable[str] | None = None, config_file: str | None = None,
                 retry_s: float = CONNECT_RETRY_S, stop: threading.Event | None = None) -> zenoh.Session:
-    """A client session to the router, retried for ``retry_s`` (the router may be starting);
-    ConfigError for endpoints or a configuration file Zenoh refuses, RouterUnreachable (naming
-    the endpoints) when none answered in time, KeyboardInterrupt when ``stop`` is set first."""
+    """A client session to the router (``connect``, else $CPF_ZENOH_CONNECT, else the
+    configuration file's own endpoints, else the default), retried for ``retry_s`` (the router
+    may be starting); ConfigError for endpoints or a configuration file Zenoh refuses,
+    RouterUnreachable (naming the endpoints, and that under mutual TLS a missing or foreign
+    certificate is refused the same way) when none let it in in time, KeyboardInterrupt when
+    ``stop`` is set first."""
     from cpf.errors import ConfigError, RouterUnreachable
 
-    eps = list(connect) if connect else default_endpoints()
     try:
-        cfg = client_config(eps, config_file)
+        cfg = client_config(connect, config_file)
     except zenoh.ZError as exc:
-        where = f"--zenoh-config {config_file}" if config_file else f"endpoints {', '.join(eps)}"
+        where = f"--zenoh-config {config_file}" if config_file else \
+            f"endpoints {', '.join(connect or default_endpoints())}"
         raise ConfigError(f"{where}: refused by Zenoh ({' '.join(str(exc).split())[:200]})") from None
     deadline = time.monotonic() + retry_s
     waiter = stop or threading.Event()
     while True:
         try:
-            return zenoh.open(cfg)
-        except zenoh.ZError:
+            return open_session(cfg)
+        except SessionError as exc:
             if waiter.is_set():
                 raise KeyboardInterrupt from None        # stopped while waiting: not an error
             if time.monotonic() >= deadline:
-                raise RouterUnreachable(
-                    f"no Zenoh router reachable at {', '.join(eps)} (tried for {retry_s:g} s); "
-                    f"start one with `cpf router` or give --connect") from None
+                raise RouterUnreachable(f"{exc} (tried for {retry_s:g} s; start a router with "
+                                        f"`cpf router` or give --connect)") from None
             waiter.wait(0.2)
 
 
