@@ -90,7 +90,7 @@ def test_a_client_without_a_fleet_certificate_cannot_open_a_session(secure_route
                               "--vehicle", "1", "--zenoh-config", str(where / f"{name}.json5")],
                              cwd=ROOT, capture_output=True, text=True, timeout=60)
         lines = res.stderr.strip().splitlines()
-        assert res.returncode == 1 and len(lines) == 1, (name, res.stderr)
+        assert res.returncode == 2 and len(lines) == 1, (name, res.stderr)
         assert lines[0].startswith("cpf: error: cannot open a Zenoh session to " + endpoint), lines
 
 
