@@ -290,6 +290,12 @@ class Arc(_StackedPath):
     theta is measured from North towards East; turn = +1 runs North -> East (clockwise seen from
     above in NED), -1 the other way. gamma = horizontal arc length [m] (so |p_d'| =
     sqrt(1 + climb_per_m^2)); gamma is unbounded, a full circle is periodic in 2 pi r.
+
+    ``reference_radius_m`` = rho normalises the parameter: theta = start_angle_rad + turn *
+    gamma / rho, so gamma is arc length on a circle of radius rho and every arc that shares rho
+    turns through the same angle for the same gamma (a formation on concentric arcs does not
+    shear); |p_d'| = (r / rho) sqrt(1 + climb_per_m^2), the depth still climbs climb_per_m per
+    metre of the vehicle's own arc.
     """
 
     center_m: Vec3
@@ -297,6 +303,7 @@ class Arc(_StackedPath):
     start_angle_rad: float = 0.0
     turn: int = 1
     climb_per_m: float = 0.0
+    reference_radius_m: float | None = None
 
     def __post_init__(self) -> None:
         center = _vec3(self.center_m, "center_m")
@@ -304,27 +311,32 @@ class Arc(_StackedPath):
         th0 = _real(self.start_angle_rad, "start_angle_rad")
         turn = _turn(self.turn)
         k = _real(self.climb_per_m, "climb_per_m")
+        rho = r if self.reference_radius_m is None else _positive(self.reference_radius_m,
+                                                                  "reference_radius_m")
         _setfields(self, center_m=center, radius_m=r, start_angle_rad=th0, turn=turn,
-                   climb_per_m=k, _prm=np.array([*center, r, th0, float(turn), k]))
+                   climb_per_m=k, _prm=np.array([*center, r, th0, float(turn), k, rho]))
 
     @staticmethod
     def _eval_prm(prm, gamma, n_deriv):
-        cx, cy, cz, r, th0, sigma, k = (prm[..., i] for i in range(7))
-        th = th0 + sigma * gamma / r
+        cx, cy, cz, r, th0, sigma, k, rho = (prm[..., i] for i in range(8))
+        th = th0 + sigma * gamma / rho
         c, s = np.cos(th), np.sin(th)
         shape = th.shape
-        out = [_stack3(shape, cx + r * c, cy + r * s, cz + k * gamma)]
+        q = r / rho                                    # own arc length per unit gamma
+        out = [_stack3(shape, cx + r * c, cy + r * s, cz + k * q * gamma)]
         if n_deriv >= 1:
-            out.append(_stack3(shape, -sigma * s, sigma * c, k))
+            out.append(_stack3(shape, -sigma * q * s, sigma * q * c, k * q))
         if n_deriv >= 2:
-            out.append(_stack3(shape, -c / r, -s / r, 0.0))
+            q2 = q / rho
+            out.append(_stack3(shape, -q2 * c, -q2 * s, 0.0))
         if n_deriv >= 3:
-            sr2 = sigma / (r * r)
-            out.append(_stack3(shape, sr2 * s, -sr2 * c, 0.0))
+            q3 = sigma * q / (rho * rho)
+            out.append(_stack3(shape, q3 * s, -q3 * c, 0.0))
         return tuple(out)
 
     def max_speed(self) -> float:
-        return math.hypot(1.0, self.climb_per_m)
+        rho = self.reference_radius_m or self.radius_m
+        return self.radius_m / rho * math.hypot(1.0, self.climb_per_m)
 
 
 @dataclass(frozen=True)

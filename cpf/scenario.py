@@ -34,8 +34,18 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
 
 Path specs: ``{type: helix, radius_m, climb_m, period, phase_rad, center_m}``,
 ``{type: line, start_m, direction}``, ``{type: arc, center_m, radius_m, start_angle_rad, turn,
-climb_per_m}``, ``{type: lawnmower, origin_m, heading_rad, leg_length_m, spacing_m, n_legs,
-turn}``. Angles in radians may also be written as strings such as ``"-3*pi/4"``.
+climb_per_m, reference_radius_m}``, ``{type: lawnmower, origin_m, heading_rad, leg_length_m,
+spacing_m, n_legs, turn}``. Angles in radians may also be written as strings such as
+``"-3*pi/4"``.
+
+What gamma is, and so what ``coordination.v_L`` [gamma per second] means, per path type: on a
+helix gamma is dimensionless (``period`` of it per turn: the paper's v_L = 0.5 is 1/800 of a
+turn per second); on a line, an arc and a lawnmower gamma is metres of arc length (v_L in m/s
+along the path), except that an arc with ``reference_radius_m`` = rho measures it on a circle of
+radius rho: arcs that share rho turn through the same angle for the same gamma, so a formation
+on concentric arcs does not shear (each vehicle then runs at r / rho times v_L). Vehicles that
+coordinate must share a parameter in which "abreast" means equal gamma: copies of one template
+(translated) always do.
 """
 
 from __future__ import annotations
@@ -173,6 +183,7 @@ class ArcSpec(_AngleMixin):
     start_angle_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     turn: Literal[1, -1] = 1
     climb_per_m: float = Field(default=0.0, ge=-1e3, le=1e3)
+    reference_radius_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)
 
 
 class LawnmowerSpec(_AngleMixin):

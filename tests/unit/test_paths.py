@@ -364,3 +364,25 @@ def test_fleet_rejects_empty_and_non_paths():
         FleetPaths(())
     with pytest.raises(TypeError):
         FleetPaths((paper_helix(), "helix"))
+
+
+def test_arcs_with_a_reference_radius_turn_together_and_keep_their_derivatives():
+    """Concentric arcs normalised to one reference radius: same gamma, same angle (no shear);
+    analytic derivatives agree with finite differences."""
+    from cpf.paths import Arc
+
+    inner = Arc((0.0, 0.0, 0.0), 20.0, 0.3, 1, 0.01, reference_radius_m=25.0)
+    outer = Arc((0.0, 0.0, 0.0), 30.0, 0.3, 1, 0.01, reference_radius_m=25.0)
+    gamma = np.linspace(-40.0, 90.0, 27)
+    ang = lambda pt: np.arctan2(pt.p[:, 1], pt.p[:, 0])
+    assert np.allclose(ang(inner.eval(gamma)), ang(outer.eval(gamma)), atol=1e-12)
+    assert np.allclose(ang(inner.eval(gamma)), np.angle(np.exp(1j * (0.3 + gamma / 25.0))), atol=1e-12)
+    for arc in (inner, outer):
+        h = 1e-4
+        d = [arc.eval(gamma + h), arc.eval(gamma - h), arc.eval(gamma)]
+        assert np.allclose((d[0].p - d[1].p) / (2 * h), d[2].d1, atol=1e-6)
+        assert np.allclose((d[0].d1 - d[1].d1) / (2 * h), d[2].d2, atol=1e-6)
+        assert np.allclose((d[0].d2 - d[1].d2) / (2 * h), d[2].d3, atol=1e-6)
+        assert np.allclose(np.linalg.norm(d[2].d1, axis=1), arc.max_speed())
+    plain = Arc((0.0, 0.0, 0.0), 20.0, 0.3, 1, 0.01)
+    assert np.allclose(plain.eval(gamma).p, Arc((0.0, 0.0, 0.0), 20.0, 0.3, 1, 0.01, reference_radius_m=20.0).eval(gamma).p)
