@@ -15,8 +15,23 @@ import typer
 
 from cpf.errors import CpfError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                  pretty_exceptions_enable=False,
                   help="Coordinated path following of AUVs over failing acoustic links.")
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        typer.echo(f"cpf {version('cpf')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit")) -> None:
+    """Coordinated path following of AUVs over failing acoustic links."""
 
 
 def _fail(exc: Exception) -> None:
@@ -24,11 +39,40 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(code=2)
 
 
+SeedOpt = typer.Option(None, "--seed", help="override the scenario's seed (link models, [int >= 0])")
+DurationOpt = typer.Option(None, "--duration", help="override the scenario's duration_s [s]")
+NameOpt = typer.Option(None, "--fleet", help="override the scenario's name (the fleet's name in the keys)")
+
+
+def with_overrides(scenario: Path, out: Path, *, seed: int | None, duration_s: float | None,
+                   name: str | None) -> Path:
+    """The scenario file a run uses: ``scenario`` itself, or with --seed/--duration/--fleet a
+    file ``OUT/<stem>.override.yaml`` that extends it (every process of a launch reads it, and
+    the recording embeds it); validated here, before anything runs."""
+    import yaml
+
+    from cpf.scenario import load_scenario
+
+    keys_ = {k: v for k, v in (("seed", seed), ("duration_s", duration_s), ("name", name)) if v is not None}
+    if not keys_:
+        return scenario
+    derived = Path(out) / f"{Path(scenario).stem}.override.yaml"
+    try:
+        derived.parent.mkdir(parents=True, exist_ok=True)
+        derived.write_text(yaml.safe_dump({"extends": str(Path(scenario).resolve()), **keys_}))
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot write the overridden scenario ({exc.strerror})") from None
+    load_scenario(derived)             # refuse a bad override now, naming its key
+    return derived
+
+
 @app.command()
 def simulate(
-    scenario: Path = typer.Argument(..., help="scenario YAML file"),
+    scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file"),
     out: Path = typer.Option(Path("out/run"), "--out", help="output directory"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
+    fleet: Optional[str] = NameOpt,
 ) -> None:
     """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -36,6 +80,7 @@ def simulate(
     from mission.outputs import simulate as run_simulation
 
     try:
+        scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
         if quiet:
             metrics = run_simulation(scenario, out)
         else:
@@ -121,6 +166,9 @@ ClockOpt = typer.Option(None, "--clock", help="lockstep | realtime (default: the
 ScaleOpt = typer.Option(None, "--time-scale", help="realtime: mission seconds per wall second (default: the scenario's clock.time_scale)")
 
 
+ScenarioArg = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file")
+
+
 def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple[str, float]:
     """The clock of a run: the command line's, else the scenario file's ``clock:`` block;
     ConfigError naming the option if it is not usable."""
@@ -181,7 +229,7 @@ def _serve(run) -> None:
 
 
 @app.command()
-def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: str = ClockOpt,
+def plant(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehicle", help="vehicle id (in the scenario)"), clock: str = ClockOpt,
           time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
           zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="serve it as a MAVLink 2 vehicle on ENDPOINT (udpin:HOST:PORT, udpout:HOST:PORT, tcp:..., serial) instead of Zenoh"),
@@ -209,7 +257,7 @@ def plant(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: 
 
 
 @app.command()
-def agent(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: str = ClockOpt,
+def agent(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehicle", help="vehicle id (in the scenario)"), clock: str = ClockOpt,
           time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
           zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="fly a MAVLink 2 vehicle on ENDPOINT (udpout:HOST:PORT, udpin:..., tcp:..., serial) instead of the Zenoh plant"),
@@ -226,7 +274,7 @@ def agent(scenario: Path, vehicle: int = typer.Option(..., "--vehicle"), clock: 
 
 
 @app.command()
-def netem(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
+def netem(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: float = ScaleOpt,
           connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
           fleet: Optional[str] = FleetOpt) -> None:
     """Run the acoustic-link emulator (and, in lockstep, the mission clock)."""
@@ -242,7 +290,7 @@ app.add_typer(sweep_app, name="sweep")
 
 @sweep_app.command("delay")
 def sweep_delay(
-    scenario: Path = typer.Argument(..., help="scenario YAML file (links always up to see the delay alone)"),
+    scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file (links always up to see the delay alone)"),
     out: Path = typer.Option(Path("out/delay_sweep"), "--out", help="output directory"),
     delays: str = typer.Option("0:8:0.5", "--delays", help="START:STOP:STEP or a comma list [s]"),
     estimators: str = typer.Option("symmetric,reference_rate,reported_rate,hold", "--estimators",
@@ -317,7 +365,7 @@ def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run
 
 
 @gs_app.command("replay")
-def gs_replay(recording: Path = typer.Argument(..., help="run.mcap"),
+def gs_replay(recording: Path = typer.Argument(..., metavar="RUN.mcap", help="a recording (run.mcap)"),
               rrd: Optional[Path] = typer.Option(None, "--rrd", help="output .rrd (default: DIR/replay.rrd)"),
               serve: bool = typer.Option(False, "--serve", help="serve over gRPC until Ctrl-C"),
               port: int = typer.Option(9876, "--port", help="Rerun gRPC port")) -> None:
@@ -362,7 +410,7 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 
 
 @gs_app.command("layout")
-def gs_layout(scenario: Path = typer.Argument(..., help="scenario YAML file (the fleet's names)"),
+def gs_layout(scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file (the fleet's names)"),
               out: Path = typer.Option(Path("ground_station/layouts"), "--out", help="output directory")) -> None:
     """Write a Foxglove layout (cpf.json) and a Rerun blueprint (cpf.rbl) for a fleet's recordings."""
     from cpf.scenario import load_scenario
@@ -376,9 +424,9 @@ def gs_layout(scenario: Path = typer.Argument(..., help="scenario YAML file (the
 
 
 @gs_app.command("disturb")
-def gs_disturb(vehicle: int = typer.Argument(..., help="vehicle id"),
-               kind: str = typer.Argument(..., help="current | thrust_loss | push"),
-               params: Optional[list[str]] = typer.Argument(None, help="KEY=VALUE: v_ned_m_s=[0.2,0,0], fraction=0.5, impulse_ned_n_s=[0,300,0], duration_s=30, ..."),
+def gs_disturb(vehicle: int = typer.Argument(..., metavar="VEHICLE", help="vehicle id"),
+               kind: str = typer.Argument(..., metavar="TYPE", help="current | thrust_loss | push"),
+               params: Optional[list[str]] = typer.Argument(None, metavar="KEY=VALUE...", help="KEY=VALUE: v_ned_m_s=[0.2,0,0], fraction=0.5, impulse_ned_n_s=[0,300,0], duration_s=30, ..."),
                fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt) -> None:
     """Apply a disturbance to a running vehicle's plant, from now (or start_s=/t_s=)."""
     from ground_station.disturb import disturb_command
@@ -387,8 +435,8 @@ def gs_disturb(vehicle: int = typer.Argument(..., help="vehicle id"),
 
 
 @gs_app.command("links")
-def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
-             args: Optional[list[str]] = typer.Argument(None),
+def gs_links(op: str = typer.Argument(..., metavar="OP", help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
+             args: Optional[list[str]] = typer.Argument(None, metavar="ARGS...", help="the edge, groups, or MODEL KEY=VALUE ... of OP"),
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
              as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
              out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write")) -> None:
@@ -425,7 +473,7 @@ def gs_links(op: str = typer.Argument(..., help="show | down I-J | up I-J | set 
 
 
 @gs_app.command("report")
-def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
+def gs_report(recording: Path = typer.Argument(..., metavar="RUN.mcap", help="a recording (run.mcap)"),
               out: Path = typer.Option(..., "--out", help="output directory"),
               allow_truncated: bool = typer.Option(
                   False, "--allow-truncated",
@@ -444,7 +492,7 @@ def gs_report(recording: Path = typer.Argument(..., help="run.mcap"),
 
 
 @app.command()
-def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
+def channel(scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file"),
             out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
     """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
     (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
@@ -463,18 +511,21 @@ def channel(scenario: Path = typer.Argument(..., help="scenario YAML file"),
 
 
 @app.command()
-def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
+def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: float = ScaleOpt,
            out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
            listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="router endpoint"),
            views: bool = typer.Option(True, "--views/--no-views",
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
-           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP")) -> None:
+           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
+           fleet: Optional[str] = NameOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
 
     try:        # the clock is checked before anything starts
+        scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
         clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
         if plant not in ("zenoh", "mavlink"):
             raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
@@ -484,9 +535,26 @@ def launch(scenario: Path, clock: str = ClockOpt, time_scale: float = ScaleOpt,
                                        listen=listen, stop=stop, views=views, plant=plant))
 
 
-def main() -> None:  # pragma: no cover - console entry point
-    app()
+def main(argv: list[str] | None = None) -> int:
+    """The ``cpf`` console entry: usage errors too are one line on stderr and exit code 2."""
+    from typer.exceptions import TyperException
+
+    try:
+        code = app(args=argv, prog_name="cpf", standalone_mode=False)
+    except typer.Abort:
+        return 130
+    except TyperException as exc:          # typer's usage errors (its own click)
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            typer.echo(exc.format_message())
+            return 2
+        where = ctx.command_path if ctx is not None else "cpf"
+        message = " ".join(exc.format_message().split())
+        hint = f" (see '{where} --help')" if ctx is not None else ""
+        typer.echo(f"cpf: error: {message}{hint}", err=True)
+        return 2 if ctx is not None else exc.exit_code
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(app())
+    sys.exit(main())
