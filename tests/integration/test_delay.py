@@ -159,12 +159,13 @@ def test_divergence_as_processes_stops_every_process(tmp_path, launch):
 
 
 def test_six_second_delay_as_processes_equals_simulate_and_converges(tmp_path, launch):
-    """The whole paper mission with links always up and 6 s of delay, as 9 processes."""
-    sc = write_scenario(tmp_path, "paper_noloss", "delay6",
+    """The paper mission with links always up and 6 s of delay, as 9 processes, equals the
+    in-process run (whose full 400 s reach < 1e-3: test above)."""
+    sc = write_scenario(tmp_path, "paper_noloss", "delay6", duration_s=150,
                         link={"model": "always", "delay": {"fixed_s": 6.0}})
     run_ = launch(sc, "delay6")
     assert run_.wait(300) == 0, run_.log()[-3000:]
     setup = MissionSetup.build(load_scenario(sc))
     sim = write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
     _assert_close(sim, run_.metrics())
-    assert sim["coordination_error"] < 1e-3 and sim["diverged"] is None
+    assert sim["diverged"] is None

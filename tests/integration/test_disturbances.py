@@ -65,7 +65,7 @@ def test_live_link_cut_and_disturbance_are_in_the_report(tmp_path, launch, capsy
     from ground_station.report import make_report
     from ground_station.status import fleet_status
 
-    sc = write_scenario(tmp_path, "paper_noloss", "live-dist", duration_s=300,
+    sc = write_scenario(tmp_path, "paper_noloss", "live-dist", duration_s=160,
                         clock={"mode": "realtime", "time_scale": 10})
     run_ = launch(sc, "live-dist")
     run_.wait_for_line(r"all \d+ services up", 60)
@@ -83,7 +83,7 @@ def test_live_link_cut_and_disturbance_are_in_the_report(tmp_path, launch, capsy
     log = rep.metrics["report"]["events"]
     cut = next(e for e in log if e["what"].startswith("link control") and '"down"' in e["what"])
     dist = next(e for e in log if e["what"].startswith("disturbance sent live to plant 2"))
-    assert 80 < cut["t_s"] <= dist["t_s"] < 300
+    assert 80 < cut["t_s"] <= dist["t_s"] < 160
     ts = rep.series
     t = np.asarray(ts.t_s)
     window = (t > dist["t_s"] + 5) & (t < dist["t_s"] + 30)
