@@ -131,7 +131,7 @@ def test_realtime_mission_survives_an_outside_client(tmp_path, launch):
     """Poisoned sequence numbers, forged epochs (10**6 s ahead and behind) and bad queries all
     through a realtime mission: it ends by itself, exit 0, with a clean run's metrics within
     the tolerance of a realtime run; netem answered every query ok: false."""
-    sc = write_scenario(tmp_path, "paper", "outside", duration_s=60, rates={"state_hz": 20})
+    sc = write_scenario(tmp_path, "paper", "outside", duration_s=150, rates={"state_hz": 20})   # tail past the transient: a realtime run's timing then moves it little
     fleet = keys.fleet_name("outside")
     run_ = launch(sc, "outside", "--clock", "realtime", "--time-scale", "10")
     run_.wait_for_line(r"started netem", 60)
