@@ -84,9 +84,10 @@ def vehicle_params(scenario: Scenario, notes: list[str]) -> tuple[VehicleParams,
 
 
 def expected_e_norm_m(scenario: Scenario, params: VehicleParams) -> float:
-    """Steady-state ‖e‖ ≈ |M_11 δ_1| / k_e [m] (same as mission.outputs.expected_e_norm_m)."""
-    c = scenario.controller
-    return float(np.abs(params.M_kg[0] * c.delta1_m_s) / c.k_e)
+    """Steady-state ‖e‖ ≈ |M_11 δ_1| / k_e [m]: the PF law's designed along-track lag."""
+    from vehicle_agent.setup import expected_lag_m
+
+    return expected_lag_m(scenario, params)
 
 
 def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams,
