@@ -7,6 +7,7 @@ code 2.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -588,7 +589,26 @@ def secure_init(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The ``cpf`` console entry: usage errors too are one line on stderr and exit code 2."""
+    """The ``cpf`` console entry: usage errors too are one line on stderr and exit code 2.
+
+    ``CPF_PROFILE_DIR=<dir>`` in the environment runs the command under cProfile and writes
+    ``<dir>/<command>-<pid>.prof`` at exit (every process of a launch profiles itself)."""
+    profile_dir = os.environ.get("CPF_PROFILE_DIR")
+    if not profile_dir:
+        return _main(argv)
+    import cProfile
+
+    args = sys.argv[1:] if argv is None else argv
+    name = "-".join(a for a in args[:2] if not a.startswith("-")) or "cpf"
+    profiler = cProfile.Profile()
+    try:
+        return profiler.runcall(_main, argv)
+    finally:
+        Path(profile_dir).mkdir(parents=True, exist_ok=True)
+        profiler.dump_stats(str(Path(profile_dir) / f"{name.replace('/', '_')}-{os.getpid()}.prof"))
+
+
+def _main(argv: list[str] | None) -> int:
     from typer.exceptions import TyperException
 
     try:

@@ -5,8 +5,10 @@ service does.
 
 Start. Services start in list order, each as a child process in its own process group (so a
 Ctrl-C on the terminal reaches the launcher only, and the launcher stops the children in order),
-stdout and stderr merged and forwarded line by line to ``log`` as ``[name] line``. After each
-start the supervisor waits for that service to be ready before starting the next:
+stdout and stderr merged and forwarded line by line to ``log`` as ``[name] line``. Consecutive
+services of the same ``stage`` start together (their start-up, mostly imports and compiled
+kernels loading, overlaps); the supervisor waits for every one of them to be ready before it
+starts the next stage (a service whose stage is None is a stage of its own). A service is ready:
 
 - ``role == "router"``: ready when the router has printed its Zenoh id and a Zenoh client
   session to ``connect`` opens (retried) while the router process runs and reaches a router of
@@ -170,6 +172,20 @@ class Child:
                 pass
 
 
+def _stages(services: Sequence[Service]) -> list[list[Service]]:
+    """Runs of consecutive services with the same ``stage`` (``None``, and a router, always
+    alone: the others' sessions need the router)."""
+    runs: list[list[Service]] = []
+    for service in services:
+        last = runs[-1][-1] if runs else None
+        if last is not None and service.stage is not None and last.stage == service.stage \
+                and "router" not in (last.role, service.role):
+            runs[-1].append(service)
+        else:
+            runs.append([service])
+    return runs
+
+
 class Supervisor:
     """Starts, watches and stops a mission's services; use as ``with Supervisor(...) as sup:``.
 
@@ -241,25 +257,30 @@ class Supervisor:
 
     # -- start -------------------------------------------------------------------------------
     def start(self, stop: threading.Event | None = None) -> bool:
-        """Start every service in order, each ready before the next; False if ``stop`` was set.
+        """Start every service in order, a stage at a time (every service of a stage ready
+        before the next stage starts); False if ``stop`` was set.
 
         Raises LaunchError if a service exits or times out before it is ready.
         """
         if self.children or self._stopped:
             raise RuntimeError("Supervisor.start() runs once")
         stop = stop or threading.Event()
-        for service in self.services:
-            if stop.is_set():
-                return False
-            if service.role == "router":
-                self._check_no_router_answers(service)
-            child = Child(service, self.command(service), self.env, self.cwd, self._emit)
-            self.children[service.name] = child
-            self.note(f"started {service.name} (pid {child.pid}): {' '.join(child.argv)}")
-            if not self._await_ready(child, stop):
-                return False
-            child.ready_at = time.monotonic()
-            self.note(f"{service.name} ready after {child.ready_at - child.started_at:.2f} s")
+        for stage in _stages(self.services):
+            started = []
+            for service in stage:
+                if stop.is_set():
+                    return False
+                if service.role == "router":
+                    self._check_no_router_answers(service)
+                child = Child(service, self.command(service), self.env, self.cwd, self._emit)
+                self.children[service.name] = child
+                started.append(child)
+                self.note(f"started {service.name} (pid {child.pid}): {' '.join(child.argv)}")
+            for child in started:
+                if not self._await_ready(child, stop):
+                    return False
+                child.ready_at = time.monotonic()
+                self.note(f"{child.name} ready after {child.ready_at - child.started_at:.2f} s")
         return True
 
     def _await_ready(self, child: Child, stop: threading.Event) -> bool:

@@ -1,6 +1,8 @@
 """The one description of a mission's services, read by the launcher and by the compose file.
 
-Each service is one ``cpf`` subcommand. Start order is the list order; each service declares a
+Each service is one ``cpf`` subcommand. Start order is the list order, by stage: the launcher
+starts every service of a stage at once and waits until all of them are ready before the next
+stage (router; then netem, recorder and plants; then the agents). Each service declares a
 liveliness token (``cpf.keys.alive``) once it is ready, and waits itself for the tokens of what
 it needs, so ordering holds both under the launcher and under docker-compose.
 """
@@ -21,6 +23,11 @@ class Service:
     argv: tuple[str, ...]      # arguments of the `cpf` command
     alive_key: str | None      # liveliness token it declares when ready (router: none)
     vehicle: int | None = None
+    stage: int | None = None   # started together with the neighbouring services of its stage,
+                               # after the earlier ones are ready; None: a stage of its own
+
+
+ROUTER_STAGE, SERVICE_STAGE, AGENT_STAGE = 0, 1, 2
 
 
 MAVLINK_BASE_PORT = 14550      # compose: vehicle i's MAVLink port is 14550 + i
@@ -44,14 +51,15 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     scen = str(scenario_path)
     common = ("--clock", clock, "--time-scale", repr(float(time_scale)))
     services = [
-        Service("router", "router", ("router", "--listen", listen), None),
-        Service("netem", "netem", ("netem", scen, *common), keys.alive(fleet, "netem")),
+        Service("router", "router", ("router", "--listen", listen), None, stage=ROUTER_STAGE),
+        Service("netem", "netem", ("netem", scen, *common), keys.alive(fleet, "netem"),
+                stage=SERVICE_STAGE),
     ]
     if record:
         services.append(Service("recorder", "recorder",
                                 ("gs", "record", "--out", str(out_dir), "--scenario", scen)
                                 + (() if views else ("--no-views",)),
-                                keys.alive(fleet, "recorder")))
+                                keys.alive(fleet, "recorder"), stage=SERVICE_STAGE))
     links = mavlink_links or {vid: (f"udpin:0.0.0.0:{MAVLINK_BASE_PORT + vid}",
                                     f"udpout:plant-{vid}:{MAVLINK_BASE_PORT + vid}")
                               for vid in scenario.ids}
@@ -60,12 +68,13 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
             tlog = str(Path(out_dir) / f"vehicle-{vid}.tlog")
             services.append(Service(f"plant-{vid}", "plant",
                                     ("plant", scen, "--vehicle", str(vid), *common,
-                                     "--mavlink", links[vid][0], "--tlog", tlog), None, vid))
+                                     "--mavlink", links[vid][0], "--tlog", tlog), None, vid,
+                                    stage=SERVICE_STAGE))
         else:
             services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common),
-                                    keys.alive(fleet, "plant", vid), vid))
+                                    keys.alive(fleet, "plant", vid), vid, stage=SERVICE_STAGE))
     for vid in scenario.ids:
         extra = ("--mavlink", links[vid][1]) if plant == "mavlink" else ()
         services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *common, *extra),
-                                keys.alive(fleet, "agent", vid), vid))
+                                keys.alive(fleet, "agent", vid), vid, stage=AGENT_STAGE))
     return services

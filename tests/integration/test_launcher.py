@@ -151,6 +151,29 @@ def test_ordered_start_prefixed_logs_and_a_sigkilled_agent_under_continue():
     assert "stopping agent-1 (SIGTERM)" not in launch
 
 
+def test_a_stage_starts_together_and_the_next_stage_waits_for_all_of_it():
+    """Services of one stage are all spawned before any of them is ready; the next stage starts
+    only once every service of the stage before is ready (and sees their tokens)."""
+    from dataclasses import replace
+
+    port, log = free_port(), io.StringIO()
+    services = [router(port),
+                replace(stand_in("netem", "term", role="netem"), stage=1),
+                replace(stand_in("plant-1", "term", role="plant"), stage=1),
+                replace(stand_in("agent-1", "term", expect=key_of("plant-1")), stage=2),
+                replace(stand_in("agent-2", "term", expect=key_of("netem")), stage=2)]
+    with supervisor(services, port, log) as sup:
+        assert sup.start() is True
+        kids = sup.children
+        for a, b in (("netem", "plant-1"), ("agent-1", "agent-2")):
+            assert kids[b].started_at < kids[a].ready_at       # started together
+        first_ready = max(kids[n].ready_at for n in ("netem", "plant-1"))
+        assert min(kids[n].started_at for n in ("agent-1", "agent-2")) >= first_ready
+        for name in ("agent-1", "agent-2"):
+            assert "expect-alive True" in lines_of(log, name)
+    assert_none_left(sup)
+
+
 def test_a_failing_child_is_named_with_its_code_and_everything_stops():
     port, log = free_port(), io.StringIO()
     services = [router(port), stand_in("plant-1", "term", role="plant"),
