@@ -30,7 +30,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import erfc
 
 from cpf.errors import ConfigError
 
@@ -71,6 +70,8 @@ def ber(snr_db, modulation: str):
     """Bit error rate at ``snr_db`` [dB]: bpsk 0.5 erfc(sqrt(snr)), bfsk 0.5 exp(-snr/2)."""
     snr = 10.0 ** (np.asarray(snr_db, dtype=float) / 10.0)
     if modulation == "bpsk":
+        from scipy.special import erfc       # only for a BPSK channel model: a lazy import
+
         return 0.5 * erfc(np.sqrt(snr))
     if modulation == "bfsk":
         return 0.5 * np.exp(-snr / 2.0)

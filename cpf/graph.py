@@ -9,7 +9,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-from scipy.linalg import null_space
 
 from cpf.errors import GraphError
 
@@ -79,4 +78,6 @@ def M_bar(n: int) -> np.ndarray:
     """An orthonormal basis of 1-perp: M_bar (n, n-1), M_bar' 1 = 0, M_bar' M_bar = I (Lemma 1)."""
     if n < 2:
         raise GraphError("coordination needs at least two vehicles")
+    from scipy.linalg import null_space      # here: scipy.linalg costs every process ~0.2 s to import
+
     return null_space(np.ones((1, n)))
