@@ -77,7 +77,7 @@ def simulate(
     """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from mission.outputs import simulate as run_simulation
+    from mission.simulate import simulate as run_simulation
 
     try:
         scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
@@ -132,14 +132,15 @@ def gains(
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
 ) -> None:
     """Certify coordination gains: spectra of Lemma 3, eq. (14), the Lemma 4 bound."""
+    from analysis.certify import certify
     from cpf.graph import parse_edges
-    from ground_station.gains import certify
+    from ground_station.gains import certificate_dict, certificate_text
 
     try:
         cert = certify(parse_edges(edges), a1, a2, alpha=alpha, lmi=lmi)
     except (CpfError, ValueError) as exc:
         _fail(exc)
-    typer.echo(json.dumps(cert.to_dict(), indent=2) if as_json else cert.to_text())
+    typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
 
 
 @app.command()

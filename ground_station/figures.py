@@ -17,6 +17,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from analysis.outages import outage_intervals
 from cpf.timeseries import MissionSeries
 
 DPI = 120
@@ -45,18 +46,6 @@ def _save(fig: Figure, path: str | Path) -> Path:
 
 def _ids(ts: MissionSeries) -> list[str]:
     return [str(v) for v in np.asarray(ts.ids).tolist()]
-
-
-def outage_intervals(t_s: np.ndarray, connected: np.ndarray, dt_s: float) -> list[tuple[float, float]]:
-    """Merged intervals [t_start, t_end) [s] over which the graph is disconnected."""
-    down = ~np.asarray(connected, dtype=bool)
-    t_s = np.asarray(t_s, dtype=float)
-    if down.size == 0:
-        return []
-    edges = np.diff(np.concatenate(([0], down.astype(np.int8), [0])))
-    starts = np.flatnonzero(edges == 1)
-    stops = np.flatnonzero(edges == -1) - 1  # last disconnected tick of each run
-    return [(float(t_s[a]), float(t_s[b] + dt_s)) for a, b in zip(starts, stops)]
 
 
 def formation_indices(t_s: np.ndarray, every_s: float = FORMATION_EVERY_S) -> np.ndarray:

@@ -4,7 +4,7 @@ One row per undirected edge i–j of the communication graph: the edge is *up* o
 [t_k, t_k + dt) when ``edge_up[k]`` (heard both ways at tick k), *down* otherwise; below, the
 strip of the whole graph: *connected* when ``connected[k]``, *disconnected* (χ_k = 1) otherwise.
 Consecutive ticks in the same state are merged into one bar. The title carries α̂ and T0 of
-eq. (5) as measured (ground_station.metrics); they are passed in, not recomputed here.
+eq. (5) as measured (analysis.metrics); they are passed in, not recomputed here.
 
 Matplotlib's object API on the Agg canvas, like ground_station.figures. Time [s].
 """
@@ -18,18 +18,14 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from cpf.timeseries import MissionSeries
-from ground_station.figures import _new_figure, _save, outage_intervals
+from analysis.outages import true_intervals
+from ground_station.figures import _new_figure, _save
 
 LINKS_ROW_IN = 0.45            # figure height per row [in]
 LINKS_WIDTH_IN = 12.0
 UP_COLOR, DOWN_COLOR = "tab:green", "tab:red"
 EDGE_UP_GID, EDGE_DOWN_GID = "edge_up", "edge_down"
 CONNECTED_GID, DISCONNECTED_GID = "connected", "disconnected"
-
-
-def true_intervals(t_s: np.ndarray, mask: np.ndarray, dt_s: float) -> list[tuple[float, float]]:
-    """Merged intervals [t_start, t_end) [s] over which ``mask`` (K,) is True."""
-    return outage_intervals(t_s, ~np.asarray(mask, dtype=bool), dt_s)
 
 
 def edge_label(edge) -> str:

@@ -3,11 +3,10 @@
 The scenario is the one embedded in the recording (ground_station.recorder), never the original
 file. DIR receives:
 
-- ``metrics.json``: exactly the keys and values ``cpf simulate`` writes (mission.outputs) —
-  λ_c, λ_d from eq. (14), or from the LMIs (13) when eq. (14) gives no certificate
-  (ground_station.gains.mission_certificate over the scenario's graph and gains),
-  ``e_norm_expected`` = |M_11 δ_1| / k_e — plus one key ``report`` with what only a recording
-  has (see :func:`report_section`);
+- ``metrics.json``: exactly the keys and values ``cpf simulate`` writes, from the same
+  function (analysis.metrics.mission_metrics: λ_c, λ_d from eq. (14), or from the LMIs (13)
+  when eq. (14) gives no certificate; ``e_norm_expected`` = |M_11 δ_1| / k_e) — plus one key
+  ``report`` with what only a recording has (see :func:`report_section`);
 - ``timeseries.npz`` (cpf.timeseries), ``trajectories.png`` and ``errors.png``
   (ground_station.figures), ``links.png`` (ground_station.link_figure);
 - ``report.md``: the figures, the metrics per vehicle and for the fleet, the connectivity
@@ -31,18 +30,17 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.metrics import mission_metrics
 from cpf import keys
 from cpf.errors import ConfigError, GraphError
-from cpf.graph import normalize_edges
 from cpf.scenario import Scenario
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
 from ground_station.figures import plot_errors, plot_trajectories
-from ground_station.gains import CERTIFICATE_NAMES, mission_certificate
+from ground_station.gains import CERTIFICATE_NAMES
 from ground_station.operator_figures import (event_log, plot_timing, plot_vehicles,
                                              scenario_disturbances, timing_series)
 from ground_station.link_figure import plot_links
-from ground_station.metrics import compute_metrics
 from ground_station.recording import (Recording, divergence_from_recording, read_recording,
                                       recording_scenario, series_from_recording)
 
@@ -81,29 +79,6 @@ def vehicle_params(scenario: Scenario, notes: list[str]) -> tuple[VehicleParams,
     notes.append(f"vehicle file {named} (named by the recorded scenario) is not on this machine; "
                  f"e_norm_expected uses the packaged default {DEFAULT_VEHICLE_FILE}")
     return load_vehicle_file(DEFAULT_VEHICLE_FILE), DEFAULT_VEHICLE_FILE, "packaged default"
-
-
-def expected_e_norm_m(scenario: Scenario, params: VehicleParams) -> float:
-    """Steady-state ‖e‖ ≈ |M_11 δ_1| / k_e [m]: the PF law's designed along-track lag."""
-    from vehicle_agent.setup import expected_lag_m
-
-    return expected_lag_m(scenario, params)
-
-
-def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams,
-                     diverged: dict | None = None) -> dict:
-    """The metrics dict ``cpf simulate`` writes for this series (mission.outputs.write_outputs)."""
-    from mission.outputs import coordination_config
-
-    edges = normalize_edges(scenario.graph.edges)
-    back = mission_certificate(edges, scenario.coordination.a1, scenario.coordination.a2,
-                               ids=scenario.ids).backing()
-    metrics = compute_metrics(ts, lambda_c=back and back[1], lambda_d=back and back[2],
-                              certificate=back and back[0],
-                              e_norm_expected_m=expected_e_norm_m(scenario, params),
-                              diverged=diverged)
-    metrics.update(coordination_config(scenario))
-    return metrics
 
 
 def _channel_kind(fleet: str, topic: str) -> str:
@@ -370,8 +345,8 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
         ts = series_from_recording(rec, scenario=scenario, notes=notes, u_max=params.u_max)
         if rec.truncated:
             notes.insert(0, _truncation_note(rec, scenario, ts))
-        metrics = simulate_metrics(ts, scenario, params,
-                                   divergence_from_recording(rec, scenario=scenario))
+        metrics = mission_metrics(ts, scenario, params,
+                                  divergence_from_recording(rec, scenario=scenario))
     except GraphError as exc:
         raise ConfigError(f"recording {mcap_path}: {_one_line(exc)}") from None
     except ConfigError as exc:

@@ -14,22 +14,27 @@ The laws are evaluated for all vehicles at once (they are the same pure function
 process calls with N = 1); what each vehicle does around them (neighbour estimates, controller
 memory, transmit decisions) is the agent's own ``VehicleCoordinator``. Every tick the fleet is
 checked against its envelope (``vehicle_agent.envelope``): a mission that diverges stops there.
+
+``run_mission`` is the in-process run; ``simulate`` is ``cpf simulate`` (scenario file in,
+outputs written by ``mission.outputs.write_outputs``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from cpf import keys
 from cpf.bus import InMemoryBus
+from cpf.checks import make_out_dir
 from cpf.graph import normalize_edges
 from cpf.model import rot_to_rpy
 from cpf.paths import build_paths
-from cpf.scenario import Scenario
+from cpf.scenario import Scenario, load_scenario
 from cpf.series import assemble
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import VehicleParams, load_vehicle_file
@@ -75,15 +80,25 @@ class MissionOutcome(NamedTuple):
     refused: dict[int, dict[str, int]]      # packets the wire could not carry, per vehicle
 
 
-def run(setup: MissionSetup, progress: Callable[[int, int], None] | None = None) -> MissionSeries:
-    """Run the mission; its time series (see ``run_mission`` for the divergence)."""
-    return run_mission(setup, progress).series
+def simulate(scenario_path: str | Path, out_dir: str | Path,
+             progress: Callable[[int, int], None] | None = None) -> dict:
+    """``cpf simulate``: validate, run (``run_mission``) and write a mission
+    (``mission.outputs.write_outputs``); returns its metrics. Raises ConfigError before running
+    on bad input. A mission that diverges still writes everything up to the divergence
+    (``metrics["diverged"]``)."""
+    from mission.outputs import write_outputs
+
+    setup = MissionSetup.build(load_scenario(scenario_path))
+    make_out_dir(out_dir)                    # --out is usable, before the mission runs
+    outcome = run_mission(setup, progress)
+    return write_outputs(setup, outcome.series, Path(out_dir), outcome.diverged, outcome.refused)
 
 
 def run_mission(setup: MissionSetup,
                 progress: Callable[[int, int], None] | None = None) -> MissionOutcome:
-    """Run the mission; ``progress(k, K)`` is called now and then. A mission that leaves its
-    envelope stops there: the series holds the ticks before it."""
+    """Run the mission in this process (the one entry point); ``progress(k, K)`` is called now
+    and then. A mission that leaves its envelope stops there: the series holds the ticks before
+    it."""
     from vehicle_agent.setup import pf_gains
 
     sc = setup.scenario

@@ -38,15 +38,13 @@ def sweep_scenario(path: str | Path, estimator: str, delay_s: float):
 
 
 def _run_one(args: tuple[str, str, float]) -> dict:
+    from analysis.metrics import coordination_error
     from mission.simulate import MissionSetup, run_mission
 
     path, estimator, delay_s = args
     outcome = run_mission(MissionSetup.build(sweep_scenario(path, estimator, delay_s)))
-    gamma = np.asarray(outcome.series.gamma)
-    tail = gamma[int(np.floor(0.75 * len(gamma))):]
-    err = float(np.max(tail.max(axis=1) - tail.min(axis=1)))
     return {"estimator": estimator, "delay_s": delay_s,
-            "coordination_error": err if np.isfinite(err) else None,
+            "coordination_error": coordination_error(outcome.series.gamma),
             "diverged": None if outcome.diverged is None else outcome.diverged.as_dict()}
 
 

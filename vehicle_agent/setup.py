@@ -56,17 +56,11 @@ def neighbours_of(vid: int, edges: Sequence[tuple[int, int]]) -> tuple[int, ...]
     return tuple(sorted({j for i, j in edges if i == vid} | {i for i, j in edges if j == vid}))
 
 
-def expected_lag_m(scenario: Scenario, params: VehicleParams) -> float:
-    """Steady-state ‖e‖ ≈ ‖M δ‖ / k_e [m]: the along-track lag the PF law is designed with
-    (controller note)."""
-    c = scenario.controller
-    return float(abs(params.M_kg[0] * c.delta1_m_s) / c.k_e)
-
-
 def mission_envelope(scenario: Scenario, params: VehicleParams, paths: FleetPaths,
                      gamma0: np.ndarray):
     """The divergence envelope (``vehicle_agent.envelope``) of a mission, from the scenario
     alone (every process derives the same one)."""
+    from analysis.lag import expected_lag_m
     from vehicle_agent.envelope import Envelope
 
     p0 = np.array([v.initial.p_ned_m for v in scenario.vehicles], dtype=float)

@@ -40,12 +40,12 @@ def _best(fn, repeat: int) -> float:
 
 def bench_paper_mission() -> dict:
     from cpf.scenario import load_scenario
-    from mission.simulate import MissionSetup, run
+    from mission.simulate import MissionSetup, run_mission
 
     setup = MissionSetup.build(load_scenario(ROOT / "deploy" / "scenarios" / "paper.yaml"))
-    run(MissionSetup.build(load_scenario(ROOT / "deploy" / "scenarios" / "paper_noloss.yaml")))  # warm
+    run_mission(MissionSetup.build(load_scenario(ROOT / "deploy" / "scenarios" / "paper_noloss.yaml")))  # warm
     t0 = time.perf_counter()
-    run(setup)
+    run_mission(setup)
     wall = time.perf_counter() - t0
     return {"wall_s": wall, "rtf": setup.scenario.duration_s / wall}
 

@@ -7,7 +7,7 @@ import numpy as np
 import mission.simulate as simulate
 from cpf.scenario import load_scenario
 from mission.outputs import write_outputs
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
@@ -22,7 +22,7 @@ def _run(name, tmp_path, monkeypatch):
 
     monkeypatch.setattr(simulate, "AcousticRelay", capture)
     setup = MissionSetup.build(load_scenario(SCENARIOS / f"{name}.yaml"))
-    ts = run(setup)
+    ts = run_mission(setup).series
     return setup, ts, write_outputs(setup, ts, tmp_path / name), relays[0]
 
 

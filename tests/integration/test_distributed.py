@@ -20,14 +20,14 @@ from cpf.timeseries import MissionSeries
 from cpf.wire import CommandMsg, CoordinationPacket
 from cpf.zbus import client_config
 from mission.outputs import write_outputs
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
 
 from .conftest import SCENARIOS, pid_alive, write_scenario
 
 
 def _simulate(scenario_path, tmp_path) -> dict:
     setup = MissionSetup.build(load_scenario(scenario_path))
-    return write_outputs(setup, run(setup), tmp_path / "sim")
+    return write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
 
 
 def _assert_close(a, b, path="metrics", tol=1e-9):

@@ -6,9 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis.lag import expected_lag_m
+from analysis.metrics import mission_metrics
 from cpf.scenario import load_scenario
-from mission.outputs import expected_e_norm_m, write_outputs
-from mission.simulate import MissionSetup, run
+from mission.outputs import write_outputs
+from mission.simulate import MissionSetup, run_mission
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
@@ -16,7 +18,7 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     setup = MissionSetup.build(load_scenario(SCENARIOS / "paper.yaml"))
-    ts = run(setup)
+    ts = run_mission(setup).series
     out = tmp_path_factory.mktemp("paper")
     metrics = write_outputs(setup, ts, out)
     return setup, ts, metrics, out
@@ -26,7 +28,7 @@ def test_paper_mission_meets_the_thresholds(paper):
     setup, ts, m, out = paper
     assert m["coordination_error"] < 1e-3
     assert m["speed_error"] < 1e-3
-    expected = expected_e_norm_m(setup)
+    expected = expected_lag_m(setup.scenario, setup.params)
     assert expected == pytest.approx(2.364, abs=1e-3)
     for vid, v in m["vehicles"].items():
         assert v["path_distance"] < 0.2, vid
@@ -80,9 +82,9 @@ def test_paper_pf_errors_match_the_note(paper):
 @pytest.mark.parametrize("name", ["paper_noloss", "paper_bernoulli50", "paper_gilbert"])
 def test_lossy_variants_converge(name):
     setup = MissionSetup.build(load_scenario(SCENARIOS / f"{name}.yaml"))
-    ts = run(setup)
-    from ground_station.metrics import compute_metrics
-    m = compute_metrics(ts, lambda_c=0.9844, lambda_d=0.117)
+    ts = run_mission(setup).series
+    m = mission_metrics(ts, setup.scenario, setup.params)   # rates from the certifier
+    assert m["lemma4_certificate"] == "eq14"
     assert m["coordination_error"] < 1e-3, m["coordination_error"]
     assert m["speed_error"] < 1e-3
     # an edge counts as up in a tick when its packets got through both ways
@@ -95,7 +97,7 @@ def test_lossy_variants_converge(name):
 
 def test_blackout_keeps_following_at_v_L_and_reconverges():
     setup = MissionSetup.build(load_scenario(SCENARIOS / "paper_blackout60.yaml"))
-    ts = run(setup)
+    ts = run_mission(setup).series
     t = ts.t_s
     black = (t >= 60.5) & (t < 120)
     assert not ts.connected[black].any() and ts.connected[(t > 1) & (t < 60)].all()

@@ -15,7 +15,7 @@ import zenoh
 from cpf import keys
 from cpf.scenario import load_scenario
 from mission.outputs import write_outputs
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
 
 from .conftest import write_scenario
 
@@ -98,7 +98,7 @@ class Outsider:
 
 def _simulate(scenario_path, tmp_path) -> dict:
     setup = MissionSetup.build(load_scenario(scenario_path))
-    return write_outputs(setup, run(setup), tmp_path / "sim")
+    return write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
 
 
 def test_lockstep_mission_is_not_poisoned_by_one_message(tmp_path, launch):

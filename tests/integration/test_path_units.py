@@ -8,7 +8,7 @@ import numpy as np
 import yaml
 
 from cpf.scenario import load_scenario
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
 
 from .conftest import SCENARIOS
 
@@ -19,7 +19,7 @@ def _angles_deg(ts) -> np.ndarray:
 
 
 def test_concentric_arcs_with_a_reference_radius_do_not_shear(tmp_path):
-    ts = run(MissionSetup.build(load_scenario(SCENARIOS / "concentric_arcs.yaml")))
+    ts = run_mission(MissionSetup.build(load_scenario(SCENARIOS / "concentric_arcs.yaml"))).series
     a = _angles_deg(ts)
     rel = a - a[:, 1:2]                             # angles relative to the middle vehicle
     t = np.asarray(ts.t_s)
@@ -35,6 +35,6 @@ def test_concentric_arcs_with_a_reference_radius_do_not_shear(tmp_path):
     raw["vehicle_file"] = str((SCENARIOS.parent / "vehicles" / "sirene.yaml").resolve())
     sheared = tmp_path / "sheared.yaml"
     sheared.write_text(yaml.safe_dump(raw))
-    a2 = _angles_deg(run(MissionSetup.build(load_scenario(sheared))))
+    a2 = _angles_deg(run_mission(MissionSetup.build(load_scenario(sheared))).series)
     rel2 = a2 - a2[:, 1:2]
     assert abs(rel2[-1, 0] - rel2[1000, 0]) > 10.0             # arc lengths: the inner one runs ahead

@@ -12,7 +12,7 @@ from cpf.cli import app
 from cpf.scenario import load_scenario
 from ground_station.recording import read_recording
 from mission.outputs import write_outputs
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
 
 from .conftest import write_scenario
 from .test_distributed import _assert_close
@@ -47,7 +47,7 @@ def test_export_of_a_recorded_gilbert_elliott_run_replays_exactly(tmp_path, laun
     replay = tmp_path / "replay.yaml"
     replay.write_text(yaml.safe_dump({"extends": str(sc), "link": {"model": "trace", "file": "trace.csv"}}))
     setup = MissionSetup.build(load_scenario(replay))
-    metrics = write_outputs(setup, run(setup), tmp_path / "replay")
+    metrics = write_outputs(setup, run_mission(setup).series, tmp_path / "replay")
     # (the packets of the last tick, t = duration, arrive after the end; the recorder may stop
     # before their events)
     replayed = sorted((d.t_s, d.src, d.dst, d.ok) for d in relays[0].decisions)

@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 from scipy.linalg import eigh, expm
 
 from cpf.graph import M_bar, laplacian
-from ground_station.gains import (
-    A_c, coordination_state, eq14, lemma4_bound, lemma4_rate, spectra,
-)
+from analysis.eq14 import eq14, spectra
+from analysis.lemma4 import lemma4_bound, lemma4_rate
+from analysis.lpv import A_c, coordination_state
 from vehicle_agent.cc_law import CCGains, cc_rates
 
 IDS = (1, 2, 3)

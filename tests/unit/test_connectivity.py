@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 
 from cpf.graph import is_connected
-from netem.connectivity import (
+from analysis.connectivity import (
     alpha_hat,
     connectivity_signal,
     loss_time,
-    outage_runs,
     report,
     satisfies_bound,
     smallest_T0,
 )
+from analysis.outages import outage_runs
 from netem.links import LinkPlan, Periodic, Scripted, Window
 
 DT = 0.1  # 10 Hz

@@ -16,11 +16,11 @@ from ground_station.figures import (
     TRAJECTORIES_SIZE_IN,
     errors_figure,
     formation_indices,
-    outage_intervals,
     plot_errors,
     plot_trajectories,
     trajectories_figure,
 )
+from analysis.outages import outage_intervals
 from tests.unit.test_metrics import DT, make_series
 
 
@@ -34,21 +34,6 @@ def png_size(path) -> tuple[int, int]:
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     assert data[12:16] == b"IHDR"
     return struct.unpack(">II", data[16:24])
-
-
-def test_outage_intervals_are_merged_runs():
-    t = np.arange(10) * DT
-    connected = np.array([0, 0, 1, 1, 0, 1, 1, 0, 0, 0], dtype=bool)
-    got = outage_intervals(t, connected, DT)
-    np.testing.assert_allclose(got, [(0.0, 0.2), (0.4, 0.5), (0.7, 1.0)], atol=1e-12)
-    assert outage_intervals(t, np.ones(10, dtype=bool), DT) == []
-
-
-def test_paper_pattern_has_one_interval_per_period(series):
-    got = outage_intervals(series.t_s, series.connected, DT)
-    assert len(got) == 20  # 200 s, one 7.5 s outage every 10 s
-    for m, (a, b) in enumerate(got):
-        assert a == pytest.approx(10.0 * m) and b == pytest.approx(10.0 * m + 7.5)
 
 
 def test_errors_png_size(series, tmp_path):

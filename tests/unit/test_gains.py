@@ -1,4 +1,5 @@
-"""Gain certification (ground_station/gains.py) against the paper's numbers and identities."""
+"""Gain certification (the analysis package) against the paper's numbers and identities, and
+its rendering for `cpf gains` (ground_station/gains.py)."""
 
 from __future__ import annotations
 
@@ -10,27 +11,20 @@ from scipy.linalg import cholesky, solve_triangular
 
 from cpf.errors import ConfigError, GraphError
 from cpf.graph import M_bar, laplacian
-from ground_station.gains import (
-    A_c,
-    C_c,
-    certified_rates,
-    certify,
-    check_13,
-    coordination_state,
-    eq14,
-    lemma4_bound,
-    lemma4_rate,
-    link_subsets,
-    lmi_best,
-    spectra,
-)
+from analysis.certify import certify, mission_certificate
+from analysis.eq14 import eq14, spectra
+from analysis.graph_checks import link_subsets
+from analysis.lemma4 import lemma4_bound, lemma4_rate
+from analysis.lmi import lmi_best
+from analysis.lpv import A_c, C_c, certified_rates, check_13, coordination_state
+from ground_station.gains import certificate_dict, certificate_text
 from vehicle_agent.cc_law import CCGains, cc_rates
 
 PATH = ((1, 2), (2, 3))  # section V.B: vehicle 2 talks to 1 and 3
 
 
 def _max_lmi_eig(A, X, lam):
-    """lambda_max of R^-1 (A X + X A' + lam X) R^-T with X = R R' (independent of gains.py)."""
+    """lambda_max of R^-1 (A X + X A' + lam X) R^-T with X = R R' (independent of analysis.lpv)."""
     R = cholesky(X, lower=True)
     S = A @ X + X @ A.T + lam * X
     W = solve_triangular(R, solve_triangular(R, S, lower=True).T, lower=True)
@@ -230,11 +224,11 @@ def test_lmi_on_a_four_cycle_is_verified():
 # ----------------------------------------------------------------------------- certificate
 def test_certificate_text_and_dict_for_the_paper_case():
     c = certify("1-2,2-3", 1.0, 1.6, alpha=0.75)
-    text = c.to_text()
+    text = certificate_text(c)
     assert "lambda_c = 0.984" in text
     assert "lambda_d = 0.117" in text
     assert "Lemma 4 holds: alpha = 0.75 < 0.894" in text
-    d = json.loads(json.dumps(c.to_dict(), allow_nan=False))
+    d = json.loads(json.dumps(certificate_dict(c), allow_nan=False))
     assert set(d) == {"ids", "edges", "a1", "a2", "spectra", "subsets", "eq14", "alpha",
                       "lemma4_eq14", "lmi", "lemma4_lmi", "verdict"}
     assert d["verdict"]["certificate"] == "eq14" and d["verdict"]["holds"] is True
@@ -249,19 +243,19 @@ def test_certificate_text_and_dict_for_the_paper_case():
 
 def test_certificate_alpha_above_the_bound_fails():
     c = certify(PATH, 1.0, 1.6, alpha=0.95)
-    assert not c.lemma4_eq14["holds"]
-    assert "Lemma 4 fails: alpha = 0.95 >= 0.894" in c.to_text()
+    assert not c.lemma4_eq14.holds
+    assert "Lemma 4 fails: alpha = 0.95 >= 0.894" in certificate_text(c)
 
 
 def test_certificate_lmi_rescues_gains_eq14_cannot_certify():
     c = certify(PATH, 1.0, 1.0, alpha=0.75, lmi=True)
-    assert not c.eq14.valid and not c.lemma4_eq14["holds"]
-    assert c.lmi.verified and c.lemma4_lmi["holds"]
-    d = json.loads(json.dumps(c.to_dict(), allow_nan=False))
+    assert not c.eq14.valid and not c.lemma4_eq14.holds
+    assert c.lmi.verified and c.lemma4_lmi.holds
+    d = json.loads(json.dumps(certificate_dict(c), allow_nan=False))
     assert d["lmi"]["full_X"] is True and len(d["lmi"]["X"]) == 5
     assert d["lemma4_eq14"]["lemma4_bound"] is None  # no valid certificate: no bound
     assert d["lmi"]["lemma4_bound"] >= 0.999
-    assert "no certificate: (13) fails" in c.to_text()
+    assert "no certificate: (13) fails" in certificate_text(c)
     assert d["verdict"]["certificate"] == "lmi" and d["verdict"]["holds"] is True
 
 
@@ -269,22 +263,26 @@ def test_a_numerically_meaningless_eq14_certificate_is_no_certificate():
     """Two vehicles, a1 = 1, a2 = 0.5: 2 a1 a2 - lambda_p is rounding noise, x ~ 9e15."""
     cert = certify("1-2", 1.0, 0.5, alpha=0.75)
     assert not cert.eq14.valid and "numerically singular" in cert.eq14.why
-    assert cert.backing() is None
-    v = cert.verdict()
-    assert v["certificate"] is None and v["holds"] is None and "no certificate" in v["text"]
-    assert cert.to_dict()["eq14"]["lemma4_bound"] is None
-    assert "n/a (no certificate)" in cert.to_text()
+    v = cert.verdict
+    assert v.certificate is None and v.holds is None and v.lambda_c is None
+    assert v.lemma4_bound is None
+    d = certificate_dict(cert)["verdict"]
+    assert d["certificate"] is None and d["holds"] is None and "no certificate" in d["text"]
+    assert certificate_dict(cert)["eq14"]["lemma4_bound"] is None
+    assert "n/a (no certificate)" in certificate_text(cert)
 
 
 def test_one_verdict_backed_by_the_lmis_when_eq14_gives_none():
     """Path graph, a2 = 0.5: eq. (14) is not valid, the LMIs certify with a bound near 1;
     the mission's certificate (what metrics and reports use) is the LMIs'."""
-    from ground_station.gains import mission_certificate
-
     plain = certify("1-2,2-3", 1.0, 0.5, alpha=0.75)
-    assert not plain.eq14.valid and plain.verdict()["certificate"] is None
+    assert not plain.eq14.valid and plain.verdict.certificate is None
     cert = mission_certificate("1-2,2-3", 1.0, 0.5)
-    kind, lc, ld = cert.backing()
-    assert kind == "lmi" and lemma4_bound(lc, ld) > 0.99
+    v = cert.verdict
+    assert v.certificate == "lmi" and lemma4_bound(v.lambda_c, v.lambda_d) > 0.99
+    assert (v.lambda_c, v.lambda_d) == (cert.lmi.lambda_c, cert.lmi.lambda_d)
+    assert v.lemma4_bound == lemma4_bound(v.lambda_c, v.lambda_d) and v.holds is None
     paper = mission_certificate("1-2,2-3", 1.0, 1.6)
-    assert paper.backing()[0] == "eq14" and paper.lmi is None       # no SDP when (14) suffices
+    assert paper.verdict.certificate == "eq14" and paper.lmi is None  # no SDP when (14) suffices
+    assert (paper.verdict.lambda_c, paper.verdict.lambda_d) == (paper.eq14.lambda_c,
+                                                                 paper.eq14.lambda_d)

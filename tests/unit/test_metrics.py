@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from cpf.timeseries import MissionSeries
-from ground_station.metrics import compute_metrics, disagreement_norm, gamma_ij
+from analysis.lemma4 import lemma4_bound, lemma4_rate
+from analysis.metrics import compute_metrics, coordination_error, disagreement_norm, gamma_ij
 
 HZ = 10.0
 DT = 0.1
@@ -239,3 +240,18 @@ def test_gamma_ij_by_vehicle_id(series):
     assert g12[0] == pytest.approx(10.0)
     with pytest.raises(KeyError):
         gamma_ij(series, 1, 7)
+
+
+def test_coordination_error_alone_is_the_metric(series, metrics):
+    """The sweep's coordination error is the metric's, from the same function."""
+    assert coordination_error(series.gamma) == metrics["coordination_error"]
+    gamma = np.array(series.gamma, dtype=float)
+    gamma[-1, 0] = np.nan
+    assert coordination_error(gamma) is None
+
+
+def test_lemma4_keys_are_lemma4s(metrics):
+    a = metrics["alpha_measured"]
+    assert metrics["lemma4_bound"] == lemma4_bound(LAMBDA_C, LAMBDA_D)
+    assert metrics["decay_rate_guaranteed"] == lemma4_rate(LAMBDA_C, LAMBDA_D, a) / 2
+

@@ -15,7 +15,7 @@ from cpf.linktrace import read_trace, write_trace
 from cpf.scenario import DelaySpec, load_scenario
 from cpf.wire import CoordinationPacket
 from mission.outputs import write_outputs
-from mission.simulate import MissionSetup, run
+from mission.simulate import MissionSetup, run_mission
 from netem.links import GilbertElliott, LinkPlan, Trace
 from netem.relay import AcousticRelay
 
@@ -92,14 +92,14 @@ def test_a_mission_replayed_from_its_trace_has_identical_deliveries_and_metrics(
                                     "name": "ge", "duration_s": 60}))
     relays = _capture_decisions(monkeypatch)
     setup = MissionSetup.build(load_scenario(base))
-    m1 = write_outputs(setup, run(setup), tmp_path / "a")
+    m1 = write_outputs(setup, run_mission(setup).series, tmp_path / "a")
     d1 = relays[0].decisions
     write_trace(tmp_path / "trace.csv", [(d.t_s, d.src, d.dst, d.ok, d.delay_s) for d in d1])
     replay = tmp_path / "replay.yaml"
     replay.write_text(yaml.safe_dump({"extends": str(base), "name": "ge",
                                       "link": {"model": "trace", "file": "trace.csv"}}))
     setup2 = MissionSetup.build(load_scenario(replay))
-    m2 = write_outputs(setup2, run(setup2), tmp_path / "b")
+    m2 = write_outputs(setup2, run_mission(setup2).series, tmp_path / "b")
     d2 = relays[1].decisions
     assert [d[:4] for d in d2] == [d[:4] for d in d1] and any(not d.ok for d in d1)
     assert relays[1].delivered_to == relays[0].delivered_to
@@ -116,7 +116,7 @@ def test_a_tdma_run_over_the_channel_replays_from_its_trace(tmp_path, monkeypatc
     sc = load_scenario(base)
     relays = _capture_decisions(monkeypatch)
     setup = MissionSetup.build(sc)
-    m1 = write_outputs(setup, run(setup), tmp_path / "a")
+    m1 = write_outputs(setup, run_mission(setup).series, tmp_path / "a")
     d1 = relays[0].decisions
     assert {d.reason for d in d1} == {"", "outside_slot"}
     write_trace(tmp_path / "trace.csv", [(d.t_s, d.src, d.dst, d.ok, d.delay_s) for d in d1])
@@ -125,7 +125,7 @@ def test_a_tdma_run_over_the_channel_replays_from_its_trace(tmp_path, monkeypatc
         "extends": str(base), "link": {"model": "trace", "file": "trace.csv"},
         "coordination": {"v_L": 0.5, "a1": 1.0, "a2": 1.6, "neighbour_timeout_s": sc.neighbour_timeout_s}}))
     setup2 = MissionSetup.build(load_scenario(replay))
-    m2 = write_outputs(setup2, run(setup2), tmp_path / "b")
+    m2 = write_outputs(setup2, run_mission(setup2).series, tmp_path / "b")
     # the fates (the replay's losses are the trace's: reason 'model'), bar the last tick's,
     # which arrive after the end
     fates = lambda ds: sorted((d.t_s, d.src, d.dst, d.ok) for d in ds if d.t_s < 60.0 - 1e-9)  # noqa: E731

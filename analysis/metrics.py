@@ -8,17 +8,27 @@ Conventions (t_k = k·dt, K samples, N vehicles in the order of ``ts.ids``):
 - The disagreement is ‖θ‖ = ‖M̄ᵀγ‖ = ‖γ − mean(γ)·1‖₂ (M̄ has orthonormal columns spanning
   1-perp, Lemma 1), so the measured decay rate is that of the paper's θ, not of x_c = (θ, z).
 
-Connectivity accounting (α̂, T0 of eq. 5) is implemented here privately because a process package
-does not import another one (netem has its own copy); both follow the same definition.
+α̂ and T0 of eq. (5) come from analysis.connectivity, outage patterns from analysis.outages,
+Lemma 4 from analysis.lemma4. :func:`mission_metrics` is the one metrics dict of a mission
+(``cpf simulate``, ``cpf launch`` and ``cpf gs report`` all write it).
 """
 
 from __future__ import annotations
 
 import math
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from analysis.connectivity import alpha_hat, smallest_T0
+from analysis.lemma4 import lemma4_bound, lemma4_rate
+from analysis.outages import outage_period_ticks
 from cpf.timeseries import MissionSeries
+
+if TYPE_CHECKING:
+    from cpf.scenario import Scenario
+    from cpf.vehicle import VehicleParams
 
 TAIL_FRACTION = 0.25
 """Fraction of the run (its end) over which steady-state metrics are taken."""
@@ -59,51 +69,10 @@ def disagreement_norm(gamma: np.ndarray) -> np.ndarray:
     return np.linalg.norm(gamma - gamma.mean(axis=1, keepdims=True), axis=1)
 
 
-def _alpha_hat(chi: np.ndarray) -> float:
-    """Measured connectivity loss rate: fraction of disconnected ticks."""
-    chi = np.asarray(chi, dtype=float)
-    return float(chi.mean()) if chi.size else 0.0
-
-
-def _max_draw_up(x: np.ndarray) -> float:
-    """max over l ≤ k of x[k] − x[l] (≥ 0), in O(K)."""
-    if x.size == 0:
-        return 0.0
-    running_min = np.minimum.accumulate(x)
-    return float(max(0.0, np.max(x - running_min)))
-
-
-def _smallest_T0(chi: np.ndarray, dt_s: float, alpha: float) -> float:
-    """Smallest T0 [s] with T_p(τ, t) ≤ α(t − τ) + (1 − α)T0 for all τ ≤ t (eq. 5).
-
-    χ is piecewise constant over ticks, so the supremum over real τ ≤ t is attained at tick
-    boundaries: (1 − α)T0 = max draw-up of S_k = Σ_{m<k} (χ_m − α)·dt, S_0 = 0.
-    α ≥ 1 makes (5) hold with any T0, so 0 is returned.
-    """
-    if alpha >= 1.0:
-        return 0.0
-    chi = np.asarray(chi, dtype=float)
-    S = np.concatenate(([0.0], np.cumsum((chi - alpha) * dt_s)))
-    return _max_draw_up(S) / (1.0 - alpha)
-
-
-def outage_period_ticks(connected: np.ndarray) -> int | None:
-    """Period [ticks] of a periodic outage pattern, or None.
-
-    Periodic means ≥ 2 outage onsets (connected → disconnected, or disconnected at k = 0) whose
-    spacings all agree within one tick; the period is their median spacing.
-    """
-    down = ~np.asarray(connected, dtype=bool)
-    if down.size == 0:
-        return None
-    onsets = np.flatnonzero(down & ~np.concatenate(([False], down[:-1])))
-    if onsets.size < 2:
-        return None
-    spacing = np.diff(onsets)
-    period = int(round(float(np.median(spacing))))
-    if period < 1 or np.max(np.abs(spacing - period)) > 1:
-        return None
-    return period
+def coordination_error(gamma: np.ndarray) -> float | None:
+    """max over the tail of max_ij |γ_i − γ_j| [-] for γ of shape (K, N); None if not finite."""
+    g_tail = np.asarray(gamma, dtype=float)[_tail_start(len(gamma)):]
+    return _f(np.max(g_tail.max(axis=1) - g_tail.min(axis=1)))
 
 
 def decay_rate(err: np.ndarray, t_s: np.ndarray, period_ticks: int | None = None) -> float | None:
@@ -191,18 +160,15 @@ def compute_metrics(
             "packets_sent": int(sent[n]),
         }
 
-    g_tail = gamma[tail]
-    coordination_error = np.max(g_tail.max(axis=1) - g_tail.min(axis=1))
-
     chi = ~connected
-    alpha = _alpha_hat(chi)
-    T0 = _smallest_T0(chi, dt, alpha)
+    alpha = alpha_hat(chi)
+    T0 = smallest_T0(chi, dt, alpha)
     period = outage_period_ticks(connected)
     rate = decay_rate(disagreement_norm(gamma), t_s, period) if N >= 2 else None
 
     certified = lambda_c is not None and lambda_d is not None
-    lam = (1.0 - alpha) * lambda_c - alpha * lambda_d if certified else math.nan
-    bound = lambda_c / (lambda_c + lambda_d) if certified else math.nan
+    lam = lemma4_rate(lambda_c, lambda_d, alpha) if certified else math.nan
+    bound = lemma4_bound(lambda_c, lambda_d) if certified else math.nan
 
     rel_error = None
     if e_norm_expected_m is not None:
@@ -215,7 +181,7 @@ def compute_metrics(
         "control_hz": _f(ts.control_hz),
         "duration_s": _f(K * dt),
         "vehicles": vehicles,
-        "coordination_error": _f(coordination_error),
+        "coordination_error": coordination_error(gamma),
         "speed_error": _f(np.max(speed_err)),
         "alpha_measured": _f(alpha),
         "T0_measured": _f(T0),
@@ -233,3 +199,33 @@ def compute_metrics(
         "packets_saved_fraction": _f(1.0 - sent.sum() / (N * K)),
         "diverged": diverged,
     }
+
+
+def mission_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams,
+                    diverged: dict | None = None) -> dict:
+    """The metrics of a mission run from ``scenario`` with vehicles ``params``: compute_metrics
+    with the rates of the mission's certificate (analysis.certify.mission_certificate over the
+    scenario's graph and gains), the designed along-track lag (analysis.lag) as the expected
+    ‖e‖, and how the fleet coordinated (``estimator``, ``transmit``). ``diverged``: where the
+    run left its envelope (``{t_s, vehicle, what}``), else None."""
+    from analysis.certify import mission_certificate
+    from analysis.lag import expected_lag_m
+    from cpf.graph import normalize_edges
+
+    c = scenario.coordination
+    v = mission_certificate(normalize_edges(scenario.graph.edges), c.a1, c.a2,
+                            ids=scenario.ids).verdict
+    metrics = compute_metrics(ts, lambda_c=v.lambda_c, lambda_d=v.lambda_d,
+                              certificate=v.certificate,
+                              e_norm_expected_m=expected_lag_m(scenario, params),
+                              diverged=diverged)
+    metrics.update(coordination_config(scenario))
+    return metrics
+
+
+def coordination_config(scenario: Scenario) -> dict:
+    """How the fleet coordinated: ``estimator`` and ``transmit`` (its settings when
+    event-triggered, else ``{mode: periodic}``)."""
+    tx = scenario.coordination.transmit
+    return {"estimator": scenario.coordination.estimator, "transmit": tx.model_dump()
+            if tx.mode == "event" else {"mode": "periodic"}}

@@ -1,4 +1,6 @@
-"""Connectivity-loss accounting of section II, eqs. (3)-(5), from a realised signal.
+"""Connectivity-loss accounting of section II, eqs. (3)-(5), from a realised signal: the one
+implementation of alpha-hat and T0 (the mission metrics, hence simulate, launch and the
+report, use it).
 
 The signal is sampled on a uniform grid: chi[k] in {0, 1} (1 = graph disconnected, eq. 3) holds
 on [t_k, t_k + dt), t_k = k dt, k = 0..K-1, so it covers [0, K dt]. chi is piecewise constant.
@@ -19,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis.outages import outage_runs
 from cpf.graph import is_connected
 
 
@@ -68,7 +71,8 @@ def loss_time(chi: np.ndarray, dt: float, tau_s: float, t_s: float) -> float:
 
 
 def alpha_hat(chi: np.ndarray) -> float:
-    """Measured asymptotic connectivity loss rate: the fraction of time disconnected."""
+    """Measured asymptotic connectivity loss rate alpha-hat [-]: the fraction of time
+    disconnected."""
     return float(np.mean(_as_chi(chi)))
 
 
@@ -143,14 +147,8 @@ class ConnectivityReport:
     duration_s: float
 
 
-def outage_runs(chi: np.ndarray) -> np.ndarray:
-    """(R, 2) int [start, stop) sample indices of the maximal runs of chi == 1."""
-    chi = _as_chi(chi)
-    edges = np.diff(np.concatenate(([0], chi, [0])))
-    return np.stack([np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)], axis=1)
-
-
 def report(chi: np.ndarray, dt: float) -> ConnectivityReport:
+    """alpha-hat, T0 at alpha-hat, and the outages of chi sampled every dt [s]."""
     chi = _as_chi(chi)
     dt = _check_dt(dt)
     a_hat = alpha_hat(chi)
