@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.outages import outage_runs
-from cpf.graph import is_connected
+from cpf.graph import connected_rows
 
 
 def _as_chi(chi: np.ndarray) -> np.ndarray:
@@ -114,22 +114,8 @@ def connectivity_signal(
 ) -> np.ndarray:
     """chi (K,) int: 1 where the graph on vertices 0..n-1 with the up edges is disconnected.
 
-    edge_up (K, E) bool, column e for edges_index_pairs[e]. Distinct rows are evaluated once."""
-    edge_up = np.asarray(edge_up, dtype=bool)
-    pairs = [(int(a), int(b)) for a, b in edges_index_pairs]
-    if edge_up.ndim != 2 or edge_up.shape[1] != len(pairs):
-        raise ValueError(
-            f"edge_up: expected shape (K, {len(pairs)}) for {len(pairs)} edges,"
-            f" got {edge_up.shape}"
-        )
-    if edge_up.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
-    rows, inverse = np.unique(edge_up, axis=0, return_inverse=True)
-    chi_rows = np.array(
-        [0 if is_connected(n, [p for p, up in zip(pairs, row) if up]) else 1 for row in rows],
-        dtype=np.int64,
-    )
-    return chi_rows[inverse.reshape(-1)]
+    edge_up (K, E) bool, column e for edges_index_pairs[e] (cpf.graph.connected_rows)."""
+    return (~connected_rows(n, edges_index_pairs, edge_up)).astype(np.int64)
 
 
 @dataclass(frozen=True)

@@ -75,6 +75,26 @@ def is_connected(n: int, edge_index_pairs: Iterable[tuple[int, int]]) -> bool:
     return components <= 1
 
 
+def connected_rows(n: int, edge_index_pairs: Sequence[tuple[int, int]],
+                   edge_up: np.ndarray) -> np.ndarray:
+    """(K,) bool: whether the graph on vertices 0..n-1 with the edges up in row k of
+    ``edge_up`` (K, E) bool, column e for edge_index_pairs[e], is connected. Distinct rows are
+    evaluated once."""
+    edge_up = np.asarray(edge_up, dtype=bool)
+    pairs = [(int(a), int(b)) for a, b in edge_index_pairs]
+    if edge_up.ndim != 2 or edge_up.shape[1] != len(pairs):
+        raise ValueError(
+            f"edge_up: expected shape (K, {len(pairs)}) for {len(pairs)} edges,"
+            f" got {edge_up.shape}"
+        )
+    if edge_up.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    rows, inverse = np.unique(edge_up, axis=0, return_inverse=True)
+    by_row = np.array([is_connected(n, [p for p, up in zip(pairs, row) if up]) for row in rows],
+                      dtype=bool)
+    return by_row[inverse.reshape(-1)]
+
+
 def M_bar(n: int) -> np.ndarray:
     """An orthonormal basis of 1-perp: M_bar (n, n-1), M_bar' 1 = 0, M_bar' M_bar = I (Lemma 1)."""
     if n < 2:

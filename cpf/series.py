@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cpf.graph import is_connected
+from cpf.graph import connected_rows
 from cpf.paths import FleetPaths
 from cpf.timeseries import MissionSeries
 
@@ -34,14 +34,7 @@ def link_state(hears: np.ndarray, edge_index: Sequence[tuple[int, int]]) -> tupl
     a = np.array([e[0] for e in edge_index], dtype=int)
     b = np.array([e[1] for e in edge_index], dtype=int)
     edge_up = hears[:, a, b] & hears[:, b, a] if len(edge_index) else np.zeros((K, 0), bool)
-    cache: dict[bytes, bool] = {}
-    connected = np.zeros(K, dtype=bool)
-    for k in range(K):
-        row = edge_up[k].tobytes()
-        if row not in cache:
-            cache[row] = is_connected(n, [e for e, up in zip(edge_index, edge_up[k]) if up])
-        connected[k] = cache[row]
-    return edge_up, connected
+    return edge_up, connected_rows(n, edge_index, edge_up)
 
 
 def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[int, int]],
