@@ -85,7 +85,7 @@ def vehicle_params(scenario: Scenario, notes: list[str]) -> tuple[VehicleParams,
 
 def expected_e_norm_m(scenario: Scenario, params: VehicleParams) -> float:
     """Steady-state ‖e‖ ≈ |M_11 δ_1| / k_e [m]: the PF law's designed along-track lag."""
-    from vehicle_agent.setup import expected_lag_m
+    from vehicle_agent.mission_setup import expected_lag_m
 
     return expected_lag_m(scenario, params)
 

@@ -16,7 +16,7 @@ from ground_station.gains import mission_certificate
 from ground_station.metrics import compute_metrics
 from mission.simulate import MissionSetup, run_mission
 from vehicle_agent.envelope import Divergence
-from vehicle_agent.setup import expected_lag_m
+from vehicle_agent.mission_setup import expected_lag_m
 
 
 def expected_e_norm_m(setup: MissionSetup) -> float:

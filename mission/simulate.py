@@ -37,11 +37,11 @@ from netem.plan import plan_from_scenario
 from netem.relay import AcousticRelay
 from cpf.state import unpack
 from sim_backend.disturbance import disturbed_step
-from sim_backend.setup import initial_state
+from sim_backend.plant_setup import initial_state
 from vehicle_agent.control import control_tick
 from vehicle_agent.coordinator import VehicleCoordinator
 from vehicle_agent.envelope import Divergence
-from vehicle_agent.setup import cc_gains, check_mission, initial_gamma, mission_envelope
+from vehicle_agent.mission_setup import cc_gains, check_mission, initial_gamma, mission_envelope
 
 FLEET = "sim"
 
@@ -84,7 +84,7 @@ def run_mission(setup: MissionSetup,
                 progress: Callable[[int, int], None] | None = None) -> MissionOutcome:
     """Run the mission; ``progress(k, K)`` is called now and then. A mission that leaves its
     envelope stops there: the series holds the ticks before it."""
-    from vehicle_agent.setup import pf_gains
+    from vehicle_agent.mission_setup import pf_gains
 
     sc = setup.scenario
     ids = sc.ids

@@ -125,7 +125,7 @@ def build_vehicle(scenario_path: str, vehicle: int, *, lockstep: bool,
     """The core of vehicle ``vehicle`` of a scenario at its initial state, and its rates."""
     from cpf.scenario import load_scenario
     from cpf.vehicle import load_vehicle_file
-    from sim_backend.setup import initial_state
+    from sim_backend.plant_setup import initial_state
 
     sc = load_scenario(scenario_path)
     if vehicle not in sc.ids:

@@ -28,7 +28,7 @@ from cpf.vehicle import load_vehicle_file
 from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json, realtime_limit
 from sim_backend.disturbance import disturbed_step
 from sim_backend.plant import fast_step
-from sim_backend.setup import initial_state
+from sim_backend.plant_setup import initial_state
 
 
 def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event) -> int:

@@ -25,7 +25,7 @@ from cpf.scenario import Scenario
 from cpf.wire import CoordinationPacket
 from vehicle_agent.cc_law import RK4_NODES
 from vehicle_agent.neighbours import EstimatorSpec, NeighbourTable
-from vehicle_agent.setup import neighbours_of
+from vehicle_agent.mission_setup import neighbours_of
 from vehicle_agent.transmit import Transmitter, TransmitPolicy
 
 

@@ -37,7 +37,7 @@ from cpf.wire import SealedDecoder, StateMsg, decode_json, encode_json, realtime
 from vehicle_agent.backend_zenoh import ZenohPlant
 from vehicle_agent.control import control_tick, warm_up
 from vehicle_agent.coordinator import VehicleCoordinator
-from vehicle_agent.setup import cc_gains, check_mission, initial_gamma, mission_envelope, pf_gains
+from vehicle_agent.mission_setup import cc_gains, check_mission, initial_gamma, mission_envelope, pf_gains
 
 EXIT_DIVERGED = 3
 

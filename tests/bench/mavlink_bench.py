@@ -109,10 +109,10 @@ def bench_lockstep_loop() -> dict:
     from cpf.scenario import load_scenario
     from cpf.vehicle import load_vehicle_file
     from cpf.state import unpack
-    from sim_backend.setup import initial_state
+    from sim_backend.plant_setup import initial_state
     from vehicle_agent.backend_mavlink import MavlinkBackend
     from vehicle_agent.control import control_tick, warm_up
-    from vehicle_agent.setup import cc_gains, initial_gamma, pf_gains
+    from vehicle_agent.mission_setup import cc_gains, initial_gamma, pf_gains
 
     sc = load_scenario(PAPER)
     params = load_vehicle_file(sc.vehicle_path)

@@ -27,10 +27,10 @@ from cpf.vehicle import load_vehicle_file
 from sim_backend.mavlink_process import serve_vehicle
 from cpf.state import unpack
 from sim_backend.plant import fast_step
-from sim_backend.setup import initial_state
+from sim_backend.plant_setup import initial_state
 from vehicle_agent.backend_mavlink import MavlinkBackend, MavlinkBackendError
 from vehicle_agent.control import control_tick
-from vehicle_agent.setup import cc_gains, initial_gamma, pf_gains
+from vehicle_agent.mission_setup import cc_gains, initial_gamma, pf_gains
 
 mav = cm.mavlink
 ROOT = Path(__file__).resolve().parents[2]
