@@ -26,7 +26,7 @@ from cpf.errors import ConfigError
 from cpf.graph import normalize_edges
 from cpf.paths import build_paths
 from cpf.scenario import Scenario, load_scenario, parse_scenario
-from cpf.series import assemble
+from cpf.timeseries.assembly import assemble
 from cpf.timeseries import MissionSeries
 from cpf.wire import decode_json, schema_problem
 from ground_station.recorder import (DROPPED_METADATA, METADATA_NAME, RESOLVED_ATTACHMENT,

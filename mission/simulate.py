@@ -30,7 +30,7 @@ from cpf.graph import normalize_edges
 from cpf.model import rot_to_rpy
 from cpf.paths import build_paths
 from cpf.scenario import Scenario
-from cpf.series import assemble
+from cpf.timeseries.assembly import assemble
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import VehicleParams, load_vehicle_file
 from netem.plan import plan_from_scenario

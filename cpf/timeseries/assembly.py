@@ -9,7 +9,7 @@ import numpy as np
 
 from cpf.graph import is_connected
 from cpf.paths import FleetPaths
-from cpf.timeseries import MissionSeries
+from cpf.timeseries.format import MissionSeries
 
 
 def path_distance(paths: FleetPaths, p_ned_m: np.ndarray, gamma: np.ndarray,
@@ -51,7 +51,7 @@ def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[in
              omega_body_rad_s: np.ndarray, e_body_m: np.ndarray, V: np.ndarray,
              u_cmd: np.ndarray, u_applied: np.ndarray, hears: np.ndarray,
              sent: np.ndarray | None = None) -> MissionSeries:
-    """A MissionSeries from arrays of K ticks of N vehicles (see cpf.timeseries); ``sent``
+    """A MissionSeries from arrays of K ticks of N vehicles (see cpf.timeseries.format); ``sent``
     (K, N) bool, default every tick (periodic transmission)."""
     index = {vid: i for i, vid in enumerate(ids)}
     edge_index = [(index[i], index[j]) for i, j in edges]
