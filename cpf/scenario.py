@@ -35,17 +35,29 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
 Path specs: ``{type: helix, radius_m, climb_m, period, phase_rad, center_m}``,
 ``{type: line, start_m, direction}``, ``{type: arc, center_m, radius_m, start_angle_rad, turn,
 climb_per_m, reference_radius_m}``, ``{type: lawnmower, origin_m, heading_rad, leg_length_m,
-spacing_m, n_legs, turn}``. Angles in radians may also be written as strings such as
-``"-3*pi/4"``.
+spacing_m, n_legs, turn, reference_leg_length_m, reference_turn_radius_m}``. Angles in radians
+may also be written as strings such as ``"-3*pi/4"``.
 
-What gamma is, and so what ``coordination.v_L`` [gamma per second] means, per path type: on a
-helix gamma is dimensionless (``period`` of it per turn: the paper's v_L = 0.5 is 1/800 of a
-turn per second); on a line, an arc and a lawnmower gamma is metres of arc length (v_L in m/s
-along the path), except that an arc with ``reference_radius_m`` = rho measures it on a circle of
-radius rho: arcs that share rho turn through the same angle for the same gamma, so a formation
-on concentric arcs does not shear (each vehicle then runs at r / rho times v_L). Vehicles that
-coordinate must share a parameter in which "abreast" means equal gamma: copies of one template
-(translated) always do.
+What gamma is, and so what ``coordination.v_L`` [gamma per second] means, per path type:
+
+    helix      dimensionless (``period`` of it per turn: the paper's v_L = 0.5 is 1/800 of a
+               turn per second)
+    line       metres of arc length (v_L in m/s)
+    arc        metres of horizontal arc length; with ``reference_radius_m`` = rho, metres of
+               arc on a circle of radius rho: arcs that share rho turn through the same angle
+               for the same gamma (each vehicle runs at r / rho times v_L)
+    lawnmower  metres of arc length; with ``reference_leg_length_m`` = L_ref and/or
+               ``reference_turn_radius_m`` = rho_ref, metres along the reference pattern (legs
+               of L_ref, turns of radius rho_ref; a reference left out is the path's own):
+               lawnmowers that share the references are on the same leg at the same fraction
+               of it, or in the same turn at the same angle, for the same gamma (a vehicle runs
+               at L / L_ref times v_L on legs and rho / rho_ref times v_L in turns)
+
+Vehicles that coordinate must share a parameter in which "abreast" means equal gamma: copies of
+one template (translated) always do; concentric arcs need one ``reference_radius_m``, and
+parallel lawnmowers with different spacings (turn radius spacing_m / 2) one
+``reference_turn_radius_m``, or the formation shears (deploy/scenarios/concentric_arcs.yaml,
+parallel_lawnmowers.yaml).
 """
 
 from __future__ import annotations
@@ -194,6 +206,8 @@ class LawnmowerSpec(_AngleMixin):
     spacing_m: float = Field(gt=0, le=MAX_DISTANCE_M)
     n_legs: int = Field(ge=1, le=MAX_LAWNMOWER_LEGS)
     turn: Literal[1, -1] = 1
+    reference_leg_length_m: float | None = Field(default=None, gt=0, le=MAX_DISTANCE_M)
+    reference_turn_radius_m: float | None = Field(default=None, gt=0, le=MAX_DISTANCE_M)
 
 
 PathSpec = Annotated[Union[HelixSpec, LineSpec, ArcSpec, LawnmowerSpec], Field(discriminator="type")]

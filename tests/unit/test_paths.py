@@ -20,9 +20,12 @@ def paper_helix() -> Helix:
     return Helix(**PAPER)
 
 
-def mower(turn: int = 1) -> Lawnmower:
+def mower(turn: int = 1, **reference) -> Lawnmower:
     return Lawnmower(origin_m=(3.0, -4.0, 12.0), heading_rad=0.7, leg_length_m=60.0,
-                     spacing_m=8.0, n_legs=4, turn=turn)
+                     spacing_m=8.0, n_legs=4, turn=turn, **reference)
+
+
+NORMALISED = dict(reference_leg_length_m=50.0, reference_turn_radius_m=6.0)
 
 
 def rel_err(approx: np.ndarray, exact: np.ndarray) -> float:
@@ -38,7 +41,7 @@ def central_fd(path, gamma: np.ndarray, h: float) -> tuple[np.ndarray, ...]:
 
 
 def lawnmower_interior_gammas(path: Lawnmower, rng, per_segment: int = 6) -> np.ndarray:
-    edges = np.concatenate([[0.0], path.joints_gamma, [path.length_m]])
+    edges = np.concatenate([[0.0], path.joints_gamma, [path.gamma_end]])
     lo, hi = edges[:-1], edges[1:]
     t = rng.uniform(0.05, 0.95, size=(lo.size, per_segment))
     return (lo[:, None] + (hi - lo)[:, None] * t).ravel()
@@ -58,6 +61,9 @@ CURVED_CASES = {
     "lawnmower_port": (mower(-1), lambda r: lawnmower_interior_gammas(mower(-1), r), 2e-4 * 4),
     "translated_lawnmower": (Translated(mower(+1), (0.0, 5.0, 1.0)),
                              lambda r: lawnmower_interior_gammas(mower(+1), r), 2e-4 * 4),
+    "lawnmower_normalised": (mower(-1, **NORMALISED),
+                             lambda r: lawnmower_interior_gammas(mower(-1, **NORMALISED), r),
+                             2e-4 * 4),
 }
 
 
@@ -171,6 +177,72 @@ def test_lawnmower_c1_at_joints(turn):
     curv = np.stack([np.linalg.norm(left.d2, axis=1), np.linalg.norm(right.d2, axis=1)])
     expected = np.where(np.arange(joints.size) % 2 == 0, [[0.0], [0.25]], [[0.25], [0.0]])
     np.testing.assert_allclose(curv, expected, atol=1e-12)
+
+
+def _abreast_mowers(**reference) -> list[Lawnmower]:
+    """Three North-running lawnmowers side by side (East 10, 5, 0 m), legs 80 m, turn radii
+    15, 20, 25 m (spacings 30, 40, 50): the first turns are concentric about (80, 25)."""
+    return [Lawnmower((0.0, 10.0 - 5.0 * i, 3.0), 0.0, 80.0, 30.0 + 10.0 * i, 4, **reference)
+            for i in range(3)]
+
+
+def _progress(path: Lawnmower, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(segment index, fraction of the segment done) at gamma, from the geometry alone: on a
+    leg the along-heading distance from its start, in a turn the angle turned over pi."""
+    edges = np.concatenate([[0.0], path.joints_gamma, [path.gamma_end]])
+    seg = np.clip(np.searchsorted(edges, gamma, side="right") - 1, 0, edges.size - 2)
+    p = path.eval(gamma).p
+    frac = np.empty(gamma.size)
+    for n, (j, pn) in enumerate(zip(seg, p)):
+        start = path.eval(edges[j]).p[0]
+        if j % 2 == 0:                                   # leg: distance along it
+            frac[n] = np.linalg.norm(pn - start) / path.leg_length_m
+        else:                                            # turn: chord angle from its start
+            half_chord = np.linalg.norm(pn - start) / path.spacing_m    # chord / (2 rho)
+            frac[n] = 2 * np.arcsin(min(1.0, half_chord)) / math.pi
+    return seg, frac
+
+
+def test_normalised_lawnmowers_stay_abreast_and_plain_ones_shear():
+    """Shared reference (legs 80 m, turns of 20 m): for every gamma all three are in the same
+    segment at the same fraction of it. Plain arc length: after the first turn the one with the
+    25 m turns is pi (25 - 15) = 31 m behind the one with 15 m turns."""
+    gamma = np.linspace(0.0, 3 * 80.0 + 3 * math.pi * 20.0 - 1e-6, 1201)
+    normalised = _abreast_mowers(reference_leg_length_m=80.0, reference_turn_radius_m=20.0)
+    segs, fracs = zip(*(_progress(m, gamma) for m in normalised))
+    for k in (1, 2):
+        np.testing.assert_array_equal(segs[k], segs[0])
+        np.testing.assert_allclose(fracs[k], fracs[0], atol=1e-9)
+    # on the first leg and in the first (concentric) turn they are on one radial line
+    p = np.stack([m.eval(gamma).p for m in normalised])
+    first = gamma < 80.0 + math.pi * 20.0
+    bearing = np.arctan2(p[:, first, 1] - 25.0, p[:, first, 0] - 80.0)
+    in_turn = gamma[first] > 80.0
+    np.testing.assert_allclose(bearing[:, in_turn] - bearing[1, in_turn], 0.0, atol=1e-9)
+
+    plain = _abreast_mowers()
+    g_leg1 = 80.0 + math.pi * 25.0 + 10.0        # 10 m into leg 1 of the widest-turn one
+    p_plain = np.array([m.eval(g_leg1).p[0] for m in plain])
+    assert p_plain[0, 0] - p_plain[2, 0] == pytest.approx(-math.pi * 10.0, abs=1e-9)  # southbound
+    p_norm = np.array([m.eval(80.0 + math.pi * 20.0 + 10.0).p[0] for m in normalised])
+    np.testing.assert_allclose(p_norm[:, 0], p_norm[0, 0], atol=1e-9)
+
+
+def test_normalised_lawnmower_speeds_and_bounds():
+    m = mower(+1, **NORMALISED)                        # own legs 60 m, own turns 4 m
+    assert m.length_m == pytest.approx(4 * 60.0 + 3 * math.pi * 4.0)
+    assert m.gamma_end == pytest.approx(4 * 50.0 + 3 * math.pi * 6.0)
+    np.testing.assert_allclose(m.joints_gamma[:2], [50.0, 50.0 + 6.0 * math.pi])
+    g = np.linspace(-5.0, m.gamma_end + 5.0, 4001)
+    speed = np.linalg.norm(m.eval(g).d1, axis=1)
+    legs = np.isclose(speed, 60.0 / 50.0, atol=1e-12)
+    turns = np.isclose(speed, 4.0 / 6.0, atol=1e-12)
+    assert np.all(legs | turns) and turns.any()
+    assert m.max_speed() == pytest.approx(1.2)
+    np.testing.assert_allclose(m.eval(m.gamma_end).p, mower(+1).eval(mower(+1).length_m).p,
+                               atol=1e-9)              # same curve, reparametrised
+    with pytest.raises(ValueError, match="reference_turn_radius_m must be positive"):
+        mower(+1, reference_turn_radius_m=0.0)
 
 
 MAX_SPEED_CASES = [

@@ -104,3 +104,15 @@ def test_extends_merges_nested_coordination_and_replaces_lists(tmp_path):
                                   graph={"edges": [[1, 3]]}))
     assert (sc.coordination.v_L, sc.coordination.transmit.mode) == (0.5, "event")
     assert sc.graph.edges == ((1, 3),)
+
+
+def test_lawnmower_references_load_and_are_checked(tmp_path):
+    sc = load_scenario(SCENARIOS / "parallel_lawnmowers.yaml")
+    assert [v.path.reference_turn_radius_m for v in sc.vehicles] == [15.0] * 3
+    raw = yaml.safe_load((SCENARIOS / "parallel_lawnmowers.yaml").read_text())
+    raw["vehicles"][2]["path"]["reference_turn_radius_m"] = -15
+    raw["vehicle_file"] = str((SCENARIOS.parent / "vehicles" / "sirene.yaml").resolve())
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ScenarioError, match=r"vehicles\.2\.path.*reference_turn_radius_m.*greater than 0"):
+        load_scenario(bad)
