@@ -6,7 +6,10 @@ code 2.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import re
 import sys
 from pathlib import Path
 from typing import Optional
@@ -37,6 +40,30 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
 def _fail(exc: Exception) -> None:
     typer.echo(f"cpf: error: {exc}", err=True)
     raise typer.Exit(code=2)
+
+
+QuietOpt = typer.Option(False, "--quiet", help="errors only: nothing on stdout (status lines, "
+                                                "confirmations, the children's output); the "
+                                                "exit code says how it went")
+
+
+@contextlib.contextmanager
+def quiet_stdout(quiet: bool):
+    """With ``--quiet``, standard output (Python's and file descriptor 1, which the processes
+    a command starts inherit) goes to the null device until the command returns; errors stay
+    on stderr."""
+    if not quiet:
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 SeedOpt = typer.Option(None, "--seed", help="override the scenario's seed (link models, [int >= 0])")
@@ -145,8 +172,9 @@ def gains(
 @app.command()
 def router(
     listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on (default: the --config file's, else tcp/127.0.0.1:7447)"),
-    config: Optional[Path] = typer.Option(None, "--config", help="Zenoh JSON5 configuration file"),
+    config: Optional[Path] = typer.Option(None, "--zenoh-config", "--config", help="Zenoh JSON5 configuration file"),
     connect: Optional[list[str]] = typer.Option(None, "--connect", help="other routers to link to (a router per host)"),
+    quiet: bool = QuietOpt,
 ) -> None:
     """Run the Zenoh router every other process connects to."""
     from cpf.checks import check_endpoints
@@ -159,8 +187,9 @@ def router(
     except CpfError as exc:
         _fail(exc)
     try:
-        serve(list(listen) if listen else None, str(config) if config else None, stop_on_signals(),
-              connect=list(connect) if connect else None)
+        with quiet_stdout(quiet):
+            serve(list(listen) if listen else None, str(config) if config else None,
+                  stop_on_signals(), connect=list(connect) if connect else None)
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
         _fail(f"router: {exc}")
 
@@ -214,13 +243,15 @@ def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zeno
                    tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
 
 
-def _serve(run) -> None:
-    """Run a process body with SIGINT/SIGTERM handling; errors become one line, exit 2/1."""
+def _serve(run, quiet: bool = False) -> None:
+    """Run a process body with SIGINT/SIGTERM handling; errors become one line, exit 2/1;
+    ``quiet``: nothing on stdout (``--quiet``)."""
     from cpf.proc import stop_on_signals
 
     stop = stop_on_signals()
     try:
-        code = run(stop)
+        with quiet_stdout(quiet):
+            code = run(stop)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     except KeyboardInterrupt:
@@ -239,7 +270,8 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
           signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
           controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
           origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
-          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE")) -> None:
+          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE"),
+          quiet: bool = QuietOpt) -> None:
     """Serve one vehicle's Sirene plant over Zenoh (or, with --mavlink, over MAVLink 2)."""
     from sim_backend.process import run_plant
 
@@ -254,9 +286,10 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
         return _serve(lambda stop: run_mavlink_plant(
             str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
             signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
-            origin=origin, tlog=str(tlog) if tlog else None))
+            origin=origin, tlog=str(tlog) if tlog else None), quiet)
     _serve(lambda stop: run_plant(str(scenario), vehicle,
-                                  _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
+                                  _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop),
+           quiet)
 
 
 @app.command()
@@ -265,7 +298,8 @@ def agent(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
           zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="fly a MAVLink 2 vehicle on ENDPOINT (udpout:HOST:PORT, udpin:..., tcp:..., serial) instead of the Zenoh plant"),
           signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
-          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE")) -> None:
+          tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE"),
+          quiet: bool = QuietOpt) -> None:
     """Run one vehicle's PF and CC loop against its plant (Zenoh, or a MAVLink vehicle)."""
     from vehicle_agent.process import run_agent
 
@@ -273,18 +307,19 @@ def agent(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
                                      "tlog": str(tlog) if tlog else None}
     _serve(lambda stop: run_agent(str(scenario), vehicle,
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop,
-                                  mavlink=link))
+                                  mavlink=link), quiet)
 
 
 @app.command()
 def netem(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: float = ScaleOpt,
           connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
-          fleet: Optional[str] = FleetOpt) -> None:
+          fleet: Optional[str] = FleetOpt, quiet: bool = QuietOpt) -> None:
     """Run the acoustic-link emulator (and, in lockstep, the mission clock)."""
     from netem.process import run_netem
 
     _serve(lambda stop: run_netem(str(scenario),
-                                  _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop))
+                                  _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop),
+           quiet)
 
 
 sweep_app = typer.Typer(no_args_is_help=True, help="Parameter sweeps of in-process missions.")
@@ -345,7 +380,7 @@ def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run
               foxglove_ws: Optional[int] = typer.Option(None, "--foxglove-ws", help="Foxglove WebSocket port"),
               foxglove_host: str = typer.Option("127.0.0.1", "--foxglove-host", help="Foxglove WebSocket host"),
               connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
-              fleet: Optional[str] = FleetOpt) -> None:
+              fleet: Optional[str] = FleetOpt, quiet: bool = QuietOpt) -> None:
     """Record everything the fleet publishes to DIR/run.mcap (and its views)."""
     from ground_station.recorder import record
 
@@ -364,7 +399,7 @@ def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run
         typer.echo(f"recorded {summary.total} messages to {summary.path}")
         return 0
 
-    _serve(run)
+    _serve(run, quiet)
 
 
 @gs_app.command("replay")
@@ -394,7 +429,7 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
               as_json: bool = typer.Option(False, "--json", help="JSON instead of a table"),
               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
               refresh_s: float = typer.Option(0.5, "--refresh", help="refresh period [s]"),
-              zenoh_config: Optional[Path] = ZConfigOpt) -> None:
+              zenoh_config: Optional[Path] = ZConfigOpt, quiet: bool = QuietOpt) -> None:
     """The fleet: gamma, gamma_dot, |e|, neighbours heard and their age, overruns, alive/lost."""
     from cpf import keys
     from cpf.proc import stop_on_signals
@@ -406,9 +441,10 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
         check_endpoints(connect, "--connect")
         if not refresh_s > 0:
             raise CpfError(f"--refresh {refresh_s}: must be > 0")
-        code = status(keys.fleet_name(fleet) if fleet else None, connect=connect, once=once,
-                      as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals(),
-                      zenoh_config=str(zenoh_config) if zenoh_config else None)
+        with quiet_stdout(quiet):           # --once --quiet: the exit code says if it runs
+            code = status(keys.fleet_name(fleet) if fleet else None, connect=connect, once=once,
+                          as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals(),
+                          zenoh_config=str(zenoh_config) if zenoh_config else None)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -432,11 +468,15 @@ def gs_layout(scenario: Path = typer.Argument(..., metavar="SCENARIO", help="sce
 def gs_disturb(vehicle: int = typer.Argument(..., metavar="VEHICLE", help="vehicle id"),
                kind: str = typer.Argument(..., metavar="TYPE", help="current | thrust_loss | push"),
                params: Optional[list[str]] = typer.Argument(None, metavar="KEY=VALUE...", help="KEY=VALUE: v_ned_m_s=[0.2,0,0], fraction=0.5, impulse_ned_n_s=[0,300,0], duration_s=30, ..."),
-               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt) -> None:
+               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
+               zenoh_config: Optional[Path] = ZConfigOpt, quiet: bool = QuietOpt) -> None:
     """Apply a disturbance to a running vehicle's plant, from now (or start_s=/t_s=)."""
     from ground_station.disturb import disturb_command
 
-    raise typer.Exit(disturb_command(fleet, vehicle, kind, params or [], connect=connect))
+    with quiet_stdout(quiet):
+        code = disturb_command(fleet, vehicle, kind, params or [], connect=connect,
+                               zenoh_config=str(zenoh_config) if zenoh_config else None)
+    raise typer.Exit(code)
 
 
 @gs_app.command("links")
@@ -445,7 +485,7 @@ def gs_links(op: str = typer.Argument(..., metavar="OP", help="show | down I-J |
              fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
              as_json: bool = typer.Option(False, "--json", help="print netem's JSON reply"),
              out: Optional[Path] = typer.Option(None, "--out", help="export: the trace CSV to write"),
-             zenoh_config: Optional[Path] = ZConfigOpt) -> None:
+             zenoh_config: Optional[Path] = ZConfigOpt, quiet: bool = QuietOpt) -> None:
     """Change the emulated acoustic channel live (through netem's query interface), or
     ``export RUN.mcap --out trace.csv``: a recording's packet fates as a replayable link trace."""
     from cpf import keys
@@ -468,12 +508,13 @@ def gs_links(op: str = typer.Argument(..., metavar="OP", help="show | down I-J |
         raise typer.Exit(0)
     try:
         check_endpoints(connect, "--connect")
-        code = links_command(
-            keys.fleet_name(fleet) if fleet else None, op, connect=connect,
-            edge=a[0] if op in ("down", "up") and a else None,
-            model=a[0] if op == "set" and a else None, params=a[1:] if op == "set" else [],
-            groups=a[0] if op == "partition" and a else None, as_json=as_json,
-            zenoh_config=str(zenoh_config) if zenoh_config else None)
+        with quiet_stdout(quiet):
+            code = links_command(
+                keys.fleet_name(fleet) if fleet else None, op, connect=connect,
+                edge=a[0] if op in ("down", "up") and a else None,
+                model=a[0] if op == "set" and a else None, params=a[1:] if op == "set" else [],
+                groups=a[0] if op == "partition" and a else None, as_json=as_json,
+                zenoh_config=str(zenoh_config) if zenoh_config else None)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     raise typer.Exit(code)
@@ -534,7 +575,7 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            host: Optional[str] = typer.Option(
                None, "--host", help="with --hosts: start this host's router and services only"),
            seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
-           fleet: Optional[str] = NameOpt) -> None:
+           fleet: Optional[str] = NameOpt, quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
     from cpf.scenario import load_scenario
@@ -550,7 +591,7 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     _serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
-        hosts_file=hosts, host=host))
+        hosts_file=hosts, host=host), quiet)
 
 
 secure_app = typer.Typer(no_args_is_help=True,
@@ -560,7 +601,7 @@ app.add_typer(secure_app, name="secure")
 
 @secure_app.command("init")
 def secure_init(
-    directory: Path = typer.Argument(..., help="output directory (certificates, keys, Zenoh configurations)"),
+    directory: Path = typer.Argument(..., metavar="DIR", help="output directory (certificates, keys, Zenoh configurations)"),
     scenario: Path = typer.Option(..., "--scenario", help="the mission whose services get an identity"),
     listen: str = typer.Option("tls/127.0.0.1:7447", "--listen", help="the router's TLS endpoint"),
     router_host: Optional[list[str]] = typer.Option(
@@ -585,6 +626,27 @@ def secure_init(
                f"router on {manifest['listen']}")
     typer.echo(f"wrote {Path(directory).resolve()}/ (manifest.json, ca.pem, <service>/cert.pem, "
                f"key.pem, zenoh.json5); keep ca-key.pem off the fleet")
+
+
+class PlainUsageCommand(typer.core.TyperCommand):
+    """Usage lines name a required argument ``SCENARIO`` as the help does, not typer's
+    ``{SCENARIO}``; optional ones keep their brackets."""
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        return [re.sub(r"^\{(.+)\}((?:\.\.\.)?)$", r"\1\2", piece)
+                for piece in super().collect_usage_pieces(ctx)]
+
+
+def _plain_usage(typer_app: typer.Typer) -> None:
+    """Every command of ``typer_app`` and of its sub-apps uses PlainUsageCommand."""
+    for info in typer_app.registered_commands:
+        if info.cls in (None, typer.core.TyperCommand):
+            info.cls = PlainUsageCommand
+    for group in typer_app.registered_groups:
+        _plain_usage(group.typer_instance)
+
+
+_plain_usage(app)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,6 +16,7 @@ import zenoh
 from cpf import keys
 from cpf.errors import ConfigError
 from cpf.scenario import parse_disturbance
+from cpf.zbus import file_endpoints
 from ground_station.links import DISCOVERY_TIMEOUT_S, parse_params
 from ground_station.status import FleetNotRunning, discover_fleet, no_fleet_message, open_session
 
@@ -32,8 +33,9 @@ def build_disturbance(vehicle: int, kind: str, params: Iterable[str]) -> dict:
 
 
 def disturb_command(fleet: str | None, vehicle: int, kind: str, params: Iterable[str], *,
-                    connect: Iterable[str] | None) -> int:
-    """0 once published; 2 with one line on stderr on a bad disturbance or no fleet."""
+                    connect: Iterable[str] | None, zenoh_config: str | None = None) -> int:
+    """0 once published; 2 with one line on stderr on a bad disturbance or no fleet.
+    ``zenoh_config``: a Zenoh configuration file (its endpoints unless ``connect`` names some)."""
     def fail(msg: str) -> int:
         print(f"cpf: {msg}", file=sys.stderr, flush=True)
         return 2
@@ -42,8 +44,9 @@ def disturb_command(fleet: str | None, vehicle: int, kind: str, params: Iterable
         message = build_disturbance(vehicle, kind, params)
     except (ConfigError, ValueError) as exc:
         return fail(f"error: {exc}")
+    connect = list(connect or file_endpoints(zenoh_config)) or None
     try:
-        with open_session(connect) as session:
+        with open_session(connect, zenoh_config) as session:
             name = fleet or discover_fleet(session, connect, DISCOVERY_TIMEOUT_S)
             plant = keys.alive(name, "plant", vehicle)
             if not any(True for _ in session.liveliness().get(plant, timeout=2.0)):
