@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -35,20 +36,21 @@ def write_scenario(tmp_path: Path, base: str, name: str, **overrides) -> Path:
     return path
 
 
-class Launch:
-    """``cpf launch`` as a child process group; ``stop()`` (also on failure) leaves nothing."""
+class LaunchedGroup:
+    """A ``cpf launch`` started as its own process group, its output in a log file;
+    ``stop()`` (also on failure) leaves nothing: SIGINT to the group (the launcher stops its
+    children in order within 8 s), then SIGKILL to it and to every child's group."""
 
-    def __init__(self, scenario: Path, out: Path, *extra: str) -> None:
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+    proc: subprocess.Popen
+    out: Path
+    log_path: Path
+
+    def _start(self, argv: list[str], out: Path, log_path: Path, env: dict[str, str]) -> None:
         self.out = out
-        self.log_path = out.parent / f"{out.name}.log"
-        self._log = open(self.log_path, "w")
-        env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out),
-             "--listen", self.endpoint, *extra],
-            stdout=self._log, stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
+        self.log_path = log_path
+        self._log = open(log_path, "w")
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                     cwd=ROOT, start_new_session=True)
 
     def log(self) -> str:
         self._log.flush()
@@ -62,6 +64,36 @@ class Launch:
             return self.proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
             pytest.fail(f"cpf launch did not finish in {timeout_s} s; log:\n{self.log()[-3000:]}")
+
+    def stop(self) -> None:
+        pids = self.child_pids()
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+                self.proc.wait(8)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
+                pass
+        for pid in [self.proc.pid, *pids.values()]:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+        self._log.close()
+
+
+class Launch(LaunchedGroup):
+    """``cpf launch`` on this host with its router on a free port."""
+
+    def __init__(self, scenario: Path, out: Path, *extra: str) -> None:
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
+        self._start([sys.executable, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out),
+                     "--listen", self.endpoint, *extra],
+                    out, out.parent / f"{out.name}.log", env)
 
     def wait_for_line(self, pattern: str, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -82,24 +114,6 @@ class Launch:
     def run_section(self) -> dict:
         """The launcher's ``run`` section of metrics.json (ground_station.health)."""
         return json.loads((self.out / "metrics.json").read_text())["run"]
-
-    def stop(self) -> None:
-        pids = self.child_pids()
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGINT)
-                self.proc.wait(8)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                pass
-        for pid in [self.proc.pid, *pids.values()]:
-            try:
-                os.killpg(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(5)
-        self._log.close()
 
 
 @pytest.fixture
@@ -141,14 +155,12 @@ def stop_process(proc: subprocess.Popen) -> None:
         proc.stdout.close()
 
 
-@pytest.fixture(scope="module")
-def router():
-    """A real Zenoh router (cpf.router.serve) on a free port for one test module."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    code = ("from cpf.proc import stop_on_signals; from cpf.router import serve; "
-            f"serve([{endpoint!r}], stop=stop_on_signals())")
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+@contextlib.contextmanager
+def router_process(argv: list[str]):
+    """A router process (``argv``) that prints ``router listening ...`` once it listens: yields
+    that line, stops the process on the way out."""
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
     try:
         deadline = time.monotonic() + 15
         line = ""
@@ -157,9 +169,19 @@ def router():
             assert time.monotonic() < deadline, "router did not start"
             if select.select([proc.stdout], [], [], 0.2)[0]:
                 line = proc.stdout.readline()
-        yield endpoint
+        yield line
     finally:
         stop_process(proc)
+
+
+@pytest.fixture(scope="module")
+def router():
+    """A real Zenoh router (cpf.router.serve) on a free port for one test module."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    code = ("from cpf.proc import stop_on_signals; from cpf.router import serve; "
+            f"serve([{endpoint!r}], stop=stop_on_signals())")
+    with router_process([sys.executable, "-c", code]):
+        yield endpoint
 
 
 def wait_alive(session, key: str, timeout_s: float = 20.0) -> None:

@@ -112,6 +112,34 @@ def quantised(u: np.ndarray) -> np.ndarray:
     return cm.u_from_controls(np.float32(cm.controls_from_u(u, PARAMS.u_max)), PARAMS.u_max)
 
 
+def as_received(x: np.ndarray) -> np.ndarray:
+    """A plant state (13,) as the agent gets it over MAVLink: the ODOMETRY fields are float32,
+    the quaternion renormalised."""
+    seen = np.float32(x).astype(float)
+    seen[3:7] /= np.linalg.norm(seen[3:7])
+    return seen
+
+
+def lone_vehicle():
+    """Vehicle 1 of the paper mission flying alone (no neighbour heard): (scenario, x(0) (1, 13),
+    gamma(0), tick) with tick(x (1, 13), gamma, z) its control_tick on the mission's path and
+    gains."""
+    sc = load_scenario(PAPER)
+    paths = build_paths(sc)
+    own = FleetPaths((paths.paths[0],))
+    gpf, gcc = pf_gains(sc, PARAMS), cc_gains(sc)
+    x0 = initial_state(sc)[0:1]
+    gamma0 = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
+    zero, zero3 = np.zeros(1), np.zeros((1, 3))
+
+    def tick(x, gamma, z):
+        p, R, v, w = unpack(x)
+        return control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
+                            own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
+
+    return sc, x0, gamma0, tick
+
+
 def test_backend_lockstep_equals_plant_in_process(stop, tmp_path):
     """Constant-then-varying commands over MAVLink in lockstep: every state the backend gets is
     the in-process fast_step state rounded to float32 (the ODOMETRY fields), u_applied is the
@@ -129,9 +157,7 @@ def test_backend_lockstep_equals_plant_in_process(stop, tmp_path):
         for k in range(120):
             st = be.wait_state(k, WAIT_S, stop)
             assert st is not None and st.k == k and st.t_s == pytest.approx(k * DT, abs=1e-9)
-            expect = np.float32(x_ref[0]).astype(float)
-            expect[3:7] /= np.linalg.norm(expect[3:7])
-            np.testing.assert_allclose(st.x, expect, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(st.x, as_received(x_ref[0]), rtol=0, atol=1e-12)
             np.testing.assert_allclose(st.u_applied, np.clip(u_prev, -PARAMS.u_max, PARAMS.u_max),
                                        rtol=1e-6, atol=1e-3)
             u = np.array([1500.0, 400.0 * np.sin(k / 7), -300.0 if k < 60 else 250.0])
@@ -154,25 +180,11 @@ def test_backend_lockstep_equals_plant_in_process(stop, tmp_path):
 def test_backend_closed_loop_with_control_tick(stop):
     """One vehicle of the paper mission flown by control_tick over MAVLink (lockstep) equals
     the same loop in-process on the float32-rounded state, and its path-following error falls."""
-    sc = load_scenario(PAPER)
-    paths = build_paths(sc)
-    own = FleetPaths((paths.paths[0],))
-    gpf, gcc = pf_gains(sc, PARAMS), cc_gains(sc)
-    x0 = initial_state(sc)[0:1]
-    gamma0 = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
-    zero, zero3 = np.zeros(1), np.zeros((1, 3))
-
-    def tick(x, gamma, z):
-        p, R, v, w = unpack(x)
-        return control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
-                            own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
-
+    sc, x0, gamma0, tick = lone_vehicle()
     n = 150
     ref_e, x, gamma, z = [], x0.copy(), gamma0, 0.0
     for _ in range(n):
-        seen = np.float32(x[0]).astype(float)
-        seen[3:7] /= np.linalg.norm(seen[3:7])
-        res = tick(seen[None, :], gamma, z)
+        res = tick(as_received(x[0])[None, :], gamma, z)
         ref_e.append(float(np.linalg.norm(res.pf.e[0])))
         x, _ = fast_step(x, quantised(res.u_cmd[0])[None, :], DT, sc.rates.substeps, PARAMS)
         gamma, z = float(res.gamma_next[0]), float(res.z_next[0])
@@ -533,9 +545,7 @@ def test_lockstep_survives_datagram_loss_with_the_same_states(stop):
             be.send_command(k, st.t_s, u)
             x_ref, _ = fast_step(x_ref, quantised(u)[None, :], DT, 10, PARAMS)
         st = be.wait_state(60, WAIT_S, stop)
-        expect = np.float32(x_ref[0]).astype(float)
-        expect[3:7] /= np.linalg.norm(expect[3:7])
-        np.testing.assert_allclose(st.x, expect, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(st.x, as_received(x_ref[0]), rtol=0, atol=1e-12)
         assert server.core.k == 60 and relay.dropped > 0 and be.stats["setpoint_retries"] > 0
 
 
@@ -546,13 +556,8 @@ def test_realtime_closed_loop_at_a_time_scale(stop):
     from cpf.clock import RealtimeClock, Ticker
 
     scale = 5.0
-    sc = load_scenario(PAPER)
-    paths = build_paths(sc)
-    own = FleetPaths((paths.paths[0],))
-    gpf, gcc = pf_gains(sc, PARAMS), cc_gains(sc)
-    x0 = initial_state(sc)[0:1]
-    gamma = float(initial_gamma(sc, paths, np.repeat(x0[:, :3], len(sc.ids), 0))[0])
-    z, zero, zero3 = 0.0, np.zeros(1), np.zeros((1, 3))
+    _, _, gamma, tick = lone_vehicle()
+    z = 0.0
     port = udp_port()
     e = []
     with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=False, time_scale=scale,
@@ -563,10 +568,7 @@ def test_realtime_closed_loop_at_a_time_scale(stop):
         ticker = Ticker(RealtimeClock(scale), DT)
         for k in range(200):                                 # 20 s of mission, 4 s of wall
             ticker.wait_next()
-            st = be.latest_state()
-            p, R, v, w = unpack(st.x[None, :])
-            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
-                               own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
+            res = tick(be.latest_state().x[None, :], gamma, z)
             be.send_command(k, k * DT, res.u_cmd[0])
             gamma, z = float(res.gamma_next[0]), float(res.z_next[0])
             e.append(float(np.linalg.norm(res.pf.e[0])))

@@ -8,9 +8,7 @@ out; every address used is inside them (nothing is routed out of a namespace).""
 from __future__ import annotations
 
 import os
-import re
 import shutil
-import signal
 import subprocess
 import sys
 import uuid
@@ -19,7 +17,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from .conftest import ROOT, SCENARIOS, write_scenario
+from .conftest import ROOT, SCENARIOS, LaunchedGroup, write_scenario
 from .test_distributed import _assert_close, _simulate
 
 PORT = 7447          # each namespace has its own loopback and addresses: no clash with the host
@@ -89,49 +87,17 @@ class Hosts:
         return path
 
 
-class HostLaunch:
+class HostLaunch(LaunchedGroup):
     """``cpf launch --hosts FILE --host NAME`` inside a host's namespace, always stopped."""
 
     def __init__(self, hosts: Hosts, host: str, scenario: Path, hosts_file: Path, out: Path,
                  *extra: str) -> None:
-        self.log_path = out.parent / f"{host}.log"
-        self._log = open(self.log_path, "w")
-        self.out = out
         env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
         env.pop("CPF_ZENOH_CONNECT", None)
-        self.proc = subprocess.Popen(
-            ["ip", "netns", "exec", hosts.ns[host], sys.executable, "-m", "cpf.cli", "launch",
-             str(scenario), "--out", str(out), "--hosts", str(hosts_file), "--host", host,
-             "--no-views", *extra],
-            stdout=self._log, stderr=subprocess.STDOUT, env=env, cwd=ROOT, start_new_session=True)
-
-    def log(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text()
-
-    def wait(self, timeout_s: float) -> int:
-        try:
-            return self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"launch did not finish in {timeout_s} s; log:\n{self.log()[-3000:]}")
-
-    def stop(self) -> None:
-        pids = [int(p) for p in re.findall(r"started \S+ \(pid (\d+)\)", self.log())]
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGINT)
-                self.proc.wait(8)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                pass
-        for pid in [self.proc.pid, *pids]:
-            try:
-                os.killpg(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(5)
-        self._log.close()
+        self._start(["ip", "netns", "exec", hosts.ns[host], sys.executable, "-m", "cpf.cli",
+                     "launch", str(scenario), "--out", str(out), "--hosts", str(hosts_file),
+                     "--host", host, "--no-views", *extra],
+                    out, out.parent / f"{host}.log", env)
 
 
 @pytest.fixture

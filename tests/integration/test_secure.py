@@ -5,7 +5,6 @@ and the recorder (which subscribes to everything) is the witness that it reached
 from __future__ import annotations
 
 import json
-import select
 import subprocess
 import sys
 import threading
@@ -20,7 +19,7 @@ from cpf.wire import CommandMsg, CoordinationPacket, encode_json
 from cpf.zbus import SessionError, client_config, open_session, query
 from deploy.secure_configs import secure_init, zenoh_config_dict
 
-from .conftest import ROOT, SCENARIOS, free_port, stop_process, write_scenario
+from .conftest import ROOT, SCENARIOS, free_port, router_process, write_scenario
 from .test_distributed import _assert_close, _simulate
 
 
@@ -38,21 +37,10 @@ def secure_router(tmp_path_factory):
     d = tmp_path_factory.mktemp("secure-router")
     endpoint = _tls_endpoint()
     secure_init(d / "pki", SCENARIOS / "paper.yaml", listen=endpoint)
-    proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "router", "--config",
-                             str(d / "pki" / "router" / "zenoh.json5")],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 15
-        line = ""
-        while "router listening" not in line:
-            assert proc.poll() is None, f"router exited: {proc.stdout.read()}"
-            assert time.monotonic() < deadline, "router did not start"
-            if select.select([proc.stdout], [], [], 0.2)[0]:
-                line = proc.stdout.readline()
+    with router_process([sys.executable, "-m", "cpf.cli", "router", "--config",
+                         str(d / "pki" / "router" / "zenoh.json5")]) as line:
         assert endpoint in line                      # it listens where its file says
         yield d / "pki", endpoint, d
-    finally:
-        stop_process(proc)
 
 
 def _outsider_configs(pki_dir: Path, where: Path, endpoint: str) -> dict[str, Path]:
