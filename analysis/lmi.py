@@ -9,7 +9,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from analysis.graph_checks import check_graph
 from analysis.lemma4 import lemma4_bound
@@ -75,6 +74,8 @@ def _lmi_block(ids, edges, a1, a2) -> LmiResult:
     grid = np.linspace(-14.0, 8.0, 221)
     k = int(np.argmin([cost(u) for u in grid]))
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    from scipy.optimize import minimize_scalar   # only when an LMI search runs (0.3 s import)
+
     u = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10}).x
     if cost(grid[k]) < cost(u):
         u = grid[k]

@@ -14,7 +14,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg import eigh
 
 from analysis.graph_checks import link_subsets
 from cpf.errors import ConfigError
@@ -70,6 +69,8 @@ def rates_of(A_pc: list[np.ndarray], A_pd: list[np.ndarray], X: np.ndarray) -> t
     """The best (lambda_c, lambda_d) [1/s] X satisfies (13) with, for these A_c(p) (generalised
     symmetric eigenproblems)."""
     def top(A):
+        from scipy.linalg import eigh        # only for an LMI check (scipy.linalg: 0.2 s import)
+
         return float(eigh(A @ X + X @ A.T, X, eigvals_only=True)[-1])
 
     return min(-top(A) for A in A_pc), max(top(A) for A in A_pd)

@@ -39,7 +39,8 @@ def _new_figure(size_in: tuple[float, float]) -> Figure:
 def _save(fig: Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, format="png")  # no bbox "tight": the pixel size stays fixed
+    # no bbox "tight": the pixel size stays fixed; zlib level 1: a quarter of the encoding time
+    fig.savefig(path, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
     fig.clear()
     return path
 
@@ -137,7 +138,8 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
     intervals = outage_intervals(t, ts.connected, ts.dt_s)
 
     fig = _new_figure(ERRORS_SIZE_IN)
-    fig.set_layout_engine("constrained")
+    # fixed margins (the constrained layout engine measured every text: half the drawing time)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.07, top=0.91, wspace=0.25, hspace=0.18)
     axes = fig.subplots(2, 2, sharex=True)
     ax_e, ax_d, ax_g, ax_gl = axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]
 

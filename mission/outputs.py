@@ -9,19 +9,20 @@ from typing import TYPE_CHECKING
 
 from analysis.metrics import mission_metrics
 from cpf.timeseries import MissionSeries
-from ground_station.figures import plot_errors, plot_trajectories
 from vehicle_agent.envelope import Divergence
 
 if TYPE_CHECKING:
+    from mission.figure_worker import FigureWorker
     from mission.simulate import MissionSetup
 
 
 def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
                   diverged: Divergence | None = None, refused: dict | None = None,
-                  extra: dict | None = None) -> dict:
+                  extra: dict | None = None, figures: FigureWorker | None = None) -> dict:
     """metrics.json, timeseries.npz, trajectories.png, errors.png in out_dir; returns metrics.
     ``refused``: packets the wire could not carry, per vehicle; ``extra``: keys added to
-    metrics.json (the launcher's ``run`` section)."""
+    metrics.json (the launcher's ``run`` section); ``figures``: a worker started before the
+    mission that draws the figures (``mission.figure_worker``), else they are drawn here."""
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics = mission_metrics(ts, setup.scenario, setup.params,
                               None if diverged is None else diverged.as_dict())
@@ -30,6 +31,13 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     metrics.update(extra or {})
     ts.save(out_dir / "timeseries.npz")
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    plot_trajectories(ts, out_dir / "trajectories.png")
-    plot_errors(ts, out_dir / "errors.png", e_expected_m=metrics["e_norm_expected"])
+    jobs = [("plot_errors", ts, out_dir / "errors.png", {"e_expected_m": metrics["e_norm_expected"]}),
+            ("plot_trajectories", ts, out_dir / "trajectories.png", {})]
+    if figures is not None:
+        figures.draw(jobs)
+    else:
+        from ground_station.figures import plot_errors, plot_trajectories
+
+        plot_trajectories(ts, out_dir / "trajectories.png")
+        plot_errors(ts, out_dir / "errors.png", e_expected_m=metrics["e_norm_expected"])
     return metrics

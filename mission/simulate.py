@@ -86,12 +86,15 @@ def simulate(scenario_path: str | Path, out_dir: str | Path,
     (``mission.outputs.write_outputs``); returns its metrics. Raises ConfigError before running
     on bad input. A mission that diverges still writes everything up to the divergence
     (``metrics["diverged"]``)."""
+    from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
 
     setup = MissionSetup.build(load_scenario(scenario_path))
     make_out_dir(out_dir)                    # --out is usable, before the mission runs
-    outcome = run_mission(setup, progress)
-    return write_outputs(setup, outcome.series, Path(out_dir), outcome.diverged, outcome.refused)
+    with FigureWorker() as figures:          # imports matplotlib while the mission runs
+        outcome = run_mission(setup, progress)
+        return write_outputs(setup, outcome.series, Path(out_dir), outcome.diverged,
+                             outcome.refused, figures=figures)
 
 
 def run_mission(setup: MissionSetup,

@@ -1,0 +1,133 @@
+"""The mission's figures drawn by a worker process forked before the mission runs.
+
+Importing matplotlib and drawing the two figures take longer than the paper mission itself.
+``FigureWorker()`` forks one process (``multiprocessing``, fork start method) that imports
+``ground_station.figures`` at once, on the machine's other core while this process runs the
+mission; ``draw(jobs)`` hands it every figure job at the end, and the worker forks one child
+per job (each inherits the imported matplotlib) so the figures are drawn side by side.
+
+A job is ``(name, series, path, kwargs)`` with ``name`` a ``plot_*`` function of
+``ground_station.figures``; ``draw`` returns the paths written and raises FigureError naming
+the figure and carrying the worker's traceback when one fails. If the worker is gone (it could
+not start, or died), ``draw`` draws in this process instead: the same figures, only later.
+``close()`` (or leaving ``with``) ends a worker that got no job. Fork it only from a process
+with no threads that the figures need (``cpf simulate``; not a process holding Zenoh sessions).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cpf.errors import CpfError
+
+Job = tuple[str, Any, Path, dict]
+
+
+class FigureError(CpfError):
+    """A figure could not be drawn; the message names it and holds the worker's traceback."""
+
+
+def _draw_here(jobs: Sequence[Job]) -> list[Path]:
+    import ground_station.figures as figures
+
+    return [Path(getattr(figures, name)(ts, path, **kw)) for name, ts, path, kw in jobs]
+
+
+def _run_child(figures, job: Job, out_fd: int) -> None:
+    """In a forked child: draw one job, write "ok" or the traceback to ``out_fd``, exit."""
+    name, ts, path, kw = job
+    try:
+        getattr(figures, name)(ts, path, **kw)
+        message = b"ok"
+    except BaseException:       # noqa: BLE001 - reported to the parent, whatever it is
+        message = traceback.format_exc().encode()
+    view = memoryview(message)
+    while view:
+        view = view[os.write(out_fd, view):]
+    os._exit(0)
+
+
+def _read_all(fd: int) -> bytes:
+    chunks = []
+    while chunk := os.read(fd, 65536):
+        chunks.append(chunk)
+    os.close(fd)
+    return b"".join(chunks)
+
+
+def _serve(conn, parent_end) -> None:
+    """The worker: import the figures now, then draw the jobs it is given, one child each."""
+    parent_end.close()              # the fork's copy of the parent's end: EOF when it closes
+    import ground_station.figures as figures       # overlaps the parent's mission
+
+    try:
+        jobs = conn.recv()
+    except EOFError:          # closed without a job
+        return
+    children = []
+    for job in jobs:
+        read_fd, write_fd = os.pipe()
+        pid = os.fork()
+        if pid == 0:                                # pragma: no cover - in the child
+            os.close(read_fd)
+            _run_child(figures, job, write_fd)
+        os.close(write_fd)
+        children.append((job[0], pid, read_fd))
+    results = []
+    for name, pid, read_fd in children:
+        message = _read_all(read_fd)
+        os.waitpid(pid, 0)
+        results.append((name, message.decode(errors="replace")))
+    conn.send(results)
+
+
+class FigureWorker:
+    """See the module docstring; use as ``with FigureWorker() as worker: ... worker.draw(jobs)``."""
+
+    def __init__(self) -> None:
+        ctx = mp.get_context("fork")
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self._conn, child_conn = ctx.Pipe()
+        self._process = ctx.Process(target=_serve, args=(child_conn, self._conn),
+                                    name="cpf-figures", daemon=True)
+        self._process.start()
+        child_conn.close()
+
+    def draw(self, jobs: Sequence[Job]) -> list[Path]:
+        """Draw every job (in parallel in the worker); the paths written, in job order."""
+        jobs = list(jobs)
+        if self._conn is None:
+            return _draw_here(jobs)
+        try:
+            self._conn.send(jobs)
+            results = self._conn.recv()
+        except (EOFError, OSError, BrokenPipeError):
+            self.close()
+            return _draw_here(jobs)             # the worker is gone: draw them here
+        self.close()
+        failed = [f"{name}: {message.strip()}" for name, message in results if message != "ok"]
+        if failed:
+            raise FigureError("a figure could not be drawn: " + "\n".join(failed))
+        return [Path(path) for _, _, path, _ in jobs]
+
+    def close(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        self._process.join(timeout=10.0)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join()
+
+    def __enter__(self) -> FigureWorker:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

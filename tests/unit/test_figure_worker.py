@@ -1,0 +1,66 @@
+"""mission.figure_worker: the figures drawn by a forked worker are the figures drawn here;
+a failing figure is named with its traceback; a dead worker does not lose the figures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cpf.scenario import load_scenario
+from mission.figure_worker import FigureError, FigureWorker
+from mission.simulate import MissionSetup, run_mission
+
+from ..integration.conftest import SCENARIOS
+
+
+@pytest.fixture(scope="module")
+def series(tmp_path_factory):
+    import yaml
+
+    path = tmp_path_factory.mktemp("fw") / "short.yaml"
+    path.write_text(yaml.safe_dump({"extends": str(SCENARIOS / "paper.yaml"), "name": "fw",
+                                    "duration_s": 20}))
+    return run_mission(MissionSetup.build(load_scenario(path))).series
+
+
+def _pixels(path):
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(path)
+
+
+def test_worker_draws_the_same_figures_side_by_side(series, tmp_path):
+    from ground_station.figures import plot_errors, plot_trajectories
+
+    with FigureWorker() as worker:
+        written = worker.draw([("plot_errors", series, tmp_path / "e.png", {"e_expected_m": 2.36}),
+                               ("plot_trajectories", series, tmp_path / "t.png", {})])
+    assert written == [tmp_path / "e.png", tmp_path / "t.png"]
+    plot_errors(series, tmp_path / "e_here.png", e_expected_m=2.36)
+    plot_trajectories(series, tmp_path / "t_here.png")
+    for a, b in (("e.png", "e_here.png"), ("t.png", "t_here.png")):
+        assert np.array_equal(_pixels(tmp_path / a), _pixels(tmp_path / b))
+
+
+def test_a_failing_figure_is_named_with_its_traceback(series, tmp_path):
+    with FigureWorker() as worker:
+        with pytest.raises(FigureError) as err:
+            worker.draw([("plot_trajectories", series, tmp_path / "t.png", {}),
+                         ("plot_errors", series, tmp_path / "e.png", {"no_such_option": 1})])
+    assert "plot_errors" in str(err.value) and "no_such_option" in str(err.value)
+    assert (tmp_path / "t.png").is_file()          # the other one was drawn
+
+
+def test_a_dead_worker_still_draws_the_figures_here(series, tmp_path):
+    worker = FigureWorker()
+    worker._process.kill()
+    worker._process.join()
+    assert worker.draw([("plot_trajectories", series, tmp_path / "t.png", {})]) == [tmp_path / "t.png"]
+    assert (tmp_path / "t.png").stat().st_size > 10_000
+    worker.close()
+
+
+def test_a_worker_closed_without_a_job_exits():
+    worker = FigureWorker()
+    worker.close()
+    assert worker._process.exitcode == 0
