@@ -14,16 +14,19 @@ import signal
 import threading
 import time
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-
+from typing import TypeVar
 
 from cpf import keys
+from cpf.bus import Bus, InMemoryBus
 from cpf.wire import decode_json
 from cpf.zbus import CONNECT_RETRY_S, ZenohBus, open_client
 
+T = TypeVar("T")
 START_TIMEOUT_S = 60.0
+LIVENESS_S = 30.0     # lockstep: a wait on data this long is reported (and goes on)
 
 
 @dataclass(frozen=True)
@@ -47,10 +50,20 @@ def stop_on_signals() -> threading.Event:
 
 
 @contextmanager
-def open_bus(rt: Runtime, stop: threading.Event | None = None) -> Iterator[ZenohBus]:
+def open_bus(rt: Runtime, stop: threading.Event | None = None,
+             bus: InMemoryBus | None = None) -> Iterator[Bus]:
     """A client session to the router and its bus; both closed on every path out. The router
     is retried for ``rt.connect_retry_s`` (RouterUnreachable naming the endpoints after that);
-    ``stop`` set meanwhile ends the wait (KeyboardInterrupt: the process exits 0)."""
+    ``stop`` set meanwhile ends the wait (KeyboardInterrupt: the process exits 0).
+
+    ``bus``: run on this in-memory bus instead (a process loop in a test); on the way out the
+    loop's liveliness tokens are withdrawn, as closing its session would."""
+    if bus is not None:
+        try:
+            yield bus
+        finally:
+            bus.close()
+        return
     with open_client(rt.connect, rt.zenoh_config, rt.connect_retry_s, stop) as session:
         bus = ZenohBus(session)
         try:
@@ -59,7 +72,7 @@ def open_bus(rt: Runtime, stop: threading.Event | None = None) -> Iterator[Zenoh
             bus.close()
 
 
-def wait_alive(bus: ZenohBus, tokens: Iterable[str], stop: threading.Event,
+def wait_alive(bus: Bus, tokens: Iterable[str], stop: threading.Event,
                timeout_s: float = START_TIMEOUT_S) -> None:
     """Block until every liveliness token is seen; RuntimeError naming the missing ones."""
     tokens = list(tokens)
@@ -70,6 +83,20 @@ def wait_alive(bus: ZenohBus, tokens: Iterable[str], stop: threading.Event,
             raise KeyboardInterrupt
         missing = sorted(set(tokens) - bus.alive(pattern))
         raise RuntimeError(f"timed out after {timeout_s:.0f} s waiting for {', '.join(missing)}")
+
+
+def wait_reporting(attempt: Callable[[float], T | None], stop: threading.Event, what: str,
+                   guard_s: float = LIVENESS_S) -> T | None:
+    """Lockstep: ``attempt(timeout_s)`` until it gives what the loop waits for (data ends the
+    wait, not a timer); every ``guard_s`` without it, one line says what is still awaited
+    (a liveness guard, not a deadline: the mission cannot go on without it). None on stop."""
+    while True:
+        got = attempt(guard_s)
+        if got is not None and got is not False:
+            return got
+        if stop.is_set():
+            return None
+        print(f"{what}: still waiting after {guard_s:g} s", flush=True)
 
 
 EPOCH_SKEW_S = 10.0   # an announced epoch further than this from the local wall clock is refused
@@ -85,7 +112,7 @@ class EpochListener:
     and only the first one: a forged epoch 10**6 s ahead is refused (``rejected["epoch_far"]``),
     a later different one counted (``rejected["epoch_conflict"]``)."""
 
-    def __init__(self, bus: ZenohBus, fleet: str, skew_s: float = EPOCH_SKEW_S,
+    def __init__(self, bus: Bus, fleet: str, skew_s: float = EPOCH_SKEW_S,
                  wall_clock=time.time) -> None:
         self.epoch_unix_s: float | None = None
         self.skew_s, self._wall = skew_s, wall_clock

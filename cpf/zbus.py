@@ -144,7 +144,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
 
 @dataclass
 class ZenohBus:
-    """Bus over an open Zenoh session (the caller owns and closes the session)."""
+    """``cpf.bus.Bus`` over an open Zenoh session (the caller owns and closes the session)."""
 
     session: zenoh.Session
     _inbox: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
@@ -225,11 +225,14 @@ class ZenohBus:
                   f"{type(exc).__name__}: {exc} (further ones counted)", file=sys.stderr, flush=True)
 
     # -- liveliness and queries ----------------------------------------------------------
-    def declare_token(self, key: str) -> None:
-        self._handles.append(self.session.liveliness().declare_token(key))
+    def declare_token(self, key: str) -> zenoh.LivelinessToken:
+        token = self.session.liveliness().declare_token(key)
+        self._handles.append(token)
+        return token
 
-    def watch_alive(self, pattern: str) -> None:
-        """Track the live tokens under pattern (``alive(pattern)``), history included."""
+    def watch_alive(self, pattern: str, on_change: Callable[[], None] | None = None) -> None:
+        """Track the live tokens under pattern (``alive(pattern)``), history included;
+        ``on_change()`` (Zenoh's thread: it must not block) after each change."""
         alive = self._alive.setdefault(pattern, set())
         lock = self._lock
 
@@ -239,6 +242,8 @@ class ZenohBus:
                     alive.add(str(sample.key_expr))
                 else:
                     alive.discard(str(sample.key_expr))
+            if on_change is not None:
+                on_change()
 
         self._handles.append(
             self.session.liveliness().declare_subscriber(pattern, callback, history=True))

@@ -27,7 +27,7 @@ from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
 from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
 
-SETTLE_S = 0.5
+RECORDED_TIMEOUT_S = 10.0   # how long the recorder may take to have the finished agents' last messages
 EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_agent.process)
 
 
@@ -104,8 +104,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                            ends_mission=(EXIT_DIVERGED,))
         if hosts_file is not None and recorder_here and not outcome.stopped_by_signal:
             _wait_fleet_gone(connect, supervisor_config, keys_fleet(scenario), stop, sup)
-        if not outcome.stopped_by_signal:
-            time.sleep(SETTLE_S)                    # let the recorder take the last messages
+        if recorder_here and not outcome.stopped_by_signal:
+            _wait_recorded(sup, keys_fleet(scenario), outcome, stop)
         sup.stop_all()
     # a service whose token went just before it exited 0 at the end of the mission is not lost
     final = sup.returncodes()
@@ -166,23 +166,54 @@ def keys_fleet(scenario) -> str:
     return keys.fleet_name(scenario.name)
 
 
+def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
+                   timeout_s: float = RECORDED_TIMEOUT_S) -> None:
+    """Until the recorder has written the last message of every agent here that finished
+    (its ``finished`` or ``diverged`` event): asked on its ``ctl/recorder`` query, which it
+    answers after every sample that reached it before the question, so an answer also means
+    it has what the exited plants published. Noted, not fatal, after ``timeout_s``."""
+    import json
+
+    finished = [sup.children[name].service.vehicle for name, rc in outcome.exited.items()
+                if rc in (0, EXIT_DIVERGED) and sup.children[name].service.role == "agent"]
+    wanted = [keys.events(fleet, v) for v in finished]
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        replies = sup.query(keys.ctl(fleet, "recorder"), timeout_s=min(2.0, timeout_s))
+        counts = json.loads(replies[0]).get("messages_by_channel", {}) if replies else None
+        if counts is not None and all(counts.get(key, 0) >= 1 for key in wanted):
+            return
+        if time.monotonic() > deadline:
+            missing = "no answer" if counts is None else \
+                ", ".join(k for k in wanted if not counts.get(k))
+            sup.note(f"the recorder lacks the last messages after {timeout_s:g} s ({missing})")
+            return
+        stop.wait(0.05)          # it answered without them: ask again (it only answers)
+
+
 def _wait_fleet_gone(connect, zenoh_config, fleet: str, stop: threading.Event, sup,
                      timeout_s: float = 120.0) -> None:
     """Until no plant or agent of the fleet has a liveliness token on any host (the recorder's
     host of a multi-host launch: remote vehicles may finish a little after the local ones)."""
-    from cpf import keys
-    from cpf.zbus import client_config, open_session
+    from cpf.zbus import ZenohBus, client_config, open_session
 
     sup.note("waiting for the vehicles on the other hosts to finish")
     patterns = [keys.alive(fleet, "agent", "*"), keys.alive(fleet, "plant", "*")]
-    waiter = threading.Event()
     deadline = time.monotonic() + timeout_s
     with open_session(client_config(connect, zenoh_config)) as session:
-        while not stop.is_set() and time.monotonic() < deadline:
-            if not any(r.ok is not None for p in patterns
-                       for r in session.liveliness().get(p, timeout=1.0)):
-                return
-            waiter.wait(0.2)
+        bus = ZenohBus(session)
+        try:
+            for pattern in patterns:
+                bus.watch_alive(pattern)
+            watched = lambda: any(bus.alive(p) for p in patterns)     # noqa: E731
+            while bus.wait_until(lambda: not watched(), deadline - time.monotonic(), stop):
+                if not any(r.ok is not None for p in patterns          # confirmed by a query:
+                           for r in session.liveliness().get(p, timeout=1.0)):
+                    return
+                # the tokens' history had not come in yet: wait for it, then for them to go
+                bus.wait_until(watched, deadline - time.monotonic(), stop)
+        finally:
+            bus.close()
 
 
 def _g(x) -> str:

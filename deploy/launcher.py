@@ -63,7 +63,8 @@ OnFailure = Literal["stop", "continue"]
 
 LAUNCHER_PREFIX = "launch"
 TAIL_LINES = 20
-POLL_S = 0.02
+POLL_S = 0.02           # retry period of the supervisor's session while no router lets it in [s]
+STOP_SLICE_S = 0.1      # how often a wait on children and tokens looks at the stop event [s]
 _ZID = re.compile(r"router listening on .* \(zid ([0-9a-f]+)\)")
 SESSION_OPEN_TIMEOUT_S = 2.0   # Zenoh handshake timeout of the supervisor's session (default 10 s)
 
@@ -129,7 +130,8 @@ class Child:
     """
 
     def __init__(self, service: Service, argv: Sequence[str], env: dict[str, str],
-                 cwd: str | None, emit: Callable[[str, str], None]):
+                 cwd: str | None, emit: Callable[[str, str], None],
+                 changed: threading.Event | None = None):
         self.service = service
         self.argv = list(argv)
         self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
@@ -141,6 +143,7 @@ class Child:
             errors="replace", bufsize=1)
         self.pid = self.popen.pid
         self._emit = emit
+        self._changed = changed or threading.Event()   # set on each line, and once it has exited
         self.reader = threading.Thread(target=self._forward, name=f"log-{service.name}", daemon=True)
         self.reader.start()
 
@@ -160,6 +163,12 @@ class Child:
                 line = line.rstrip("\r\n")
                 self.tail.append(line)
                 self._emit(self.name, line)
+                self._changed.set()
+        try:
+            self.popen.wait(timeout=1.0)     # the pipe closes as it exits
+        except subprocess.TimeoutExpired:    # a grandchild holds it: the waits' slices notice
+            pass
+        self._changed.set()
 
     def signal_group(self, sig: int) -> None:
         """Signal the child's process group, only while the child is not reaped (no pid reuse)."""
@@ -218,6 +227,8 @@ class Supervisor:
         self._session: zenoh.Session | None = None
         self._bus: ZenohBus | None = None
         self._stopped = False
+        # set when a child says a line or exits, and when a watched token comes or goes
+        self._changed = threading.Event()
 
     # -- context manager ---------------------------------------------------------------------
     def __enter__(self) -> Supervisor:
@@ -253,7 +264,8 @@ class Supervisor:
                 return False
             if service.role == "router":
                 self._check_no_router_answers(service)
-            child = Child(service, self.command(service), self.env, self.cwd, self._emit)
+            child = Child(service, self.command(service), self.env, self.cwd, self._emit,
+                          self._changed)
             self.children[service.name] = child
             self.note(f"started {service.name} (pid {child.pid}): {' '.join(child.argv)}")
             if not self._await_ready(child, stop):
@@ -281,8 +293,11 @@ class Supervisor:
 
     def _poll(self, child: Child, stop: threading.Event, deadline: float,
               ready: Callable[[], bool], what: str) -> bool:
-        waiter = threading.Event()  # never set: a sleep that is not time.sleep
+        """Wait until ``ready()``: looked at again whenever the child says a line or exits or a
+        watched token changes (``_changed``); while the supervisor has no session, every
+        POLL_S (opening one is a connection attempt, retried)."""
         while True:
+            self._changed.clear()
             if stop.is_set():
                 return False
             rc = child.returncode
@@ -292,10 +307,11 @@ class Supervisor:
                                   f"{describe_returncode(rc)} before {what} was ready")
             if ready() and child.returncode is None:  # ready, and still running
                 return True
-            if time.monotonic() > deadline:
+            left = deadline - time.monotonic()
+            if left < 0:
                 raise LaunchError(child.name, None, child.tail,
                                   f"{what} not ready within {self.start_timeout_s:g} s")
-            waiter.wait(POLL_S)
+            self._changed.wait(min(left, POLL_S if self._session is None else STOP_SLICE_S))
 
     def _open(self) -> zenoh.Session | None:
         """A client session to ``connect``, or None (refused, or no Zenoh handshake in time)."""
@@ -344,7 +360,7 @@ class Supervisor:
         self._bus = ZenohBus(session)
         for service in self.services:
             if service.alive_key is not None:
-                self._bus.watch_alive(service.alive_key)
+                self._bus.watch_alive(service.alive_key, on_change=self._changed.set)
         return True
 
     # -- monitor -----------------------------------------------------------------------------
@@ -363,8 +379,8 @@ class Supervisor:
         tolerated = set(until) if on_failure == "continue" else set()
         outcome = Outcome()
         absent_since: dict[str, float] = {}
-        waiter = threading.Event()
         while True:
+            self._changed.clear()
             if stop.is_set():
                 outcome.stopped_by_signal = True
                 self.note("stop requested")
@@ -398,7 +414,10 @@ class Supervisor:
                 if all(outcome.exited[n] == 0 for n in until):
                     self.note("mission ended: " + ", ".join(until) + " exited 0")
                 return outcome
-            waiter.wait(POLL_S * 2.5)
+            # until a child exits or says something, a token changes, or a grace period ends
+            grace_left = [self.lost_grace_s - (now - t) for name, t in absent_since.items()
+                          if name not in outcome.exited and name not in outcome.lost]
+            self._changed.wait(max(0.0, min([STOP_SLICE_S, *grace_left])))
 
     # -- stop --------------------------------------------------------------------------------
     def stop_all(self, timeout_s: float = 5.0) -> None:
@@ -451,6 +470,15 @@ class Supervisor:
                 session.close()
             except Exception:  # noqa: BLE001 - closing anyway
                 pass
+
+    # -- queries -----------------------------------------------------------------------------
+    def query(self, key: str, payload: bytes = b"", timeout_s: float = 2.0) -> list[bytes]:
+        """The ok replies to a query on the supervisor's session ([] without a session)."""
+        if self._session is None:
+            return []
+        return [r.ok.payload.to_bytes() for r in self._session.get(key, payload=payload,
+                                                                   timeout=timeout_s)
+                if r.ok is not None]
 
     # -- inspection --------------------------------------------------------------------------
     def pids(self) -> dict[str, int]:

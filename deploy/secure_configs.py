@@ -144,7 +144,8 @@ def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None) -> 
         return Grants(publish=(keys.disturb(f, "*"),), subscribe=(f"cpf/{f}/**",),
                       watch=alive_all + ("cpf/*/alive/**",), ask=(keys.ctl(f, "**"),))
     if role == "launch":
-        return Grants(watch=alive_all)
+        # and ask the recorder whether it has the last messages before stopping it
+        return Grants(watch=alive_all, ask=(keys.ctl(f, "recorder"),))
     if role == "router":
         return Grants(everything=True)
     raise ValueError(f"no grants for role {role!r} (service {name!r})")

@@ -2,7 +2,8 @@
 acoustic link wired in one process through the same components the distributed runtime uses
 (the wire packet, each vehicle's NeighbourTable, netem's AcousticRelay, on an in-memory bus).
 
-One tick k (t_k = k dt, dt the control period):
+Mission time is a ``SimClock`` the run advances tick by tick (a ``Ticker``: t_k = k dt).
+One tick k (dt the control period):
   1. the relay delivers packets due at tick k into the receivers' inboxes;
   2. every agent reads its plant's state and the neighbours it hears (fresh packets),
      runs law (10) over the period and the PF law with gamma_dot from it;
@@ -26,6 +27,7 @@ import numpy as np
 
 from cpf import keys
 from cpf.bus import InMemoryBus
+from cpf.clock import SimClock, Ticker
 from cpf.graph import normalize_edges
 from cpf.model import rot_to_rpy
 from cpf.paths import build_paths
@@ -119,8 +121,9 @@ def run_mission(setup: MissionSetup,
     broadcast(0, [a.opening_packet() for a in agents], x[:, 0:3])
 
     diverged = None
+    ticker = Ticker(SimClock(), dt)
     for k in range(K):
-        t = k * dt
+        t = ticker.wait_next()                   # k dt
         relay.deliver(k)
         heard = [a.table.heard(t) for a in agents]
         inputs = [a.neighbour_input(t) for a in agents]

@@ -17,12 +17,14 @@ decides per directed edge with the scenario's link model whether it arrives, del
 from __future__ import annotations
 
 import json
+import math
 import threading
-import time
 
 from pydantic import ValidationError
 
 from cpf import keys
+from cpf.bus import InMemoryBus
+from cpf.clock import WALL, Clock, RealtimeClock
 from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus
 from cpf.scenario import LinkSpec, load_scenario
@@ -34,6 +36,7 @@ from netem.links import LinkPlan
 
 
 MAX_QUERY_BYTES = 64 * 1024     # a link-control request is a few hundred bytes
+LIVENESS_S = 30.0   # lockstep: a tick waiting this long for live agents is reported (and waits on)
 OPS = ("show", "down", "up", "partition", "heal", "set")
 
 
@@ -127,7 +130,12 @@ class LinkControl:
                 "model": self.relay.plan.describe(), "stats": dict(self.relay.stats)}
 
 
-def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
+def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
+              bus: InMemoryBus | None = None, wall: Clock = WALL) -> int:
+    """netem until the mission is over (lockstep: its last tick closed and every agent gone;
+    realtime: past its duration with every agent gone) or ``stop``. ``bus``: an in-memory bus
+    instead of a Zenoh session (a test); ``wall``: the wall clock realtime mission time is
+    read on (and the epoch it announces)."""
     sc = load_scenario(scenario_path)
     dt = 1.0 / sc.rates.control_hz
     K = int(round(sc.duration_s * sc.rates.control_hz))
@@ -135,7 +143,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
     edges = normalize_edges(sc.graph.edges)
     agents = {vid: keys.alive(fleet, "agent", vid) for vid in sc.ids}
 
-    with open_bus(rt, stop) as bus:
+    with open_bus(rt, stop, bus) as bus:
         relay = AcousticRelay(bus, fleet, edges, plan_from_scenario(sc), dt, delay=sc.link.delay,
                               quantize=rt.clock == "lockstep")
         relay.decoder.expect(None, 0)               # until the first tick: each agent's first packet
@@ -180,6 +188,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
 
         if rt.clock == "lockstep":
             k = 0
+            everyone_gone = False            # every agent has been seen and has left
             idle_k: dict[int, int] = {}      # event mode: the last tick an agent said it skips
 
             def on_idle(key: str, payload: bytes) -> None:
@@ -198,15 +207,23 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                     positions.expect(k)
 
                 def ready() -> bool:
+                    nonlocal everyone_gone
                     waiting = live_agents()
-                    return (all(max(relay.last_seq.get(vid, -1), idle_k.get(vid, -1)) >= k
-                                for vid in waiting)
-                            and (positions is None or positions.have(waiting, max(k - 1, 0))))
+                    everyone_gone = not waiting and bool(seen_alive)
+                    return everyone_gone or (
+                        all(max(relay.last_seq.get(vid, -1), idle_k.get(vid, -1)) >= k
+                            for vid in waiting)
+                        and (positions is None or positions.have(waiting, max(k - 1, 0))))
 
-                if not bus.wait_until(ready, 1.0, stop):
-                    if not live_agents() and seen_alive:
-                        break                              # every agent is gone
+                if not bus.wait_until(ready, LIVENESS_S, stop):
+                    if not stop.is_set():
+                        late = sorted(v for v in live_agents()
+                                      if max(relay.last_seq.get(v, -1), idle_k.get(v, -1)) < k)
+                        print(f"netem: tick {k} has waited {LIVENESS_S:g} s for agents {late} "
+                              "(alive, silent); still waiting", flush=True)
                     continue
+                if everyone_gone:
+                    break
                 where = positions.at(max(k - 1, 0)) if positions else None
                 decisions = relay.route(k, where)
                 flush_events(k * dt, decisions + relay.deliver(k))
@@ -214,22 +231,25 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                                                     "delivered": {str(v): relay.delivered_to[v] for v in sc.ids}}))
                 k += 1
             # mission over: stay up (answering queries) until every agent has left
-            bus.wait_until(lambda: not (live_agents() & seen_alive), 30.0, stop)
+            if not bus.wait_until(lambda: not (live_agents() & seen_alive), LIVENESS_S, stop) \
+                    and not stop.is_set():
+                print(f"netem: agents {sorted(live_agents() & seen_alive)} still up "
+                      f"{LIVENESS_S:g} s after the last tick; leaving", flush=True)
         else:
             bus.wait_until(lambda: live_agents() and seen_alive >= set(sc.ids), 120.0, stop)
-            epoch = time.time() + 0.5
-            last_announce = 0.0
+            clock = RealtimeClock(rt.time_scale, wall.now() + 0.5, wall)
+            last_announce = -math.inf       # mission time of the last epoch announcement [s]
             while not stop.is_set():
-                now_wall = time.time()
-                if now_wall - last_announce > 1.0:
-                    bus.publish(clock_key, encode_json({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
-                    last_announce = now_wall
-                t_now = (time.time() - epoch) * rt.time_scale
+                t_now = clock.now()
+                if t_now - last_announce > rt.time_scale:      # every second of wall time
+                    bus.publish(clock_key, encode_json({"k": 0, "t_s": 0.0,
+                                                        "epoch_unix_s": clock.epoch_unix_s}))
+                    last_announce = t_now
                 relay.decoder.expect_realtime(t_now, dt, lead=1)   # seq k+1 is sent in tick k
                 if positions is not None:
                     positions.expect_realtime(t_now, 1.0 / sc.rates.plant_hz)
                 bus.drain(0.002)
-                t_mission = (time.time() - epoch) * rt.time_scale
+                t_mission = clock.now()
                 # route as packets come, with the links now; deliver after the delay alone
                 where = positions.latest() if positions else None
                 if positions is None or positions.have(live_agents(), 0):

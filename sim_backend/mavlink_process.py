@@ -149,15 +149,17 @@ def serve_vehicle(scenario_path: str, vehicle: int, endpoint: str, *, lockstep: 
                   time_scale: float = 1.0, key: bytes | None = None,
                   controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
                   origin: GeodeticOrigin = GeodeticOrigin(), tlog_path: str | None = None,
-                  run_to_end: bool = True) -> Iterator[VehicleServer]:
-    """A vehicle server running in a thread (tests, benchmarks); stopped and closed on exit."""
+                  run_to_end: bool = True,
+                  wall: Callable[[], float] = time.monotonic) -> Iterator[VehicleServer]:
+    """A vehicle server running in a thread (tests, benchmarks) on the ``wall`` clock [s];
+    stopped and closed on exit."""
     core, rates = build_vehicle(scenario_path, vehicle, lockstep=lockstep,
                                 controller_sysid=controller_sysid, origin=origin)
     link = cm.open_link(endpoint)
     server = VehicleServer(core, link, key=key, time_scale=time_scale,
                            plant_dt_s=rates["plant_dt_s"],
                            max_ticks=rates["max_ticks"] if run_to_end else None,
-                           tlog=cm.TlogWriter(tlog_path) if tlog_path else None)
+                           tlog=cm.TlogWriter(tlog_path) if tlog_path else None, wall=wall)
     stop = threading.Event()
     thread = threading.Thread(target=server.run, args=(stop,), name=f"mavlink-vehicle-{vehicle}",
                               daemon=True)
@@ -173,9 +175,10 @@ def serve_vehicle(scenario_path: str, vehicle: int, endpoint: str, *, lockstep: 
 def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock: str,
                       time_scale: float, stop: threading.Event, signing_key: str | None = None,
                       controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
-                      origin: str | None = None, tlog: str | None = None) -> int:
+                      origin: str | None = None, tlog: str | None = None,
+                      wall: Callable[[], float] = time.monotonic) -> int:
     """``cpf plant --mavlink``: serve one vehicle until the mission's last tick (lockstep) or
-    until stopped (realtime)."""
+    until stopped (realtime), on the ``wall`` clock [s]."""
     if clock not in ("lockstep", "realtime"):
         raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
     if not 1 <= controller_sysid <= 255:
@@ -187,7 +190,7 @@ def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock:
     link = cm.open_link(endpoint)
     server = VehicleServer(core, link, key=key, time_scale=time_scale,
                            plant_dt_s=rates["plant_dt_s"], max_ticks=rates["max_ticks"],
-                           tlog=cm.TlogWriter(tlog) if tlog else None)
+                           tlog=cm.TlogWriter(tlog) if tlog else None, wall=wall)
     print(f"plant {vehicle}: MAVLink vehicle on {endpoint} ({clock}"
           f"{', signed' if key else ''}), controller system id {controller_sysid}", flush=True)
     try:

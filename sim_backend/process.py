@@ -3,8 +3,9 @@
 Publishes its state, holds the last command (zero thrust before the first), steps on the
 injected clock:
 - lockstep: on the command of tick k it integrates over the control period (RK4 sub-steps at
-  the plant rate) and publishes the state of tick k+1; it publishes the state of tick 0 again
-  every 0.5 s until the first command arrives (the agent may start after it);
+  the plant rate) and publishes the state of tick k+1; it publishes the state of tick 0 at
+  start and again when its agent is up (the agent may start after it, and subscribes to the
+  state before it declares its liveliness token); it stops when its agent has gone;
 - realtime: every plant period it integrates one sub-step with the held command on the
   mission clock netem starts, publishing the state first at ``rates.state_hz`` (default: every
   sub-step).
@@ -20,9 +21,10 @@ import threading
 import numpy as np
 
 from cpf import keys
-from cpf.clock import RealtimeClock, Ticker
+from cpf.bus import InMemoryBus
+from cpf.clock import WALL, Clock, RealtimeClock, Ticker
 from cpf.errors import CpfError
-from cpf.proc import EpochListener, Runtime, open_bus
+from cpf.proc import EpochListener, Runtime, open_bus, wait_reporting
 from cpf.scenario import load_scenario, parse_disturbance
 from cpf.vehicle import load_vehicle_file
 from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json, realtime_limit
@@ -31,7 +33,11 @@ from sim_backend.plant import fast_step
 from sim_backend.setup import initial_state
 
 
-def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event) -> int:
+def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event, *,
+              bus: InMemoryBus | None = None, wall: Clock = WALL) -> int:
+    """The plant of ``vehicle`` until the mission's last tick, its agent's leaving, or ``stop``.
+    ``bus``: an in-memory bus instead of a Zenoh session (a test); ``wall``: the wall clock of
+    the realtime mission clock."""
     sc = load_scenario(scenario_path)
     if vehicle not in sc.ids:
         raise ValueError(f"--vehicle {vehicle}: not in the scenario (ids {list(sc.ids)})")
@@ -44,7 +50,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     state_key = keys.state(fleet, vehicle)
 
     fast_step(x.copy(), np.zeros((1, 3)), dt, 1, params)     # load the compiled kernel now
-    with open_bus(rt, stop) as bus:
+    with open_bus(rt, stop, bus) as bus:
         decoder = SealedDecoder("command", vehicle)
         decoder.expect(0, 0 if rt.clock == "lockstep" else realtime_limit(0.0, dt))
         commands: dict[int, CommandMsg] = {}
@@ -75,13 +81,12 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 commands[msg.k] = msg
 
         bus.subscribe(keys.cmd(fleet, vehicle), on_cmd)
-        epoch = EpochListener(bus, fleet) if rt.clock == "realtime" else None
+        epoch = EpochListener(bus, fleet, wall_clock=wall.now) if rt.clock == "realtime" else None
         agent_key = keys.alive(fleet, "agent", vehicle)
         bus.watch_alive(agent_key)
 
-        def agent_gone() -> bool:
-            """True once this vehicle's agent has commanded it and its liveliness has gone."""
-            return k > 0 and agent_key not in bus.alive(agent_key)
+        def agent_up() -> bool:
+            return agent_key in bus.alive(agent_key)
 
         bus.declare_token(keys.alive(fleet, "plant", vehicle))
 
@@ -91,16 +96,20 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         if rt.clock == "lockstep":
             k, u_applied = 0, np.zeros(3)
             now_s = lambda: k * dt
-            publish(0, 0.0, u_applied)
+            publish(0, 0.0, u_applied)            # for netem and the recorder
+            if not wait_reporting(lambda t_s: bus.wait_until(agent_up, t_s, stop), stop,
+                                  f"plant {vehicle}: its agent"):
+                return 0
+            publish(0, 0.0, u_applied)            # for the agent, now subscribed
             while k < K and not stop.is_set():
                 decoder.expect_exactly(k)         # only the command of the tick it waits for
-                if not bus.wait_until(lambda: k in commands, 0.5, stop):
-                    if agent_gone():
-                        print(f"plant {vehicle}: agent gone at tick {k}; stopping", flush=True)
-                        break
-                    if k == 0 and not stop.is_set():
-                        publish(0, 0.0, u_applied)
-                    continue
+                if not wait_reporting(lambda t_s: bus.wait_until(
+                        lambda: k in commands or not agent_up(), t_s, stop), stop,
+                        f"plant {vehicle}: tick {k}: its agent's command"):
+                    break
+                if k not in commands:
+                    print(f"plant {vehicle}: agent gone at tick {k}; stopping", flush=True)
+                    break
                 u = np.array(commands.pop(k).u, dtype=float)[None, :]
                 x, u_app = disturbed_step(x, u, k * dt, dt, sc.rates.substeps, params, (vehicle,),
                                           disturbances)
@@ -109,7 +118,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         else:
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail("no mission epoch from netem")
-            clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s)
+            clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s, wall)
             now_s = clock.now
             dt_plant = 1.0 / sc.rates.plant_hz
             ticker = Ticker(clock, dt_plant, stop=stop)

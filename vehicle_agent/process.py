@@ -26,10 +26,11 @@ from contextlib import ExitStack
 import numpy as np
 
 from cpf import keys
-from cpf.clock import RealtimeClock, Ticker
+from cpf.bus import InMemoryBus
+from cpf.clock import WALL, Clock, RealtimeClock, Ticker
 from cpf.graph import normalize_edges
 from cpf.paths import FleetPaths, build_paths
-from cpf.proc import EpochListener, Runtime, open_bus, wait_alive
+from cpf.proc import EpochListener, Runtime, open_bus, wait_alive, wait_reporting
 from cpf.scenario import load_scenario
 from cpf.state import unpack
 from cpf.vehicle import load_vehicle_file
@@ -105,9 +106,11 @@ MAVLINK_INBOX_MAX = 10_000
 
 
 def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event,
-              mavlink: dict | None = None) -> int:
+              mavlink: dict | None = None, *, bus: InMemoryBus | None = None,
+              wall: Clock = WALL) -> int:
     """The agent of ``vehicle``; ``mavlink``: {"endpoint", "signing_key", "tlog"} to fly a
-    MAVLink vehicle instead of the Zenoh plant."""
+    MAVLink vehicle instead of the Zenoh plant. ``bus``: an in-memory bus instead of a Zenoh
+    session (a test); ``wall``: the wall clock of the realtime mission clock."""
     sc = load_scenario(scenario_path)
     if vehicle not in sc.ids:
         raise ValueError(f"--vehicle {vehicle}: not in the scenario (ids {list(sc.ids)})")
@@ -128,7 +131,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     given = sc.vehicles[i].initial.gamma
 
     warm_up(own_path, params, gains_pf, gains_cc)
-    with open_bus(rt, stop) as bus, ExitStack() as stack:
+    with open_bus(rt, stop, bus) as bus, ExitStack() as stack:
         plant, forward = _open_plant(stack, bus, rt, sc, params, vehicle, mavlink)
         coord = VehicleCoordinator.build(sc, vehicle, edges, gamma0_all[i])
         table = coord.table
@@ -150,7 +153,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                     clock_delivered[k_] = n
 
         bus.subscribe(keys.acoustic_rx(fleet, vehicle, "*"), lambda key, p: table.receive(p, keys.trailing_id(key)))
-        epoch = EpochListener(bus, fleet) if rt.clock == "realtime" else None
+        epoch = EpochListener(bus, fleet, wall_clock=wall.now) if rt.clock == "realtime" else None
         if rt.clock == "lockstep":
             bus.subscribe(keys.clock(fleet), on_clock)
         needs = [keys.alive(fleet, "netem")] + ([keys.alive(fleet, "plant", vehicle)] if mavlink is None else [])
@@ -184,7 +187,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         if rt.clock == "realtime":
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail(vehicle, "no mission epoch from netem")
-            ticker = Ticker(RealtimeClock(rt.time_scale, epoch.epoch_unix_s), dt, stop=stop)
+            ticker = Ticker(RealtimeClock(rt.time_scale, epoch.epoch_unix_s, wall), dt, stop=stop)
 
         for k in range(K):
             if stop.is_set():
@@ -194,22 +197,21 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 if states_in is not None:
                     states_in.expect_exactly(k)    # only the state of the tick it waits for
                 table.decoder.expect(None, k)      # a packet delivered by tick k has seq <= k
-                state = None
-                while state is None:
-                    state = plant.wait_state(k, 5.0, stop)
-                    if stop.is_set():
-                        return 0
+                state = wait_reporting(lambda t_s: plant.wait_state(k, t_s, stop), stop,
+                                       f"agent {vehicle}: tick {k}: the plant's state")
+                if state is None:
+                    return 0
                 if forward is not None and k > 0:
                     relay_state(state)
                 ready = lambda: k in clock_delivered and table.decoder.accepted >= clock_delivered[k]
-                while not bus.wait_until(ready, 5.0, stop):
-                    if stop.is_set():
-                        return 0
+                if not wait_reporting(lambda t_s: bus.wait_until(ready, t_s, stop), stop,
+                                      f"agent {vehicle}: tick {k}: netem's clock and packets"):
+                    return 0
             else:
-                deadline = ticker.wait_next()
+                ticker.wait_next()
                 if stop.is_set():
                     break
-                late_ms = (ticker.clock.now() - deadline) / rt.time_scale * 1e3
+                late_ms = ticker.late_s / rt.time_scale * 1e3
                 if states_in is not None:
                     states_in.expect_realtime(ticker.clock.now(), 1.0 / sc.rates.plant_hz)
                 table.decoder.expect_realtime(ticker.clock.now(), dt, lead=1)
