@@ -1,0 +1,140 @@
+"""The process loops (netem, agent, plant) on the in-memory bus, without Zenoh: each loop runs
+in a thread of the test, which plays the processes it talks to."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from cpf import keys
+from cpf.bus import InMemoryBus
+from cpf.graph import normalize_edges
+from cpf.proc import Runtime
+from cpf.scenario import load_scenario
+from cpf.wire import CoordinationPacket, SealedDecoder, StateMsg, decode_json, encode_json
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
+FLEET = "loops"
+
+
+def _scenario(tmp_path: Path, base: str, **overrides) -> Path:
+    path = tmp_path / f"{base}-short.yaml"
+    path.write_text(yaml.safe_dump({"extends": str(SCENARIOS / f"{base}.yaml"),
+                                    "name": f"{base}-short", **overrides}))
+    return path
+
+
+class _Loop:
+    """A process loop in a thread, stopped and joined on exit."""
+
+    def __init__(self, target, *args, **kwargs) -> None:
+        self.stop = threading.Event()
+        self.result: list = []
+        self.thread = threading.Thread(
+            target=lambda: self.result.append(target(*args, self.stop, **kwargs)), daemon=True)
+
+    def __enter__(self) -> "_Loop":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join(30)
+
+    def join(self, timeout_s: float) -> int:
+        self.thread.join(timeout_s)
+        assert not self.thread.is_alive(), "the loop did not end"
+        return self.result[0]
+
+
+def test_netem_closes_a_lockstep_tick_on_the_packets_and_leaves_when_the_agents_go(tmp_path):
+    from netem.process import run_netem
+
+    path = _scenario(tmp_path, "paper_noloss", duration_s=1.0)
+    sc = load_scenario(path)
+    edges = normalize_edges(sc.graph.edges)
+    bus = InMemoryBus()
+    clocks: list[dict] = []
+    rx: list[str] = []
+    bus.subscribe(keys.clock(FLEET), lambda _k, p: clocks.append(decode_json(p)))
+    bus.subscribe(keys.acoustic_rx(FLEET, "*", "*"), lambda k, _p: rx.append(k))
+    tokens = [bus.declare_token(keys.alive(FLEET, "agent", v)) for v in sc.ids]
+    with _Loop(run_netem, str(path), Runtime(FLEET), bus=bus) as netem:
+        assert bus.wait_until(lambda: bus.alive(keys.alive(FLEET, "netem")), 30.0)
+        for v in sc.ids[:-1]:
+            bus.publish(keys.acoustic_tx(FLEET, v), CoordinationPacket(v, 0, 0.0, 1.0, 0.5).encode())
+        assert not bus.wait_until(lambda: bool(clocks), 0.2)     # the last agent's is missing
+        last = sc.ids[-1]
+        bus.publish(keys.acoustic_tx(FLEET, last), CoordinationPacket(last, 0, 0.0, 1.0, 0.5).encode())
+        assert bus.wait_until(lambda: bool(clocks), 10.0)
+        degree = {v: sum(v in e for e in edges) for v in sc.ids}
+        assert clocks == [{"k": 0, "t_s": 0.0, "delivered": {str(v): degree[v] for v in sc.ids}}]
+        assert len(rx) == sum(degree.values())            # delivered at once (no delay)
+        # tick 1: one agent announces it skips, the others send
+        bus.publish(keys.acoustic_idle(FLEET, sc.ids[0]), encode_json({"k": 1}))
+        for v in sc.ids[1:]:
+            bus.publish(keys.acoustic_tx(FLEET, v), CoordinationPacket(v, 1, 0.1, 1.05, 0.5).encode())
+        assert bus.wait_until(lambda: len(clocks) == 2, 10.0) and clocks[1]["k"] == 1
+        # link control is served from netem's own loop
+        reply = decode_json(bus.query(keys.ctl(FLEET, "links"), b'{"op": "show"}')[0])
+        assert reply["ok"] and reply["cut"] == []
+        for token in tokens:                              # every agent leaves mid-mission
+            token.undeclare()
+        assert netem.join(30.0) == 0
+
+
+def test_agent_and_plant_run_a_lockstep_tick_as_the_in_process_run_does(tmp_path):
+    """The agent and plant loops on the in-memory bus, the test playing netem: the agent's
+    command of tick 0 is the in-process run's, the plant integrates it, and both stop at the
+    mission's end."""
+    from mission.simulate import MissionSetup, run
+    from sim_backend.process import run_plant
+    from vehicle_agent.coordinator import VehicleCoordinator
+    from vehicle_agent.process import run_agent
+
+    path = _scenario(tmp_path, "paper_noloss", duration_s=0.4)      # K = 4 ticks
+    sc = load_scenario(path)
+    setup = MissionSetup.build(sc)
+    reference = run(setup)
+    vid = sc.ids[1]
+    i = sc.ids.index(vid)
+    bus = InMemoryBus()
+    telemetry: list[dict] = []
+    states: list[StateMsg] = []
+    events: list[dict] = []
+    bus.subscribe(keys.telemetry(FLEET, vid), lambda _k, p: telemetry.append(decode_json(p)))
+    state_decoder = SealedDecoder("state", vid)     # state 0 comes twice: the second is refused
+    bus.subscribe(keys.state(FLEET, vid),
+                  lambda _k, p: states.append(msg) if (msg := state_decoder.decode(p)) else None)
+    bus.subscribe(keys.events(FLEET, vid), lambda _k, p: events.append(decode_json(p)))
+    bus.declare_token(keys.alive(FLEET, "netem"))
+    rt = Runtime(FLEET)
+    with _Loop(run_plant, str(path), vid, rt, bus=bus) as plant, \
+            _Loop(run_agent, str(path), vid, rt, bus=bus) as agent:
+        assert bus.wait_until(lambda: bus.alive(keys.alive(FLEET, "agent", vid)), 120.0)
+        # netem's part: the neighbours' opening packets, then the clock of tick 0
+        neighbours = [j for e in setup.edges for j in e if vid in e and j != vid]
+        for j in neighbours:
+            opening = VehicleCoordinator.build(sc, j, setup.edges,
+                                               setup.gamma0[sc.ids.index(j)]).opening_packet()
+            bus.publish(keys.acoustic_rx(FLEET, vid, j), opening)
+        bus.publish(keys.clock(FLEET), encode_json(
+            {"k": 0, "t_s": 0.0, "delivered": {str(vid): len(neighbours)}}))
+        assert bus.wait_until(lambda: len(telemetry) == 1, 30.0)
+        np.testing.assert_allclose(telemetry[0]["u_cmd"], reference.u_cmd[0, i], rtol=1e-12, atol=1e-12)
+        assert telemetry[0]["heard"] == sorted(neighbours)
+        assert bus.wait_until(lambda: any(s.k == 1 for s in states), 30.0)
+        np.testing.assert_allclose(next(s.x for s in states if s.k == 1)[:3],
+                                   reference.p_ned_m[1, i], rtol=0, atol=1e-9)
+        for k in range(1, 4):                 # no more packets: the agent goes on alone
+            bus.publish(keys.clock(FLEET), encode_json(
+                {"k": k, "t_s": k * 0.1, "delivered": {str(vid): len(neighbours)}}))
+        assert agent.join(30.0) == 0 and plant.join(30.0) == 0
+    bus.drain()                               # what they published last, to this thread
+    assert [t["k"] for t in telemetry] == [0, 1, 2, 3]
+    assert events[-1]["event"] == "finished"
+    assert max(s.k for s in states) == 4
