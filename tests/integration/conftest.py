@@ -163,10 +163,17 @@ def router():
 
 
 def wait_alive(session, key: str, timeout_s: float = 20.0) -> None:
-    """Wait until a liveliness token is up (queried on an open Zenoh session)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"no liveliness token {key}")
+    """Wait until a liveliness token is up (its liveliness, history included, on an open Zenoh
+    session: the wait ends when the token is declared)."""
+    import threading
+
+    import zenoh
+
+    up = threading.Event()
+    sub = session.liveliness().declare_subscriber(
+        key, lambda s: up.set() if s.kind == zenoh.SampleKind.PUT else None, history=True)
+    try:
+        if not up.wait(timeout_s):
+            raise AssertionError(f"no liveliness token {key} within {timeout_s:g} s")
+    finally:
+        sub.undeclare()

@@ -147,13 +147,12 @@ def test_garbage_is_counted_and_dropped_and_changes_nothing(tmp_path, launch):
         seen = threading.Event()
         sub = session.declare_subscriber(keys.telemetry(fleet, 1), lambda s: seen.set())
         assert seen.wait(30), "no telemetry: the mission did not start"
-        pubs = {}
+        pubs = {}      # blocking: each put waits for the network to take it (nothing dropped)
         for key, payload in _garbage(fleet, 10_000):
-            pub = pubs.get(key) or pubs.setdefault(key, session.declare_publisher(key))
+            pub = pubs.get(key) or pubs.setdefault(key, session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK))
             pub.put(payload)
             sent += 1
-            if sent % 500 == 0:
-                time.sleep(0.01)
         sub.undeclare()
         for pub in pubs.values():
             pub.undeclare()
@@ -172,7 +171,12 @@ def test_sigkill_of_one_agent_is_reported_and_the_others_go_on(tmp_path, launch)
     sc = write_scenario(tmp_path, "paper_noloss", "kill", duration_s=300)
     run_ = launch(sc, "kill")
     run_.wait_for_line(r"all \d+ services up", 60)
-    time.sleep(1.0)
+    with zenoh.open(client_config([run_.endpoint])) as session:   # the mission is under way
+        flying = threading.Event()
+        sub = session.declare_subscriber(keys.telemetry(keys.fleet_name("kill"), 3),
+                                         lambda s: flying.set())
+        assert flying.wait(30), "no telemetry from agent 3: the mission did not start"
+        sub.undeclare()
     os.kill(run_.child_pids()["agent-3"], signal.SIGKILL)
     code = run_.wait(240)
     log = run_.log()
@@ -204,7 +208,7 @@ def test_sigint_stops_every_child_within_5_s(tmp_path, launch):
     # every child gone within seconds (9 children, SIGTERMed in reverse start order, each given
     # up to a second before the next; 5.4 s measured on an idle 2-core machine)
     assert time.monotonic() - t0 < 8.0
-    time.sleep(0.2)
+    # the launcher reaps every child before it exits: none is left once it has
     assert [n for n, pid in pids.items() if pid_alive(pid)] == []
 
 
@@ -218,7 +222,12 @@ def test_delayed_links_in_lockstep_equal_simulate(tmp_path, launch):
     assert run_.wait(120) == 0, run_.log()[-3000:]
     sim = _simulate(sc, tmp_path)
     _assert_close(sim, run_.metrics())
-    assert sim["coordination_error"] < 1.0 < 9.0      # coordinating, from gamma12(0) = 9
+    # coordinating (0.047 in-process, from a spread of 14 at t = 0), and the delays cost
+    # something: the same links without them leave 0.018
+    undelayed = write_scenario(tmp_path, "paper", "undelayed", duration_s=60, link={
+        "model": "periodic", "period_s": 10, "down_fraction": 0.75, "phase_s": 2.5})
+    nodelay = _simulate(undelayed, tmp_path / "undelayed")
+    assert nodelay["coordination_error"] < sim["coordination_error"] < 0.1
 
 
 def test_channel_and_tdma_in_lockstep_equal_simulate(tmp_path, launch):
