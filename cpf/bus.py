@@ -56,6 +56,21 @@ def key_matches(pattern: str, key: str) -> bool:
     return match(pattern.split("/"), key.split("/"))
 
 
+def drain_until(drain: Callable[[float], int], predicate: Callable[[], bool], timeout_s: float,
+                stop: threading.Event | None = None) -> bool:
+    """A bus's ``wait_until``: ``drain`` (waiting up to its argument [s] for data) until
+    predicate() holds; False after timeout_s or once ``stop`` is set."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if stop is not None and stop.is_set():
+            return False
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        drain(min(left, WAIT_SLICE_S))
+    return True
+
+
 class Token:
     """A liveliness token of the in-memory bus; ``undeclare`` withdraws it (a process leaving)."""
 
@@ -122,16 +137,7 @@ class InMemoryBus:
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float,
                    stop: threading.Event | None = None) -> bool:
         """Drain until predicate() holds; False on timeout or when ``stop`` is set."""
-        deadline = time.monotonic() + timeout_s
-        self.drain()
-        while not predicate():
-            if stop is not None and stop.is_set():
-                return False
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return False
-            self.drain(min(left, WAIT_SLICE_S))
-        return True
+        return drain_until(self.drain, predicate, timeout_s, stop)
 
     # -- liveliness and queries ----------------------------------------------------------
     def declare_token(self, key: str) -> Token:

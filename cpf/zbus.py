@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from cpf.bus import Handler, key_matches
+from cpf.bus import Handler, drain_until, key_matches
 from cpf.wire import max_payload_bytes
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -206,15 +206,7 @@ class ZenohBus:
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float,
                    stop: threading.Event | None = None) -> bool:
         """Drain until predicate() holds; False on timeout or when ``stop`` is set."""
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            if stop is not None and stop.is_set():
-                return False
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return False
-            self.drain(min(left, 0.05))
-        return True
+        return drain_until(self.drain, predicate, timeout_s, stop)
 
     def _handler_failed(self, key: str, exc: Exception) -> None:
         """A handler raised: count it by key and exception type, report the first of each."""

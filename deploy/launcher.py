@@ -391,6 +391,7 @@ class Supervisor:
                     continue
                 rc = child.returncode
                 if rc is not None:
+                    child.reader.join(timeout=1.0)      # its last lines before the verdict
                     outcome.exited[name] = rc
                     if rc != 0:
                         outcome.failed.append((name, rc))

@@ -104,6 +104,16 @@ def lines_of(log: io.StringIO, name: str) -> list[str]:
     return [line[len(prefix):] for line in log.getvalue().splitlines() if line.startswith(prefix)]
 
 
+def wait_line(log: io.StringIO, name: str, line: str, timeout_s: float = 10.0) -> bool:
+    """Until ``name`` has said ``line`` (its log reader forwards it), at most timeout_s."""
+    deadline, looked = time.monotonic() + timeout_s, threading.Event()
+    while line not in lines_of(log, name):
+        if time.monotonic() > deadline:
+            return False
+        looked.wait(0.01)          # a StringIO says nothing when written to: look again
+    return True
+
+
 def test_ordered_start_prefixed_logs_and_a_sigkilled_agent_under_continue():
     port, log = free_port(), io.StringIO()
     services = [router(port),
@@ -115,6 +125,8 @@ def test_ordered_start_prefixed_logs_and_a_sigkilled_agent_under_continue():
         with sup:
             assert sup.start() is True
             assert list(sup.children) == [s.name for s in services]
+            # the supervisor sees a token as soon as it is declared: the child's line follows
+            assert wait_line(log, "agent-2", "token declared")
             kids = list(sup.children.values())
             for before, after in zip(kids, kids[1:]):
                 assert before.ready_at is not None
@@ -125,7 +137,6 @@ def test_ordered_start_prefixed_logs_and_a_sigkilled_agent_under_continue():
                 t_start = float(next(l for l in lines_of(log, after.name) if l.startswith("start "))[6:])
                 assert t_start >= before.ready_at
                 assert "expect-alive True" in lines_of(log, after.name)
-            assert "token declared" in lines_of(log, "agent-2")
 
             os.kill(sup.children["agent-2"].pid, signal.SIGKILL)
             outcome = sup.wait(threading.Event(), until_exit=["agent-1", "agent-2"], on_failure="continue")
