@@ -105,7 +105,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         if hosts_file is not None and recorder_here and not outcome.stopped_by_signal:
             _wait_fleet_gone(connect, supervisor_config, keys_fleet(scenario), stop, sup)
         if recorder_here and not outcome.stopped_by_signal:
-            _wait_recorded(sup, keys_fleet(scenario), outcome, stop)
+            _wait_recorded(sup, keys_fleet(scenario), outcome, stop,
+                           ticks=int(round(scenario.duration_s * scenario.rates.control_hz))
+                           if clock == "lockstep" else None)
         sup.stop_all()
     # a service whose token went just before it exited 0 at the end of the mission is not lost
     final = sup.returncodes()
@@ -167,25 +169,29 @@ def keys_fleet(scenario) -> str:
 
 
 def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
-                   timeout_s: float = RECORDED_TIMEOUT_S) -> None:
+                   ticks: int | None = None, timeout_s: float = RECORDED_TIMEOUT_S) -> None:
     """Until the recorder has written the last message of every agent here that finished
-    (its ``finished`` or ``diverged`` event): asked on its ``ctl/recorder`` query, which it
-    answers after every sample that reached it before the question, so an answer also means
-    it has what the exited plants published. Noted, not fatal, after ``timeout_s``."""
+    (its ``finished`` or ``diverged`` event) and, in lockstep (``ticks`` = K) when every agent
+    finished, netem's clock messages of ticks 0..K: asked on its ``ctl/recorder`` query, which
+    it answers after every sample that reached it before the question, so an answer also
+    means it has what the exited plants published. Noted, not fatal, after ``timeout_s``."""
     import json
 
+    agents = [name for name, c in sup.children.items() if c.service.role == "agent"]
     finished = [sup.children[name].service.vehicle for name, rc in outcome.exited.items()
-                if rc in (0, EXIT_DIVERGED) and sup.children[name].service.role == "agent"]
-    wanted = [keys.events(fleet, v) for v in finished]
+                if rc in (0, EXIT_DIVERGED) and name in agents]
+    wanted = {keys.events(fleet, v): 1 for v in finished}
+    if ticks is not None and all(outcome.exited.get(name) == 0 for name in agents):
+        wanted[keys.clock(fleet)] = ticks + 1
     deadline = time.monotonic() + timeout_s
     while not stop.is_set():
         replies = sup.query(keys.ctl(fleet, "recorder"), timeout_s=min(2.0, timeout_s))
         counts = json.loads(replies[0]).get("messages_by_channel", {}) if replies else None
-        if counts is not None and all(counts.get(key, 0) >= 1 for key in wanted):
+        if counts is not None and all(counts.get(key, 0) >= n for key, n in wanted.items()):
             return
         if time.monotonic() > deadline:
             missing = "no answer" if counts is None else \
-                ", ".join(k for k in wanted if not counts.get(k))
+                ", ".join(k for k, n in wanted.items() if counts.get(k, 0) < n)
             sup.note(f"the recorder lacks the last messages after {timeout_s:g} s ({missing})")
             return
         stop.wait(0.05)          # it answered without them: ask again (it only answers)

@@ -222,14 +222,14 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
                         print(f"netem: tick {k} has waited {LIVENESS_S:g} s for agents {late} "
                               "(alive, silent); still waiting", flush=True)
                     continue
-                if everyone_gone:
-                    break
                 where = positions.at(max(k - 1, 0)) if positions else None
                 decisions = relay.route(k, where)
                 flush_events(k * dt, decisions + relay.deliver(k))
                 bus.publish(clock_key, encode_json({"k": k, "t_s": k * dt,
                                                     "delivered": {str(v): relay.delivered_to[v] for v in sc.ids}}))
                 k += 1
+                if everyone_gone:          # this tick closed with what they sent: no more
+                    break
             # mission over: stay up (answering queries) until every agent has left
             if not bus.wait_until(lambda: not (live_agents() & seen_alive), LIVENESS_S, stop) \
                     and not stop.is_set():
