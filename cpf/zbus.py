@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from cpf.bus import Handler, key_matches
+from cpf.bus import Handler, drain_until, key_matches
 from cpf.wire import max_payload_bytes
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -144,7 +144,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
 
 @dataclass
 class ZenohBus:
-    """Bus over an open Zenoh session (the caller owns and closes the session)."""
+    """``cpf.bus.Bus`` over an open Zenoh session (the caller owns and closes the session)."""
 
     session: zenoh.Session
     _inbox: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
@@ -206,15 +206,7 @@ class ZenohBus:
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float,
                    stop: threading.Event | None = None) -> bool:
         """Drain until predicate() holds; False on timeout or when ``stop`` is set."""
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            if stop is not None and stop.is_set():
-                return False
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return False
-            self.drain(min(left, 0.05))
-        return True
+        return drain_until(self.drain, predicate, timeout_s, stop)
 
     def _handler_failed(self, key: str, exc: Exception) -> None:
         """A handler raised: count it by key and exception type, report the first of each."""
@@ -225,11 +217,14 @@ class ZenohBus:
                   f"{type(exc).__name__}: {exc} (further ones counted)", file=sys.stderr, flush=True)
 
     # -- liveliness and queries ----------------------------------------------------------
-    def declare_token(self, key: str) -> None:
-        self._handles.append(self.session.liveliness().declare_token(key))
+    def declare_token(self, key: str) -> zenoh.LivelinessToken:
+        token = self.session.liveliness().declare_token(key)
+        self._handles.append(token)
+        return token
 
-    def watch_alive(self, pattern: str) -> None:
-        """Track the live tokens under pattern (``alive(pattern)``), history included."""
+    def watch_alive(self, pattern: str, on_change: Callable[[], None] | None = None) -> None:
+        """Track the live tokens under pattern (``alive(pattern)``), history included;
+        ``on_change()`` (Zenoh's thread: it must not block) after each change."""
         alive = self._alive.setdefault(pattern, set())
         lock = self._lock
 
@@ -239,6 +234,8 @@ class ZenohBus:
                     alive.add(str(sample.key_expr))
                 else:
                     alive.discard(str(sample.key_expr))
+            if on_change is not None:
+                on_change()
 
         self._handles.append(
             self.session.liveliness().declare_subscriber(pattern, callback, history=True))
