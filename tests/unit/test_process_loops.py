@@ -91,7 +91,7 @@ def test_agent_and_plant_run_a_lockstep_tick_as_the_in_process_run_does(tmp_path
     """The agent and plant loops on the in-memory bus, the test playing netem: the agent's
     command of tick 0 is the in-process run's, the plant integrates it, and both stop at the
     mission's end."""
-    from mission.simulate import MissionSetup, run
+    from mission.simulate import MissionSetup, run_mission
     from sim_backend.process import run_plant
     from vehicle_agent.coordinator import VehicleCoordinator
     from vehicle_agent.process import run_agent
@@ -99,7 +99,7 @@ def test_agent_and_plant_run_a_lockstep_tick_as_the_in_process_run_does(tmp_path
     path = _scenario(tmp_path, "paper_noloss", duration_s=0.4)      # K = 4 ticks
     sc = load_scenario(path)
     setup = MissionSetup.build(sc)
-    reference = run(setup)
+    reference = run_mission(setup).series
     vid = sc.ids[1]
     i = sc.ids.index(vid)
     bus = InMemoryBus()
