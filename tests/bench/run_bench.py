@@ -50,6 +50,32 @@ def bench_paper_mission() -> dict:
     return {"wall_s": wall, "rtf": setup.scenario.duration_s / wall}
 
 
+def bench_simulate_process(repeat: int = 3) -> dict:
+    """``cpf simulate deploy/scenarios/paper.yaml`` as a process, start to exit with its figures,
+    beside its baseline: a bare pure-Python RK4 loop doing the same plant work (3 vehicles x
+    40,000 RK4 steps of the same model, ``tests.bench.bare_rk4``), also start to exit.
+    Alternated, best of ``repeat`` each."""
+    import subprocess
+    import sys
+    import tempfile
+
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+
+    def timed(argv) -> float:
+        t0 = time.perf_counter()
+        subprocess.run(argv, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t0
+
+    with tempfile.TemporaryDirectory() as tmp:
+        simulate = [sys.executable, "-m", "cpf.cli", "simulate", "deploy/scenarios/paper.yaml",
+                    "--out", tmp, "--quiet"]
+        bare = [sys.executable, "-m", "tests.bench.bare_rk4"]
+        timed(simulate)                     # the compiled kernels' cache, the page cache
+        runs = [(timed(simulate), timed(bare)) for _ in range(repeat)]
+    return {"simulate_s": min(r[0] for r in runs), "bare_s": min(r[1] for r in runs)}
+
+
 def _fleet(n: int):
     """n Sirene vehicles on translated copies of the paper's helix, in mid-mission."""
     from cpf.model import rpy_to_quat
@@ -115,7 +141,7 @@ NOTES = """## Where the remaining time goes
 
 
 def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
-                 relay: list[str] | None = None) -> str:
+                 relay: list[str] | None = None, sim_proc: dict | None = None) -> str:
     r1000 = next(r for r in rows if r["n"] == 1000)
     ls, lat, rec = runtime["lockstep"], runtime["latency"], runtime["recorder"]
     lsn, recn = runtime["lockstep_noviews"], runtime["recorder_noviews"]
@@ -138,6 +164,18 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "|---|---|---|---|",
         f"| {mission['wall_s']:.2f} | {mission['rtf']:.0f}× | < 1 s (400×) | "
         + ("met |" if mission["wall_s"] < 1 else f"{mission['wall_s']:.1f}× the target |"),
+        "",
+        "## `cpf simulate` as a process, against a bare RK4 loop",
+        "",
+        "The whole `cpf simulate deploy/scenarios/paper.yaml` process, start to exit with its",
+        "figures, beside a bare pure-Python RK4 loop doing the same plant work (3 vehicles ×",
+        "40,000 RK4 steps of the same 6-DOF model: `tests/bench/bare_rk4.py`), also a process.",
+        "",
+        "| `cpf simulate` [s] | bare RK4 loop [s] | ratio | target | |",
+        "|---|---|---|---|---|",
+        f"| {sim_proc['simulate_s']:.2f} | {sim_proc['bare_s']:.2f} | "
+        f"{sim_proc['simulate_s'] / sim_proc['bare_s']:.2f} | ≤ 1.0 | "
+        + ("met |" if sim_proc["simulate_s"] <= sim_proc["bare_s"] else "not met |"),
         "",
         "## Cost per vehicle-step",
         "",
@@ -219,6 +257,7 @@ def main() -> None:
     from tests.bench import runtime_bench as rb
 
     mission = bench_paper_mission()
+    sim_proc = bench_simulate_process()
     rows = bench_costs()
     runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
                "lockstep_secure": rb.bench_lockstep(False, secure=True),
@@ -229,7 +268,7 @@ def main() -> None:
     from tests.bench.relay_bench import bench_relay, relay_section
 
     runtime["mavlink"] = (mb.bench_round_trip(), mb.bench_lockstep_loop())
-    print(write_report(args.out, mission, rows, runtime, relay_section(bench_relay())))
+    print(write_report(args.out, mission, rows, runtime, relay_section(bench_relay()), sim_proc))
 
 
 if __name__ == "__main__":
