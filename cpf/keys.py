@@ -1,4 +1,17 @@
-"""Key expressions of the bus, in one place (the in-memory bus and Zenoh use the same keys)."""
+"""Key expressions of the bus, in one place (the in-memory bus and Zenoh use the same keys):
+the functions below build them, ``parse`` reads one back.
+
+    cpf/<fleet>/v/<id>/state | cmd | telemetry | event | disturb     per vehicle
+    cpf/<fleet>/v/<id>/mavlink/<MESSAGE>                            relayed MAVLink
+    cpf/<fleet>/acoustic/tx/<src> | idle/<src> | rx/<dst>/<src>     coordination packets
+    cpf/<fleet>/net/links    cpf/<fleet>/clock                      netem
+    cpf/<fleet>/alive/<role>[/<id>]    cpf/<fleet>/ctl/<what>       tokens, queryables
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
 
 
 def state(fleet: str, vid: int) -> str:
@@ -66,9 +79,71 @@ def fleet_name(name: str) -> str:
     return safe or "fleet"
 
 
-def trailing_id(key: str) -> int | None:
-    """The id a key ends with (``…/acoustic/rx/<dst>/<src>`` -> src); None if not a number."""
-    try:
-        return int(key.rsplit("/", 1)[1])
-    except (ValueError, IndexError):
+class Key(NamedTuple):
+    """A key of the bus read back (``parse``). ``kind``: one of VEHICLE_KINDS, "mavlink",
+    "acoustic_tx", "acoustic_idle", "acoustic_rx", "links", "clock", "alive", "ctl"."""
+
+    fleet: str
+    kind: str
+    vehicle: int | None = None   # v/<id>/..., alive/<role>/<id>
+    src: int | None = None       # acoustic: the sending vehicle
+    dst: int | None = None       # acoustic rx: the receiving vehicle
+    name: str | None = None      # mavlink: the message; alive: the role; ctl: what
+
+
+VEHICLE_KINDS = ("state", "cmd", "telemetry", "event", "disturb")
+"""The last chunk of ``cpf/<fleet>/v/<id>/<kind>``."""
+
+
+def _vid(chunk: str) -> int | None:
+    """A vehicle id chunk (decimal digits only: no sign, no spaces), or None."""
+    return int(chunk) if chunk.isdecimal() and chunk.isascii() else None
+
+
+@functools.lru_cache(maxsize=4096)
+def parse(key: str) -> Key | None:
+    """What a concrete key names (module docstring), or None for a key of another shape: not
+    under ``cpf/<fleet>/``, an unknown chunk, or an id that is not a number. Cached: a process
+    sees few distinct keys (a flood of junk keys only evicts)."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != "cpf" or not parts[1]:
         return None
+    fleet, rest = parts[1], parts[2:]
+    head, n = rest[0], len(rest)
+    if head == "v" and n >= 3:
+        vid = _vid(rest[1])
+        if vid is None:
+            return None
+        if n == 3 and rest[2] in VEHICLE_KINDS:
+            return Key(fleet, rest[2], vehicle=vid)
+        if n == 4 and rest[2] == "mavlink" and rest[3]:
+            return Key(fleet, "mavlink", vehicle=vid, name=rest[3])
+        return None
+    if head == "acoustic" and n >= 3:
+        ids = [_vid(c) for c in rest[2:]]
+        if None in ids:
+            return None
+        if n == 3 and rest[1] in ("tx", "idle"):
+            return Key(fleet, "acoustic_" + rest[1], src=ids[0])
+        if n == 4 and rest[1] == "rx":
+            return Key(fleet, "acoustic_rx", dst=ids[0], src=ids[1])
+        return None
+    if rest == ["net", "links"]:
+        return Key(fleet, "links")
+    if rest == ["clock"]:
+        return Key(fleet, "clock")
+    if head == "alive" and n in (2, 3) and rest[1]:
+        vid = _vid(rest[2]) if n == 3 else None
+        if n == 3 and vid is None:
+            return None
+        return Key(fleet, "alive", vehicle=vid, name=rest[1])
+    if head == "ctl" and n == 2 and rest[1]:
+        return Key(fleet, "ctl", name=rest[1])
+    return None
+
+
+def sender_id(key: str) -> int | None:
+    """The sending vehicle an acoustic key names (``…/acoustic/rx/<dst>/<src>``,
+    ``…/tx/<src>``, ``…/idle/<src>``: src), or None."""
+    parsed = parse(key)
+    return parsed.src if parsed is not None else None

@@ -40,6 +40,9 @@ from dataclasses import dataclass, field
 
 import orjson
 
+from cpf import keys
+from cpf.jsonmsg import doc, json_schema, message
+
 PACKET_VERSION = 1
 REALTIME_AHEAD_S = 1.0   # realtime: how far ahead of the receiver's clock a tick may be [s]
 _BODY = struct.Struct("<BHIddf")
@@ -183,25 +186,31 @@ def _open(data: bytes, size: int) -> bytes | str:
     return body
 
 
+@message("cpf.PlantState", "Plant state (decoded from the binary state message).")
 @dataclass(frozen=True)
 class StateMsg:
-    vehicle: int
-    k: int
-    t_s: float
-    x: tuple[float, ...]          # 13 numbers, cpf.state layout
-    u_applied: tuple[float, ...]  # 3 numbers
+    """Plant -> agent; recorded as JSON in this field order (``cpf.jsonmsg.json_schema``)."""
+
+    vehicle: int = doc("vehicle id")
+    k: int = doc("control tick whose start this state is")
+    t_s: float = doc("[s]")
+    x: tuple[float, ...] = doc("p_ned_m, q_wxyz, v_body_m_s, omega_body_rad_s", n=13)
+    u_applied: tuple[float, ...] = doc("after saturation", n=3)
 
     def encode(self) -> bytes:
         return _seal(_STATE.pack(PACKET_VERSION, self.vehicle, self.k, self.t_s, *self.x,
                                  *self.u_applied))
 
 
+@message("cpf.Command", "Agent command to its plant (decoded from the binary command message).")
 @dataclass(frozen=True)
 class CommandMsg:
-    vehicle: int
-    k: int
-    t_s: float
-    u: tuple[float, float, float]
+    """Agent -> plant; recorded as JSON in this field order."""
+
+    vehicle: int = doc("vehicle id")
+    k: int = doc("control tick")
+    t_s: float = doc("mission time [s]")
+    u: tuple[float, float, float] = doc("tau_u [N], tau_q [N m], tau_r [N m]")
 
     def encode(self) -> bytes:
         return _seal(_CMD.pack(PACKET_VERSION, self.vehicle, self.k, self.t_s, *self.u))
@@ -260,10 +269,12 @@ class SealedDecoder:
         return None
 
 
-# ---- JSON messages (telemetry, link events, clock) ----------------------------------------
+# ---- JSON messages (telemetry, vehicle events, link events, clock, idle) ---------------------
 #
-# UTF-8 JSON objects; floats are written with repr precision, so they read back exactly.
-# Their JSON Schemas below are what the recorder writes into the MCAP file.
+# UTF-8 JSON objects; floats are written with repr precision, so they read back exactly. Each
+# is a message class (cpf.jsonmsg): ``encode(msg)`` gives its bytes (keys in field order,
+# optional fields that are None left out), ``problem(cls, obj)`` says why a decoded object is
+# not one, ``json_schema(cls)`` is the schema the recorder writes into its files.
 
 def encode_json(obj: dict) -> bytes:
     """Compact UTF-8 JSON (orjson: floats in shortest round-trip form, as ``json.dumps``)."""
@@ -280,93 +291,139 @@ def decode_json(data: bytes) -> dict | None:
     return obj if isinstance(obj, dict) else None
 
 
-def _num(desc: str) -> dict:
-    return {"type": "number", "description": desc}
+ESTIMATORS = ("symmetric", "reference_rate", "reported_rate", "hold")
+TRANSMIT_MODES = ("periodic", "event")
+LINK_EVENTS = ("delivered", "dropped", "edge_up", "edge_down", "control")
+VEHICLE_EVENTS = ("finished", "diverged")
 
 
-def _vec(n: int, desc: str) -> dict:
-    return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,
-            "description": desc}
+def _opt(description: str, **kw):
+    return doc(description, default=None, **kw)
 
 
-TELEMETRY_SCHEMA = {
-    "title": "cpf.Telemetry",
-    "description": "One vehicle agent's control tick k (sampled at t_s = k dt, before the control is applied).",
-    "type": "object",
-    "properties": {
-        "vehicle": {"type": "integer"}, "k": {"type": "integer"}, "t_s": _num("mission time [s]"),
-        "gamma": _num("coordination state [-]"), "gamma_dot": _num("law (10) rate [1/s]"),
-        "z": _num("law (10) auxiliary state [1/s]"),
-        "p_ned_m": _vec(3, "position, NED [m]"), "rpy_rad": _vec(3, "roll, pitch, yaw [rad]"),
-        "v_body_m_s": _vec(3, "velocity, body [m/s]"),
-        "omega_body_rad_s": _vec(3, "angular velocity, body [rad/s]"),
-        "e_body_m": _vec(3, "PF error, body [m]"), "e_norm_m": _num("|e| [m]"),
-        "phi": _vec(3, "linear-velocity error [m/s]"), "z2": _vec(2, "angular-velocity error [rad/s]"),
-        "V": _num("PF Lyapunov function"), "u_cmd": _vec(3, "tau_u [N], tau_q, tau_r [N m]"),
-        "heard": {"type": "array", "items": {"type": "integer"}, "description": "N_i,p at this tick"},
-        "ages_s": {"type": "object", "additionalProperties": {"type": "number"},
-                   "description": "age of each neighbour's last packet [s]"},
-        "overruns": {"type": "integer"}, "compute_ms": _num("control computation time [ms]"),
-        "late_ms": _num("realtime: wall-clock lateness of the tick's start [ms]"),
-        "published": {"type": "integer", "description": "telemetry messages published so far"},
-        "rejected": {"type": "object", "additionalProperties": {"type": "integer"},
-                     "description": "malformed inputs dropped, by reason"},
-        "estimator": {"type": "string", "enum": ["symmetric", "reference_rate", "reported_rate", "hold"]},
-        "transmit_mode": {"type": "string", "enum": ["periodic", "event"]},
-        "sent": {"type": "boolean", "description": "broadcast its packet of gamma(t_{k+1}) at this tick"},
-        "packets_sent": {"type": "integer", "description": "coordination packets sent so far"},
-        "packets_refused": {"type": "object", "additionalProperties": {"type": "integer"},
-                            "description": "packets the wire could not carry, by reason"},
-    },
-    "required": ["vehicle", "k", "t_s", "gamma", "gamma_dot", "z", "p_ned_m", "e_norm_m", "heard"],
-}
+@message("cpf.Telemetry", "One vehicle agent's control tick k (sampled at t_s = k dt, before "
+         "the control is applied).")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Telemetry:
+    """Agent -> ground station, one per control tick (``keys.telemetry``)."""
 
-LINK_EVENT_SCHEMA = {
-    "title": "cpf.LinkEvent",
-    "description": "An acoustic-link event decided by netem.",
-    "type": "object",
-    "properties": {
-        "t_s": _num("mission time [s]"),
-        "event": {"type": "string", "enum": ["delivered", "dropped", "edge_up", "edge_down", "control"]},
-        "src": {"type": "integer"}, "dst": {"type": "integer"},
-        "reason": {"type": "string", "description": "why a packet was dropped: cut, model, range, "
-                   "snr, outside_slot, half_duplex, collision"},
-        "delay_s": _num("delay the packet had (delivered) or would have had [s]"),
-        "detail": {"type": "string"},
-    },
-    "required": ["t_s", "event"],
-}
+    vehicle: int = doc("vehicle id")
+    k: int = doc("control tick")
+    t_s: float = doc("mission time [s]")
+    gamma: float = doc("coordination state [-]")
+    gamma_dot: float = doc("law (10) rate [1/s]")
+    z: float = doc("law (10) auxiliary state [1/s]")
+    p_ned_m: list[float] = doc("position, NED [m]", n=3)
+    rpy_rad: list[float] | None = _opt("roll, pitch, yaw [rad]", n=3)
+    v_body_m_s: list[float] | None = _opt("velocity, body [m/s]", n=3)
+    omega_body_rad_s: list[float] | None = _opt("angular velocity, body [rad/s]", n=3)
+    e_body_m: list[float] | None = _opt("PF error, body [m]", n=3)
+    e_norm_m: float = doc("|e| [m]")
+    phi: list[float] | None = _opt("linear-velocity error [m/s]", n=3)
+    z2: list[float] | None = _opt("angular-velocity error [rad/s]", n=2)
+    V: float | None = _opt("PF Lyapunov function")
+    u_cmd: list[float] | None = _opt("tau_u [N], tau_q, tau_r [N m]", n=3)
+    heard: list[int] = doc("N_i,p at this tick")
+    ages_s: dict[str, float] | None = _opt("age of each neighbour's last packet [s]")
+    overruns: int | None = _opt("realtime deadlines missed so far")
+    compute_ms: float | None = _opt("control computation time [ms]")
+    published: int | None = _opt("telemetry messages published so far")
+    rejected: dict[str, int] | None = _opt("malformed inputs dropped, by reason")
+    estimator: str | None = _opt("neighbour estimator", enum=ESTIMATORS)
+    transmit_mode: str | None = _opt("transmit policy", enum=TRANSMIT_MODES)
+    sent: bool | None = _opt("broadcast its packet of gamma(t_{k+1}) at this tick")
+    packets_sent: int | None = _opt("coordination packets sent so far")
+    packets_refused: dict[str, int] | None = _opt("packets the wire could not carry, by reason")
+    late_ms: float | None = _opt("realtime: wall-clock lateness of the tick's start [ms]")
+    plant_alive: bool | None = _opt("the plant backend answers")
+    mavlink: dict[str, int] | None = _opt("MAVLink backend counters")
 
-EVENT_SCHEMA = {
-    "title": "cpf.VehicleEvent",
-    "description": "A vehicle's mission event: it finished the mission, or it left the "
-                   "mission's envelope (diverged).",
-    "type": "object",
-    "properties": {"t_s": _num("mission time [s]"), "vehicle": {"type": "integer"},
-                   "event": {"type": "string", "enum": ["finished", "diverged"]},
-                   "what": {"type": "string", "description": "the quantity and its limit"}},
-    "required": ["t_s", "vehicle", "event", "what"],
-}
 
-CLOCK_SCHEMA = {
-    "title": "cpf.Clock",
-    "description": "Lockstep tick: every input of tick k has been delivered.",
-    "type": "object",
-    "properties": {"k": {"type": "integer"}, "t_s": _num("mission time [s]"),
-                   "delivered": {"type": "object", "additionalProperties": {"type": "integer"},
-                                 "description": "packets delivered so far, per receiver"}},
-    "required": ["k", "t_s"],
-}
+@message("cpf.VehicleEvent", "A vehicle's mission event: it finished the mission, or it left "
+         "the mission's envelope (diverged).")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class VehicleEvent:
+    """Agent -> ground station (``keys.events``)."""
 
-STATE_SCHEMA = {
-    "title": "cpf.PlantState",
-    "description": "Plant state (decoded from the binary state message).",
-    "type": "object",
-    "properties": {"vehicle": {"type": "integer"}, "k": {"type": "integer"}, "t_s": _num("[s]"),
-                   "x": _vec(13, "p_ned_m, q_wxyz, v_body_m_s, omega_body_rad_s"),
-                   "u_applied": _vec(3, "after saturation")},
-    "required": ["vehicle", "k", "t_s", "x"],
-}
+    event: str = doc("what happened", enum=VEHICLE_EVENTS)
+    t_s: float = doc("mission time [s]")
+    vehicle: int = doc("vehicle id")
+    what: str = doc("the quantity and its limit")
+
+
+@message("cpf.LinkEvent", "An acoustic-link event decided by netem.")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class LinkEvent:
+    """netem -> ground station (``keys.links``): a packet's fate (src, dst, reason, delay_s),
+    an edge's state change (src, dst), or a link-control request (detail)."""
+
+    t_s: float = doc("mission time [s]")
+    event: str = doc("what happened", enum=LINK_EVENTS)
+    src: int | None = _opt("sending vehicle")
+    dst: int | None = _opt("receiving vehicle")
+    reason: str | None = _opt("why a packet was dropped: cut, model, range, snr, outside_slot, "
+                              "half_duplex, collision (empty: delivered)")
+    delay_s: float | None = _opt("delay the packet had (delivered) or would have had [s]")
+    detail: str | None = _opt("the link-control request, as JSON")
+
+
+@message("cpf.Clock", "Lockstep tick: every input of tick k has been delivered (realtime: the "
+         "mission epoch).")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Clock:
+    """netem -> every process (``keys.clock``)."""
+
+    k: int = doc("control tick")
+    t_s: float = doc("mission time [s]")
+    delivered: dict[str, int] | None = _opt("packets delivered so far, per receiver")
+    epoch_unix_s: float | None = _opt("realtime: wall time of mission time 0 [s, Unix epoch]")
+
+
+@message("cpf.AcousticIdle", "Lockstep, event-triggered transmission: the agent sends no packet "
+         "for tick k.")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class AcousticIdle:
+    """Agent -> netem (``keys.acoustic_idle``)."""
+
+    k: int = doc("the tick without a packet")
+
+
+# ---- the recorder's JSON forms of binary payloads and of what does not decode ----------------
+
+@message("cpf.CoordinationPacket", "Acoustic coordination packet (tx: as sent by the agent; rx: "
+         "as delivered by netem), decoded from its bytes (raw_hex).")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class PacketRecord:
+    """A CoordinationPacket as the recorder writes it."""
+
+    sender: int = doc("sending vehicle")
+    seq: int = doc("sequence number")
+    t_s: float = doc("sender's mission time [s]")
+    gamma: float = doc("coordination state [-]")
+    gamma_dot: float = doc("gamma rate [1/s]")
+    raw_hex: str = doc("the packet's bytes, hex")
+    valid: bool = doc("true: the packet decoded")
+
+
+@message("cpf.Raw", "A payload on a key the recorder has no schema for, as hex.")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class RawRecord:
+    raw_hex: str = doc("the payload bytes, hex")
+
+
+@message("cpf.Undecodable", "A payload that did not decode, kept as hex with the reason.")
+@dataclass(frozen=True, kw_only=True, slots=True)
+class Undecodable:
+    raw_hex: str = doc("the payload bytes, hex")
+    valid: bool = doc("false: the payload did not decode")
+    reason: str = doc("why it did not decode")
+
+
+TELEMETRY_SCHEMA = json_schema(Telemetry)
+LINK_EVENT_SCHEMA = json_schema(LinkEvent)
+EVENT_SCHEMA = json_schema(VehicleEvent)
+CLOCK_SCHEMA = json_schema(Clock)
+STATE_SCHEMA = json_schema(StateMsg)
 
 
 # ---- checking a decoded JSON message against its schema ----------------------------------
@@ -437,9 +494,12 @@ def max_payload_bytes(key: str) -> int:
     """The largest payload a receiver takes on ``key`` (``cpf/<fleet>/...``): the binary layouts
     exactly (a state or command, one acoustic frame), MAX_JSON_BYTES for anything else. Larger
     payloads are dropped, counted, before they are queued (cpf.zbus, the recorder)."""
-    parts = key.split("/")
-    if len(parts) >= 3 and parts[-3] == "v" and parts[-1] in ("state", "cmd"):
-        return STATE_SIZE if parts[-1] == "state" else CMD_SIZE
-    if len(parts) >= 4 and parts[2] == "acoustic":
+    parsed = keys.parse(key)
+    kind = parsed.kind if parsed is not None else ""
+    if kind == "state":
+        return STATE_SIZE
+    if kind == "cmd":
+        return CMD_SIZE
+    if kind.startswith("acoustic_"):
         return MAX_ACOUSTIC_FRAME_BYTES
     return MAX_JSON_BYTES

@@ -5,8 +5,8 @@ The file is read record by record from the start (``mcap.stream_reader.StreamRea
 checks), so a file whose writer was killed (no summary, no footer, a chunk cut short) gives every
 message of its complete chunks: ``truncated`` says the file did not end properly and ``notes``
 says where it stopped. A file that is empty or not MCAP raises ConfigError. Every message on one
-of cpf's channels is checked against its schema (``cpf.wire.schema_problem``): one that does not
-fit (``"heard": 5``, a string for a number, a vector of the wrong length) is kept in the
+of cpf's channels is checked against its message class (``cpf.jsonmsg.problem``, the class the
+channel's schema was made from): one that does not fit (``"heard": 5``, a string for a number, a vector of the wrong length) is kept in the
 ``{"raw_hex", "valid": false, "reason"}`` form every reader skips, and counted in ``notes``.
 """
 
@@ -21,16 +21,17 @@ import yaml
 from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from cpf import keys
+from cpf import jsonmsg, keys
 from cpf.errors import ConfigError
 from cpf.graph import normalize_edges
 from cpf.paths import build_paths
 from cpf.scenario import Scenario, load_scenario, parse_scenario
 from cpf.series import assemble
 from cpf.timeseries import MissionSeries
-from cpf.wire import decode_json, schema_problem
-from ground_station.recorder import (DROPPED_METADATA, METADATA_NAME, RESOLVED_ATTACHMENT,
-                                     SCENARIO_ATTACHMENT, SCHEMAS)
+from cpf.wire import decode_json
+from ground_station.recorder.mcap_file import (DROPPED_METADATA, METADATA_NAME, RESOLVED_ATTACHMENT,
+                                               SCENARIO_ATTACHMENT)
+from ground_station.recorder.schemas import CLASS_BY_TITLE
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -64,22 +65,19 @@ class Recording:
         return sum(len(m) for m in self.messages.values())
 
 
-_SCHEMA_BY_NAME = {schema["title"]: schema for schema in SCHEMAS.values()}
-
-
-def _decode(data: bytes, schema: dict | None) -> dict:
-    """A recorded message as a dict; one that is not a JSON object, or does not fit its
-    channel's schema (``schema``: None for channels that are not ours), becomes the
+def _decode(data: bytes, cls: type | None) -> dict:
+    """A recorded message as a dict; one that is not a JSON object, or is not a ``cls``
+    message (the channel's message class; None for channels that are not ours), becomes the
     ``{"raw_hex", "valid": false, "reason"}`` form every reader skips."""
     obj = decode_json(data)              # refuses NaN and Infinity, which JSON does not have
     if obj is None:
         return {"raw_hex": data.hex(), "valid": False, "reason": "not_json_object"}
-    if schema is None or obj.get("valid") is False:
+    if cls is None or obj.get("valid") is False:
         return obj
-    problem = schema_problem(obj, schema)
+    problem = jsonmsg.problem(cls, obj)
     if problem:
         return {"raw_hex": data.hex(), "valid": False,
-                "reason": f"does not fit {schema['title']}: {problem}"}
+                "reason": f"does not fit {cls.__message__[0]}: {problem}"}
     return obj
 
 
@@ -131,7 +129,7 @@ def read_recording(path: str | Path) -> Recording:
                     continue
                 encoding = encodings.get(rec.channel_id, "json")
                 if encoding == "json":
-                    msg = _decode(rec.data, _SCHEMA_BY_NAME.get(schemas.get(topic, "")))
+                    msg = _decode(rec.data, CLASS_BY_TITLE.get(schemas.get(topic, "")))
                     if msg.get("valid") is False and msg.get("reason", "").startswith("does not fit"):
                         if not unfit.get(topic):
                             first_unfit[topic] = msg["reason"]

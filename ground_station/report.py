@@ -107,18 +107,14 @@ def simulate_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParam
 
 
 def _channel_kind(fleet: str, topic: str) -> str:
-    prefix = f"cpf/{fleet}/"
-    rest = topic[len(prefix):] if topic.startswith(prefix) else topic
-    parts = rest.split("/")
-    if parts[0] == "v" and len(parts) == 3:
-        return parts[2]                                   # state, cmd, telemetry
-    if parts[0] == "acoustic" and len(parts) >= 2:
-        return f"acoustic_{parts[1]}"                      # acoustic_tx, acoustic_rx
-    if rest == "net/links":
-        return "link_events"
-    if rest == "clock":
-        return "clock"
-    return "other"
+    """The kind a report counts a channel under: state, cmd, telemetry, event, disturb,
+    acoustic_tx / acoustic_rx / acoustic_idle, link_events, clock; other for the rest."""
+    parsed = keys.parse(topic)
+    if parsed is None or parsed.fleet != fleet:
+        return "other"
+    if parsed.kind in keys.VEHICLE_KINDS or parsed.kind.startswith("acoustic_") or parsed.kind == "clock":
+        return parsed.kind
+    return "link_events" if parsed.kind == "links" else "other"
 
 
 def link_event_counts(rec: Recording, fleet: str) -> dict:

@@ -15,7 +15,9 @@ Entities (timeline ``mission_time``, a duration in seconds: the t_s of each mess
     plots/e_norm/<id>           Scalars: |e_i| [m] from the agent's telemetry
     plots/link/<i>-<j>          Scalars: 1 if edge i-j was up at tick k, else 0
 
-The log_time / log_tick timelines are off, so the same messages give the same content live and in
+The scalar series are buffered and sent as columns (``rr.send_columns``: one call per entity
+for up to SERIES_BATCH_ROWS rows instead of one ``rr.log`` per row), at the latest after
+``flush_tick_s`` of wall time and on ``flush``/``close``. The log_time / log_tick timelines are off, so the same messages give the same content live and in
 a replay. A file sink writes chunks as they are batched (about every ``flush_tick_s``), so a
 killed process leaves a readable prefix (``rerun rrd verify --check-footers false``); ``close``
 flushes and writes the footer (then ``rerun rrd verify`` passes).
@@ -24,9 +26,11 @@ flushes and writes the footer (then ``rerun rrd verify`` passes).
 from __future__ import annotations
 
 import socket
+import time
 import uuid
 from pathlib import Path
 
+import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -35,6 +39,8 @@ from ground_station.foxglove_out import (HULL_SIZE_M, EdgeTracker, PoseDecimator
                                          state_pose, vehicle_rgb)
 
 TIMELINE = "mission_time"
+SERIES_BATCH_ROWS = 4096
+"""Scalar rows buffered before they are sent (flush_tick_s bounds how long one waits)."""
 APPLICATION_ID = "cpf"
 
 
@@ -101,6 +107,9 @@ class RerunLog:
         self.index: dict[int, int] = {}
         self.edges = EdgeTracker.for_scenario(scenario) if scenario is not None else None
         self.closed = False
+        self.flush_tick_s = flush_tick_s
+        self._series: dict[str, tuple[list[float], list[float]]] = {}   # entity -> (t_s, value)
+        self._buffered, self._sent_at = 0, time.monotonic()
         self._static()
 
     def _static(self) -> None:
@@ -155,21 +164,38 @@ class RerunLog:
                 return
             if vehicle not in self.index:
                 self._vehicle_static(vehicle)
-            rec.set_time(TIMELINE, duration=float(t_s))
             if isinstance(e, (int, float)):
-                rec.log(f"plots/e_norm/{vehicle}", rr.Scalars(float(e)))
-            if self.edges is None:
-                return
-            for s in self.edges.on_telemetry(obj):
-                i, j = s.edge
-                rec.set_time(TIMELINE, duration=s.t_s)
-                rec.log(f"plots/gamma_diff/{i}-{j}", rr.Scalars(s.gamma_diff))
-                rec.log(f"plots/link/{i}-{j}", rr.Scalars(1.0 if s.up else 0.0))
+                self._scalar(f"plots/e_norm/{vehicle}", float(t_s), float(e))
+            if self.edges is not None:
+                for s in self.edges.on_telemetry(obj):
+                    i, j = s.edge
+                    self._scalar(f"plots/gamma_diff/{i}-{j}", s.t_s, s.gamma_diff)
+                    self._scalar(f"plots/link/{i}-{j}", s.t_s, 1.0 if s.up else 0.0)
+            if self._buffered >= SERIES_BATCH_ROWS or time.monotonic() - self._sent_at >= self.flush_tick_s:
+                self.flush_series()
+
+    def _scalar(self, entity: str, t_s: float, value: float) -> None:
+        times, values = self._series.setdefault(entity, ([], []))
+        times.append(t_s)
+        values.append(value)
+        self._buffered += 1
+
+    def flush_series(self) -> None:
+        """Send the buffered scalar rows, one column batch per entity."""
+        for entity, (times, values) in self._series.items():
+            if times:
+                # [ns], rounded as rr.set_time(duration=t_s) rounds
+                ns = np.rint(np.asarray(times) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+                self.rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns)],
+                                      columns=rr.Scalars.columns(scalars=np.asarray(values)))
+        self._series.clear()
+        self._buffered, self._sent_at = 0, time.monotonic()
 
     def finalize_file(self) -> None:
         """Flush and write the .rrd footer now; a gRPC server, if any, keeps serving."""
         import rerun_bindings
 
+        self.flush_series()
         self.rec.flush(timeout_sec=10.0)
         rerun_bindings.finalize_deferred_sinks(recording=self.rec.to_native())
 
@@ -179,6 +205,7 @@ class RerunLog:
             return
         self.closed = True
         try:
+            self.flush_series()
             self.rec.flush(timeout_sec=10.0)
         finally:
             self.rec.disconnect()

@@ -102,7 +102,7 @@ def run_mission(setup: MissionSetup,
               for vid, g0 in zip(ids, setup.gamma0)]
     for agent in agents:
         bus.subscribe(keys.acoustic_rx(FLEET, agent.vid, "*"),
-                      lambda key, data, t=agent.table: t.receive(data, keys.trailing_id(key)))
+                      lambda key, data, t=agent.table: t.receive(data, keys.sender_id(key)))
 
     x = setup.x0.copy()
     rec = _Recorder(K, n)

@@ -27,7 +27,8 @@ from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus
 from cpf.scenario import LinkSpec, load_scenario
 from cpf.vehicle import format_validation_error
-from cpf.wire import SealedDecoder, decode_json, encode_json
+from cpf.jsonmsg import encode
+from cpf.wire import Clock, LinkEvent, SealedDecoder, decode_json
 from netem.plan import plan_from_scenario, spec_from_config
 from netem.relay import AcousticRelay
 from netem.links import LinkPlan
@@ -163,9 +164,9 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
             """Link events: every packet's fate, then edge_up / edge_down when an edge's state
             (its last packets delivered both ways) changes."""
             for d in decisions:      # netem.relay.Decision: reason of a loss, send time, delay
-                bus.publish(links_key, encode_json({"t_s": d.t_s, "event": "delivered" if d.ok else "dropped",
-                                                    "src": d.src, "dst": d.dst, "reason": d.reason,
-                                                    "delay_s": d.delay_s}))
+                bus.publish(links_key, encode(LinkEvent(t_s=d.t_s, event="delivered" if d.ok else "dropped",
+                                                        src=d.src, dst=d.dst, reason=d.reason,
+                                                        delay_s=d.delay_s)))
                 if d.reason != "outside_slot":       # the modem never sent it: not the edge's state
                     last_ok[(d.src, d.dst)] = d.ok
             for i, j in edges:
@@ -173,17 +174,17 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                     up = last_ok[(i, j)] and last_ok[(j, i)]
                     if edge_state.get((i, j)) != up:
                         edge_state[(i, j)] = up
-                        bus.publish(links_key, encode_json({"t_s": t_s, "event": "edge_up" if up else "edge_down",
-                                                            "src": i, "dst": j}))
+                        bus.publish(links_key, encode(LinkEvent(t_s=t_s, event="edge_up" if up else "edge_down",
+                                                                src=i, dst=j)))
             while pending_events:
-                bus.publish(links_key, encode_json({"t_s": t_s, **pending_events.pop(0)}))
+                bus.publish(links_key, encode(LinkEvent(t_s=t_s, **pending_events.pop(0))))
 
         if rt.clock == "lockstep":
             k = 0
             idle_k: dict[int, int] = {}      # event mode: the last tick an agent said it skips
 
             def on_idle(key: str, payload: bytes) -> None:
-                src, msg = keys.trailing_id(key), decode_json(payload)
+                src, msg = keys.sender_id(key), decode_json(payload)
                 tick = msg.get("k") if msg else None
                 if src in agents and isinstance(tick, int) and not isinstance(tick, bool) \
                         and k <= tick <= k + 1:
@@ -210,8 +211,8 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
                 where = positions.at(max(k - 1, 0)) if positions else None
                 decisions = relay.route(k, where)
                 flush_events(k * dt, decisions + relay.deliver(k))
-                bus.publish(clock_key, encode_json({"k": k, "t_s": k * dt,
-                                                    "delivered": {str(v): relay.delivered_to[v] for v in sc.ids}}))
+                bus.publish(clock_key, encode(Clock(k=k, t_s=k * dt,
+                                                    delivered={str(v): relay.delivered_to[v] for v in sc.ids})))
                 k += 1
             # mission over: stay up (answering queries) until every agent has left
             bus.wait_until(lambda: not (live_agents() & seen_alive), 30.0, stop)
@@ -222,7 +223,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event) -> int:
             while not stop.is_set():
                 now_wall = time.time()
                 if now_wall - last_announce > 1.0:
-                    bus.publish(clock_key, encode_json({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
+                    bus.publish(clock_key, encode(Clock(k=0, t_s=0.0, epoch_unix_s=epoch)))
                     last_announce = now_wall
                 t_now = (time.time() - epoch) * rt.time_scale
                 relay.decoder.expect_realtime(t_now, dt, lead=1)   # seq k+1 is sent in tick k

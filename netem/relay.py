@@ -103,7 +103,7 @@ class AcousticRelay:
         self.bus.subscribe(keys.acoustic_tx(self.fleet, "*"), self._on_tx)
 
     def _on_tx(self, key: str, payload: bytes) -> None:
-        src = keys.trailing_id(key)
+        src = keys.sender_id(key)
         if src is None:
             self.stats["dropped_bad_key"] += 1
             return

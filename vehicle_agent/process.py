@@ -25,7 +25,7 @@ from contextlib import ExitStack
 
 import numpy as np
 
-from cpf import keys
+from cpf import jsonmsg, keys
 from cpf.clock import RealtimeClock, Ticker
 from cpf.graph import normalize_edges
 from cpf.paths import FleetPaths, build_paths
@@ -33,7 +33,8 @@ from cpf.proc import EpochListener, Runtime, open_bus, wait_alive
 from cpf.scenario import load_scenario
 from cpf.state import unpack
 from cpf.vehicle import load_vehicle_file
-from cpf.wire import SealedDecoder, StateMsg, decode_json, encode_json, realtime_limit
+from cpf.wire import (AcousticIdle, SealedDecoder, StateMsg, Telemetry, VehicleEvent, decode_json,
+                      encode_json, realtime_limit)
 from vehicle_agent.backend_zenoh import ZenohPlant
 from vehicle_agent.control import control_tick, warm_up
 from vehicle_agent.coordinator import VehicleCoordinator
@@ -49,23 +50,24 @@ def _rpy(R) -> list[float]:
 
 
 def _telemetry(vid, k, t, gamma, z, res, p, R, v, omega, coord: VehicleCoordinator,
-               ticker_overruns, compute_ms, published, rejected) -> dict:
-    """The telemetry message of tick k (cpf.wire.TELEMETRY_SCHEMA)."""
+               ticker_overruns, compute_ms, published, rejected, late_ms, plant_alive,
+               mavlink) -> Telemetry:
+    """The telemetry message of tick k."""
     out = res.pf
     table = coord.table
-    return {
-        "vehicle": vid, "k": k, "t_s": t, "gamma": float(gamma), "gamma_dot": float(res.gamma_dot[0]),
-        "z": float(z), "p_ned_m": p[0].tolist(), "rpy_rad": _rpy(R[0]),
-        "v_body_m_s": v[0].tolist(), "omega_body_rad_s": omega[0].tolist(),
-        "e_body_m": np.asarray(out.e)[0].tolist(), "e_norm_m": float(np.linalg.norm(out.e[0])),
-        "phi": np.asarray(out.phi)[0].tolist(), "z2": np.asarray(out.z2)[0].tolist(),
-        "V": float(out.V[0]), "u_cmd": res.u_cmd[0].tolist(), "heard": list(table.heard(t)),
-        "ages_s": {str(j): a for j, a in table.ages_s(t).items()}, "overruns": ticker_overruns,
-        "compute_ms": compute_ms, "published": published, "rejected": rejected,
-        "estimator": table.estimator.kind, "transmit_mode": coord.transmitter.policy.mode,
-        "sent": coord.sent_last, "packets_sent": coord.packets_sent,
-        "packets_refused": dict(coord.refused),
-    }
+    return Telemetry(
+        vehicle=vid, k=k, t_s=t, gamma=float(gamma), gamma_dot=float(res.gamma_dot[0]),
+        z=float(z), p_ned_m=p[0].tolist(), rpy_rad=_rpy(R[0]),
+        v_body_m_s=v[0].tolist(), omega_body_rad_s=omega[0].tolist(),
+        e_body_m=np.asarray(out.e)[0].tolist(), e_norm_m=float(np.linalg.norm(out.e[0])),
+        phi=np.asarray(out.phi)[0].tolist(), z2=np.asarray(out.z2)[0].tolist(),
+        V=float(out.V[0]), u_cmd=res.u_cmd[0].tolist(), heard=list(table.heard(t)),
+        ages_s={str(j): a for j, a in table.ages_s(t).items()}, overruns=ticker_overruns,
+        compute_ms=compute_ms, published=published, rejected=rejected,
+        estimator=table.estimator.kind, transmit_mode=coord.transmitter.policy.mode,
+        sent=coord.sent_last, packets_sent=coord.packets_sent,
+        packets_refused=dict(coord.refused), late_ms=late_ms, plant_alive=plant_alive,
+        mavlink=mavlink)
 
 
 def _open_plant(stack: ExitStack, bus, rt: Runtime, sc, params, vehicle: int, mavlink: dict | None):
@@ -149,7 +151,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                         and 0 <= n <= (k_ + 1) * len(table.neighbours)):
                     clock_delivered[k_] = n
 
-        bus.subscribe(keys.acoustic_rx(fleet, vehicle, "*"), lambda key, p: table.receive(p, keys.trailing_id(key)))
+        bus.subscribe(keys.acoustic_rx(fleet, vehicle, "*"), lambda key, p: table.receive(p, keys.sender_id(key)))
         epoch = EpochListener(bus, fleet) if rt.clock == "realtime" else None
         if rt.clock == "lockstep":
             bus.subscribe(keys.clock(fleet), on_clock)
@@ -229,7 +231,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 t, vehicle, gamma, {"gamma_dot": res.gamma_dot, "z": z, "p_ned_m": p, "u_cmd": res.u_cmd},
                 e_norm, {j: table.estimate(j, t) for j in table.heard(t)})
             if diverged is not None:
-                bus.publish(keys.events(fleet, vehicle), encode_json({"event": "diverged", **diverged.as_dict()}))
+                bus.publish(keys.events(fleet, vehicle), jsonmsg.encode(VehicleEvent(
+                    event="diverged", t_s=diverged.t_s, vehicle=diverged.vehicle, what=diverged.what)))
                 print(f"agent {vehicle}: {diverged.line()}", flush=True)
                 return EXIT_DIVERGED
             plant.send_command(k, t, res.u_cmd[0])
@@ -237,22 +240,20 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
             if packet is not None:
                 bus.publish(tx_key, packet)
             elif ticker is None:
-                bus.publish(idle_key, encode_json({"k": k + 1}))
+                bus.publish(idle_key, jsonmsg.encode(AcousticIdle(k=k + 1)))
             compute_ms = (time.perf_counter() - t0) * 1e3
             published += 1
             rejected = dict(table.decoder.rejected)
             rejected.update({f"state_{r}": c for r, c in plant.decoder.rejected.items()})
             tel = _telemetry(vehicle, k, t, gamma, z, res, p, R, v, omega, coord,
-                             ticker.overruns if ticker else 0, compute_ms, published, rejected)
-            if ticker is not None:
-                tel["late_ms"] = late_ms          # wall-clock lateness of this tick's start
-            tel["plant_alive"] = plant.alive()
-            if mavlink is not None:
-                tel["mavlink"] = {k_: int(v_) for k_, v_ in plant.stats.items()}
-            bus.publish(tel_key, encode_json(tel))
+                             ticker.overruns if ticker else 0, compute_ms, published, rejected,
+                             late_ms if ticker is not None else None,   # wall-clock lateness
+                             plant.alive(),
+                             {k_: int(v_) for k_, v_ in plant.stats.items()} if mavlink is not None else None)
+            bus.publish(tel_key, jsonmsg.encode(tel))
         if not stop.is_set():
-            bus.publish(keys.events(fleet, vehicle), encode_json(
-                {"event": "finished", "t_s": K * dt, "vehicle": vehicle, "what": f"{K} ticks"}))
+            bus.publish(keys.events(fleet, vehicle), jsonmsg.encode(VehicleEvent(
+                event="finished", t_s=K * dt, vehicle=vehicle, what=f"{K} ticks")))
     return 0
 
 

@@ -136,7 +136,9 @@ def test_status_and_link_control_on_a_live_fleet(tmp_path, launch, capsys):
     t_down, t_heal = events[0]["t_s"], events[1]["t_s"]
     tel = {v: _telemetry_by_k(rec, v) for v in (1, 2, 3)}
     common = sorted(set(tel[1]) & set(tel[2]) & set(tel[3]))
-    assert len(common) > 2900                   # (a loaded machine may lose a few samples)
+    # publishers block and the recorder drains before it stops: every tick of every vehicle
+    missing = {v: sorted(set(range(3000)) - set(tel[v])) for v in (1, 2, 3)}
+    assert common == list(range(3000)), {v: (len(m), m[:10]) for v, m in missing.items()}
     dt = 0.1
 
     def gammas(t: float) -> list[float]:

@@ -21,8 +21,10 @@ from cpf.wire import (CLOCK_SCHEMA, LINK_EVENT_SCHEMA, STATE_SCHEMA, TELEMETRY_S
                       PacketDecoder, SealedDecoder, decode_json, schema_problem)
 from cpf.zbus import ZenohBus
 from ground_station.recorder import SCHEMAS, to_message
-from ground_station.recording import _SCHEMA_BY_NAME, _decode
-from ground_station.status import FleetWatch
+from cpf import jsonmsg
+from ground_station.recorder.schemas import CLASS_BY_TITLE, MESSAGE_CLASSES
+from ground_station.recording import _decode
+from ground_station.status import FleetModel
 from netem.links import AlwaysUp, LinkPlan
 from netem.process import LinkControl
 from netem.relay import AcousticRelay
@@ -95,11 +97,19 @@ def test_json_decoding_and_schema_checks_never_raise(data):
     for schema in (TELEMETRY_SCHEMA, LINK_EVENT_SCHEMA, CLOCK_SCHEMA, STATE_SCHEMA, *SCHEMAS.values()):
         problem = schema_problem(obj, schema)
         assert problem is None or isinstance(problem, str)
-    for name in (*_SCHEMA_BY_NAME, "foxglove.PoseInFrame"):
-        rec = _decode(data, _SCHEMA_BY_NAME.get(name))
+    for name in (*CLASS_BY_TITLE, "foxglove.PoseInFrame"):
+        rec = _decode(data, CLASS_BY_TITLE.get(name))
         assert isinstance(rec, dict)
-        if rec.get("valid") is not False and name in _SCHEMA_BY_NAME:
-            assert schema_problem(rec, _SCHEMA_BY_NAME[name]) is None
+        if rec.get("valid") is not False and name in CLASS_BY_TITLE:
+            assert schema_problem(rec, jsonmsg.json_schema(CLASS_BY_TITLE[name])) is None
+
+
+@SETTINGS
+@given(st.sampled_from(sorted(MESSAGE_CLASSES)), any_json)
+def test_a_message_class_and_its_schema_agree(kind, obj):
+    """The compiled checks of a message class accept exactly what its generated schema does."""
+    cls = MESSAGE_CLASSES[kind]
+    assert (jsonmsg.problem(cls, obj) is None) == (schema_problem(obj, SCHEMAS[kind]) is None)
 
 
 @SETTINGS
@@ -154,13 +164,15 @@ def test_queryable_and_subscriber_handlers_never_escape_the_bus(items):
 def test_clock_and_telemetry_listeners_never_raise(items):
     bus = InMemoryBus()
     epoch = EpochListener(bus, "f")
-    watch = FleetWatch.__new__(FleetWatch)
-    watch.fleet, watch._telemetry, watch._received_at, watch._gamma = "f", {}, {}, {}
+    model = FleetModel("f")
     for data in items:
         bus.publish("cpf/f/clock", data)
-        watch._on_telemetry("cpf/f/v/1/telemetry", data)
+        model.on_telemetry("cpf/f/v/1/telemetry", data, 0.0)
+        model.on_event("cpf/f/v/1/event", data)
     assert epoch.epoch_unix_s is None or isinstance(epoch.epoch_unix_s, float)
-    assert all(isinstance(h, OrderedDict) for h in watch._gamma.values())
+    assert all(isinstance(h, OrderedDict) for h in model.gamma.values())
+    assert model.decoder.accepted + model.decoder.rejected.total() == len(items)
+    model.vehicles(set(), set(), 1.0)      # a snapshot of whatever was taken in
 
 
 @SETTINGS

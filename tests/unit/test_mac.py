@@ -21,7 +21,7 @@ def _relay(mac, edges=ALL, bit_rate_bps=248.0, physical=None):
     bus = InMemoryBus()
     got = []
     bus.subscribe("cpf/f/acoustic/rx/*/*",
-                  lambda k, p: got.append((keys.trailing_id(k), int(k.split("/")[-2]), p)))
+                  lambda k, p: got.append((keys.parse(k).src, keys.parse(k).dst, p)))
     delay = DelaySpec(bit_rate_bps=bit_rate_bps) if physical is None else DelaySpec()
     relay = AcousticRelay(bus, "f", edges, LinkPlan(AlwaysUp(), {}, 0, physical=physical, mac=mac),
                           DT, delay=delay)

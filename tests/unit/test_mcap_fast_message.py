@@ -1,16 +1,33 @@
-"""The recorder's one-pack MCAP Message record writes exactly the library's bytes."""
+"""The recorder's MCAP writer (one struct.pack per Message record) writes exactly the library's
+file, and leaves the library itself as it is."""
 
-from mcap.data_stream import RecordBuilder
+import io
+
+import mcap.writer
 from mcap.records import Message
+from mcap.writer import CompressionType, Writer
 
-from ground_station.recorder import _PackedMessage
+from ground_station.recorder.mcap_file import RecordingWriter
 
 
-def test_packed_message_bytes_equal_the_library():
-    for data in (b"", b"x", b'{"vehicle":1,"k":3}' * 40):
-        fields = dict(channel_id=7, log_time=1_700_000_000_123_456_789, data=data,
-                      publish_time=1_700_000_000_123_456_999, sequence=4_000_000_000)
-        a, b = RecordBuilder(), RecordBuilder()
-        Message(**fields).write(a)
-        _PackedMessage(**fields).write(b)
-        assert a.end() == b.end()
+def _file(cls, chunk_size: int) -> bytes:
+    out = io.BytesIO()
+    w = cls(out, chunk_size=chunk_size, compression=CompressionType.NONE)
+    w.start(profile="", library="test")
+    sid = w.register_schema("s", "jsonschema", b"{}")
+    channels = [w.register_channel(f"t{c}", "json", sid) for c in range(3)]
+    for n, data in enumerate([b"", b"x", b'{"vehicle":1,"k":3}' * 40] * 50):
+        w.add_message(channels[n % 3], 1_700_000_000_123_456_789 - (n % 7) * 1000, data,
+                      1_700_000_000_123_456_999 + n, sequence=4_000_000_000 - n)
+    w.finish()
+    return out.getvalue()
+
+
+def test_recording_writer_bytes_equal_the_library():
+    for chunk_size in (256, 1024 * 1024):        # many chunks, and one
+        assert _file(RecordingWriter, chunk_size) == _file(Writer, chunk_size)
+
+
+def test_the_library_is_not_patched():
+    assert mcap.writer.Message is Message
+    assert RecordingWriter.add_message is not Writer.add_message
