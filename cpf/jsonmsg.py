@@ -2,10 +2,11 @@
 from its fields, so the two cannot disagree.
 
 A message class is a keyword-only dataclass with ``__slots__`` under ``@message(title,
-description)``; each field gives its meaning (and units) with ``doc``::
+description)`` (not frozen: a frozen dataclass costs five times as much to build, and the agent
+builds one per tick); each field gives its meaning (and units) with ``doc``::
 
     @message("cpf.Clock", "Lockstep tick.")
-    @dataclass(frozen=True, kw_only=True, slots=True)
+    @dataclass(kw_only=True, slots=True)
     class Clock:
         k: int = doc("control tick")                                  # required
         t_s: float = doc("mission time [s]")

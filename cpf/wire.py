@@ -303,7 +303,7 @@ def _opt(description: str, **kw):
 
 @message("cpf.Telemetry", "One vehicle agent's control tick k (sampled at t_s = k dt, before "
          "the control is applied).")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class Telemetry:
     """Agent -> ground station, one per control tick (``keys.telemetry``)."""
 
@@ -341,7 +341,7 @@ class Telemetry:
 
 @message("cpf.VehicleEvent", "A vehicle's mission event: it finished the mission, or it left "
          "the mission's envelope (diverged).")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class VehicleEvent:
     """Agent -> ground station (``keys.events``)."""
 
@@ -352,7 +352,7 @@ class VehicleEvent:
 
 
 @message("cpf.LinkEvent", "An acoustic-link event decided by netem.")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class LinkEvent:
     """netem -> ground station (``keys.links``): a packet's fate (src, dst, reason, delay_s),
     an edge's state change (src, dst), or a link-control request (detail)."""
@@ -369,7 +369,7 @@ class LinkEvent:
 
 @message("cpf.Clock", "Lockstep tick: every input of tick k has been delivered (realtime: the "
          "mission epoch).")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class Clock:
     """netem -> every process (``keys.clock``)."""
 
@@ -381,7 +381,7 @@ class Clock:
 
 @message("cpf.AcousticIdle", "Lockstep, event-triggered transmission: the agent sends no packet "
          "for tick k.")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class AcousticIdle:
     """Agent -> netem (``keys.acoustic_idle``)."""
 
@@ -392,7 +392,7 @@ class AcousticIdle:
 
 @message("cpf.CoordinationPacket", "Acoustic coordination packet (tx: as sent by the agent; rx: "
          "as delivered by netem), decoded from its bytes (raw_hex).")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class PacketRecord:
     """A CoordinationPacket as the recorder writes it."""
 
@@ -406,13 +406,13 @@ class PacketRecord:
 
 
 @message("cpf.Raw", "A payload on a key the recorder has no schema for, as hex.")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class RawRecord:
     raw_hex: str = doc("the payload bytes, hex")
 
 
 @message("cpf.Undecodable", "A payload that did not decode, kept as hex with the reason.")
-@dataclass(frozen=True, kw_only=True, slots=True)
+@dataclass(kw_only=True, slots=True)
 class Undecodable:
     raw_hex: str = doc("the payload bytes, hex")
     valid: bool = doc("false: the payload did not decode")

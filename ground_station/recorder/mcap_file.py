@@ -39,6 +39,14 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")    # opcode, record length, channel, se
 _OPCODE_MESSAGE = int(Opcode.MESSAGE)
 
 
+def _widen(span, first: bool, log_time: int) -> None:
+    """Widen [message_start_time, message_end_time] of the file's statistics or of a chunk."""
+    if first or log_time < span.message_start_time:
+        span.message_start_time = log_time
+    if log_time > span.message_end_time:
+        span.message_end_time = log_time
+
+
 class RecordingWriter(Writer):
     """``mcap.writer.Writer`` with a cheaper ``add_message`` (module docstring); chunked
     writing only (the recorder's)."""
@@ -47,21 +55,11 @@ class RecordingWriter(Writer):
                     sequence: int = 0) -> None:
         stats = self._Writer__statistics
         chunk = self._Writer__chunk_builder
-        if stats.message_count == 0:
-            stats.message_start_time = log_time
-        elif log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
+        _widen(stats, stats.message_count == 0, log_time)
         stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
         # mcap._chunk_builder.ChunkBuilder.add_message, with the record packed at once
-        if chunk.num_messages == 0:
-            chunk.message_start_time = log_time
-        elif log_time < chunk.message_start_time:
-            chunk.message_start_time = log_time
-        if log_time > chunk.message_end_time:
-            chunk.message_end_time = log_time
+        _widen(chunk, chunk.num_messages == 0, log_time)
         index = chunk.message_indices.get(channel_id)
         if not index:
             index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])

@@ -28,6 +28,8 @@ from ground_station.status import FleetStatus, fleet_status, status
 from .conftest import free_port, write_scenario
 
 FLEET = "live"
+DURATION_S = 200.0      # mission time [s]: cut at ~1-15 s, held 60 s, heal, then > 80 s to reconverge
+TICKS = 2000            # DURATION_S at 10 Hz
 
 
 def _console() -> Console:
@@ -55,7 +57,7 @@ def _telemetry_by_k(rec, vid: int) -> dict[int, dict]:
 
 
 def test_status_and_link_control_on_a_live_fleet(tmp_path, launch, capsys):
-    sc = write_scenario(tmp_path, "paper_noloss", FLEET, duration_s=300)
+    sc = write_scenario(tmp_path, "paper_noloss", FLEET, duration_s=DURATION_S)
     run_ = launch(sc, "live", "--clock", "realtime", "--time-scale", "10")
     run_.wait_for_line(r"all \d+ services up", 60)
     ep = run_.endpoint
@@ -137,8 +139,8 @@ def test_status_and_link_control_on_a_live_fleet(tmp_path, launch, capsys):
     tel = {v: _telemetry_by_k(rec, v) for v in (1, 2, 3)}
     common = sorted(set(tel[1]) & set(tel[2]) & set(tel[3]))
     # publishers block and the recorder drains before it stops: every tick of every vehicle
-    missing = {v: sorted(set(range(3000)) - set(tel[v])) for v in (1, 2, 3)}
-    assert common == list(range(3000)), {v: (len(m), m[:10]) for v, m in missing.items()}
+    missing = {v: sorted(set(range(TICKS)) - set(tel[v])) for v in (1, 2, 3)}
+    assert common == list(range(TICKS)), {v: (len(m), m[:10]) for v, m in missing.items()}
     dt = 0.1
 
     def gammas(t: float) -> list[float]:
@@ -158,7 +160,8 @@ def test_status_and_link_control_on_a_live_fleet(tmp_path, launch, capsys):
     assert diff(2, 3, t_h) < 1e-3 * diff(2, 3, t_c), (diff(2, 3, t_c), diff(2, 3, t_h))
     # after the heal the whole fleet reconverges
     spread = lambda t: max(gammas(t)) - min(gammas(t))
-    assert spread(299.0) < 1e-6 * spread(t_heal), (spread(t_heal), spread(299.0))
+    t_end = DURATION_S - 1.0
+    assert spread(t_end) < 1e-6 * spread(t_heal), (spread(t_heal), spread(t_end))
 
     # the report's event log has the cut and the heal at their times, and the operator plots
     from ground_station.report import make_report
