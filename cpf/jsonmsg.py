@@ -150,7 +150,8 @@ class _Spec:
     names: tuple[str, ...]              # wire order
     optional: frozenset[str]
     required: tuple[str, ...]
-    checks: dict[str, tuple[Callable[[Any], bool], str]]
+    checks: dict[str, Callable[[Any], bool]]
+    expected: dict[str, str]            # what each field must be, for the refusal's reason
     schema: dict
 
 
@@ -159,20 +160,19 @@ def _spec(cls: type) -> _Spec:
     if not hasattr(cls, "__message__"):
         raise TypeError(f"{cls.__name__} is not a message class (@cpf.jsonmsg.message)")
     hints = typing.get_type_hints(cls)
-    names, optional, required, checks, props = [], set(), [], {}, {}
+    names, optional, required, checks, expected, props = [], set(), [], {}, {}, {}
     for f in dataclasses.fields(cls):
         tp, is_optional = _unwrap_optional(hints[f.name])
         if is_optional and f.default is not None:
             raise TypeError(f"{cls.__name__}.{f.name}: an optional field defaults to None")
-        fragment, pred, expected = _rule(tp, dict(f.metadata))
+        fragment, checks[f.name], expected[f.name] = _rule(tp, dict(f.metadata))
         names.append(f.name)
         (optional.add(f.name) if is_optional else required.append(f.name))
-        checks[f.name] = (pred, expected)
         props[f.name] = fragment
     title, description = cls.__message__
     schema = {"title": title, "description": description, "type": "object",
               "properties": props, "required": required}
-    return _Spec(tuple(names), frozenset(optional), tuple(required), checks, schema)
+    return _Spec(tuple(names), frozenset(optional), tuple(required), checks, expected, schema)
 
 
 # ---- the three uses ---------------------------------------------------------------------
@@ -194,8 +194,8 @@ def problem(cls: type, obj: Any) -> str | None:
     checks = spec.checks
     for key, value in obj.items():
         check = checks.get(key)
-        if check is not None and not check[0](value):
-            return f"{key}: expected {check[1]}"
+        if check is not None and not check(value):
+            return f"{key}: expected {spec.expected[key]}"
     return None
 
 
