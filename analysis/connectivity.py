@@ -1,4 +1,6 @@
-"""Connectivity-loss accounting of section II, eqs. (3)-(5), from a realised signal.
+"""Connectivity-loss accounting of section II, eqs. (3)-(5), from a realised signal: the one
+implementation of alpha-hat and T0 (the mission metrics, hence simulate, launch and the
+report, use it).
 
 The signal is sampled on a uniform grid: chi[k] in {0, 1} (1 = graph disconnected, eq. 3) holds
 on [t_k, t_k + dt), t_k = k dt, k = 0..K-1, so it covers [0, K dt]. chi is piecewise constant.
@@ -19,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cpf.graph import is_connected
+from analysis.outages import outage_runs
+from cpf.graph import connected_rows
 
 
 def _as_chi(chi: np.ndarray) -> np.ndarray:
@@ -68,7 +71,8 @@ def loss_time(chi: np.ndarray, dt: float, tau_s: float, t_s: float) -> float:
 
 
 def alpha_hat(chi: np.ndarray) -> float:
-    """Measured asymptotic connectivity loss rate: the fraction of time disconnected."""
+    """Measured asymptotic connectivity loss rate alpha-hat [-]: the fraction of time
+    disconnected."""
     return float(np.mean(_as_chi(chi)))
 
 
@@ -110,22 +114,8 @@ def connectivity_signal(
 ) -> np.ndarray:
     """chi (K,) int: 1 where the graph on vertices 0..n-1 with the up edges is disconnected.
 
-    edge_up (K, E) bool, column e for edges_index_pairs[e]. Distinct rows are evaluated once."""
-    edge_up = np.asarray(edge_up, dtype=bool)
-    pairs = [(int(a), int(b)) for a, b in edges_index_pairs]
-    if edge_up.ndim != 2 or edge_up.shape[1] != len(pairs):
-        raise ValueError(
-            f"edge_up: expected shape (K, {len(pairs)}) for {len(pairs)} edges,"
-            f" got {edge_up.shape}"
-        )
-    if edge_up.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
-    rows, inverse = np.unique(edge_up, axis=0, return_inverse=True)
-    chi_rows = np.array(
-        [0 if is_connected(n, [p for p, up in zip(pairs, row) if up]) else 1 for row in rows],
-        dtype=np.int64,
-    )
-    return chi_rows[inverse.reshape(-1)]
+    edge_up (K, E) bool, column e for edges_index_pairs[e] (cpf.graph.connected_rows)."""
+    return (~connected_rows(n, edges_index_pairs, edge_up)).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -143,14 +133,8 @@ class ConnectivityReport:
     duration_s: float
 
 
-def outage_runs(chi: np.ndarray) -> np.ndarray:
-    """(R, 2) int [start, stop) sample indices of the maximal runs of chi == 1."""
-    chi = _as_chi(chi)
-    edges = np.diff(np.concatenate(([0], chi, [0])))
-    return np.stack([np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)], axis=1)
-
-
 def report(chi: np.ndarray, dt: float) -> ConnectivityReport:
+    """alpha-hat, T0 at alpha-hat, and the outages of chi sampled every dt [s]."""
     chi = _as_chi(chi)
     dt = _check_dt(dt)
     a_hat = alpha_hat(chi)

@@ -7,9 +7,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cpf.graph import is_connected
+from cpf.graph import connected_rows
 from cpf.paths import FleetPaths
-from cpf.timeseries import MissionSeries
+from cpf.timeseries.format import MissionSeries
 
 
 def path_distance(paths: FleetPaths, p_ned_m: np.ndarray, gamma: np.ndarray,
@@ -34,14 +34,7 @@ def link_state(hears: np.ndarray, edge_index: Sequence[tuple[int, int]]) -> tupl
     a = np.array([e[0] for e in edge_index], dtype=int)
     b = np.array([e[1] for e in edge_index], dtype=int)
     edge_up = hears[:, a, b] & hears[:, b, a] if len(edge_index) else np.zeros((K, 0), bool)
-    cache: dict[bytes, bool] = {}
-    connected = np.zeros(K, dtype=bool)
-    for k in range(K):
-        row = edge_up[k].tobytes()
-        if row not in cache:
-            cache[row] = is_connected(n, [e for e, up in zip(edge_index, edge_up[k]) if up])
-        connected[k] = cache[row]
-    return edge_up, connected
+    return edge_up, connected_rows(n, edge_index, edge_up)
 
 
 def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[int, int]],
@@ -51,7 +44,7 @@ def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[in
              omega_body_rad_s: np.ndarray, e_body_m: np.ndarray, V: np.ndarray,
              u_cmd: np.ndarray, u_applied: np.ndarray, hears: np.ndarray,
              sent: np.ndarray | None = None) -> MissionSeries:
-    """A MissionSeries from arrays of K ticks of N vehicles (see cpf.timeseries); ``sent``
+    """A MissionSeries from arrays of K ticks of N vehicles (see cpf.timeseries.format); ``sent``
     (K, N) bool, default every tick (periodic transmission)."""
     index = {vid: i for i, vid in enumerate(ids)}
     edge_index = [(index[i], index[j]) for i, j in edges]
