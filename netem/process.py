@@ -29,7 +29,8 @@ from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus
 from cpf.scenario import LinkSpec, load_scenario
 from cpf.vehicle import format_validation_error
-from cpf.wire import SealedDecoder, decode_json, encode_json
+from cpf.jsonmsg import encode
+from cpf.wire import ClockTick, LinkEvent, SealedDecoder, decode_json
 from netem.plan import plan_from_scenario, spec_from_config
 from netem.relay import AcousticRelay
 from netem.links import LinkPlan
@@ -171,9 +172,9 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
             """Link events: every packet's fate, then edge_up / edge_down when an edge's state
             (its last packets delivered both ways) changes."""
             for d in decisions:      # netem.relay.Decision: reason of a loss, send time, delay
-                bus.publish(links_key, encode_json({"t_s": d.t_s, "event": "delivered" if d.ok else "dropped",
-                                                    "src": d.src, "dst": d.dst, "reason": d.reason,
-                                                    "delay_s": d.delay_s}))
+                bus.publish(links_key, encode(LinkEvent(t_s=d.t_s, event="delivered" if d.ok else "dropped",
+                                                        src=d.src, dst=d.dst, reason=d.reason,
+                                                        delay_s=d.delay_s)))
                 if d.reason != "outside_slot":       # the modem never sent it: not the edge's state
                     last_ok[(d.src, d.dst)] = d.ok
             for i, j in edges:
@@ -181,10 +182,10 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
                     up = last_ok[(i, j)] and last_ok[(j, i)]
                     if edge_state.get((i, j)) != up:
                         edge_state[(i, j)] = up
-                        bus.publish(links_key, encode_json({"t_s": t_s, "event": "edge_up" if up else "edge_down",
-                                                            "src": i, "dst": j}))
+                        bus.publish(links_key, encode(LinkEvent(t_s=t_s, event="edge_up" if up else "edge_down",
+                                                                src=i, dst=j)))
             while pending_events:
-                bus.publish(links_key, encode_json({"t_s": t_s, **pending_events.pop(0)}))
+                bus.publish(links_key, encode(LinkEvent(t_s=t_s, **pending_events.pop(0))))
 
         if rt.clock == "lockstep":
             k = 0
@@ -192,7 +193,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
             idle_k: dict[int, int] = {}      # event mode: the last tick an agent said it skips
 
             def on_idle(key: str, payload: bytes) -> None:
-                src, msg = keys.trailing_id(key), decode_json(payload)
+                src, msg = keys.sender_id(key), decode_json(payload)
                 tick = msg.get("k") if msg else None
                 if src in agents and isinstance(tick, int) and not isinstance(tick, bool) \
                         and k <= tick <= k + 1:
@@ -225,8 +226,8 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
                 where = positions.at(max(k - 1, 0)) if positions else None
                 decisions = relay.route(k, where)
                 flush_events(k * dt, decisions + relay.deliver(k))
-                bus.publish(clock_key, encode_json({"k": k, "t_s": k * dt,
-                                                    "delivered": {str(v): relay.delivered_to[v] for v in sc.ids}}))
+                bus.publish(clock_key, encode(ClockTick(k=k, t_s=k * dt,
+                                                    delivered={str(v): relay.delivered_to[v] for v in sc.ids})))
                 k += 1
                 if everyone_gone:          # this tick closed with what they sent: no more
                     break
@@ -242,8 +243,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
             while not stop.is_set():
                 t_now = clock.now()
                 if t_now - last_announce > rt.time_scale:      # every second of wall time
-                    bus.publish(clock_key, encode_json({"k": 0, "t_s": 0.0,
-                                                        "epoch_unix_s": clock.epoch_unix_s}))
+                    bus.publish(clock_key, encode(ClockTick(k=0, t_s=0.0, epoch_unix_s=clock.epoch_unix_s)))
                     last_announce = t_now
                 relay.decoder.expect_realtime(t_now, dt, lead=1)   # seq k+1 is sent in tick k
                 if positions is not None:
