@@ -127,15 +127,35 @@ def bench_costs(ns=(1, 3, 10, 100, 1000)) -> list[dict]:
     return rows
 
 
-NOTES = """## Where the remaining time goes
+NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …`, cProfile per process)
 
-- Lockstep with the recorder's views on (the default): the recorder writes every message with the
-  `mcap` library's pure-Python writer (~20 µs each, ~20 messages a tick) and feeds the Rerun time
-  series and the Foxglove link graph from every telemetry message (poses are kept at 2 Hz of
-  mission time); it takes most of one of the machine's two cores. With `--no-views` the mission
-  runs above the target; with them it is within ~5 % of it. Closing the gap: a compiled MCAP
-  writer (foxglove-sdk's) behind the recorder's `_File`, or batching the Rerun time series.
-- Recorder with views: each telemetry message also feeds the views; MCAP alone is above target.
+- Lockstep paper mission as processes: every process spends most of its wall time waiting for
+  the next tick's messages; the tick is a chain (agent → plant and agent → netem → agent, each
+  hop through the router) and every process competes for the machine's two cores. CPU per
+  400 s mission (one run, idle machine): recorder ~7 s (start-up and views included), each
+  agent ~4 s (control tick ~0.3 ms, telemetry, four publishes a tick), each plant ~2.5 s,
+  netem ~3 s, router ~3 s: about 1.4 cores busy for the whole run. On this VM the same code
+  that ran 48× on 2026-12-14 runs 30–33× (measured side by side with that commit): the
+  machine's wake-up latency and speed changed, not only the code.
+- Tried and measured, not kept: express (unbatched) Zenoh puts for the control loop's keys,
+  4× faster in a ping-pong (0.13 against 0.49 ms round trip) but no faster, or slightly slower,
+  in the whole mission (more frames for the router and the recorder to take); publishing
+  netem's clock before its link events: no measurable change.
+- Recorder: before, `cpf.wire.schema_problem` re-walked the JSON Schema for every message
+  (~48 % of the recorder's time, 120–180 µs a telemetry message) and Rerun took one
+  `rr.log` + `set_time` per scalar series (~40 %); now compiled per-class checks
+  (`cpf.jsonmsg`, 4–14 µs) and Rerun columns (`send_columns`): ~10–12 µs CPU a message with
+  the views on. What remains: the checks ~28 %, Rerun ~30 %, MCAP `add_message` ~20 %.
+- `cpf simulate` as a process: imports ~0.45 s (numpy, numba, pydantic; numba also loads
+  scipy.linalg for BLAS), numba's target initialisation when the cached kernels load ~0.3 s,
+  the mission ~0.9 s (many small numpy operations a tick: rotation matrices, the envelope,
+  the relay), interpreter teardown ~0.3 s; matplotlib's import and the two figures (~1.2 s)
+  now run in a figure worker forked before the mission (`mission/figure_worker.py`), on the
+  other core, both figures side by side; the errors figure without the constrained layout
+  engine (half its drawing time) and PNGs at zlib level 1.
+- `cpf launch` start-up: services start by stage (router; netem, recorder and plants; agents),
+  6 s instead of 10.5 s for the paper fleet; scipy is no longer imported by the agents, plants
+  and netem.
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
