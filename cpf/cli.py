@@ -128,6 +128,7 @@ def simulate(
                    f"packets sent = {m['packets_sent']}")
     typer.echo(f"wrote {out}/metrics.json, {out}/timeseries.npz, "
                f"{out}/trajectories.png, {out}/errors.png")
+    _done.set()                       # every output written and closed
     _exit_if_diverged(metrics)
 
 
@@ -650,6 +651,24 @@ def _plain_usage(typer_app: typer.Typer) -> None:
 _plain_usage(app)
 
 
+class _Done:
+    """Set by a command whose outputs are all written and closed, and that holds no session or
+    child process: the program may then leave without the interpreter's teardown (clearing
+    numba, llvmlite and numpy: ~0.3 s after ``cpf simulate`` has finished)."""
+
+    def __init__(self) -> None:
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+
+_done = _Done()
+
+
 def main(argv: list[str] | None = None) -> int:
     """The ``cpf`` console entry: usage errors too are one line on stderr and exit code 2.
 
@@ -657,7 +676,12 @@ def main(argv: list[str] | None = None) -> int:
     ``<dir>/<command>-<pid>.prof`` at exit (every process of a launch profiles itself)."""
     profile_dir = os.environ.get("CPF_PROFILE_DIR")
     if not profile_dir:
-        return _main(argv)
+        code = _main(argv)
+        if argv is None and _done.is_set():      # the program, not a test calling main([...])
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        return code
     import cProfile
 
     args = sys.argv[1:] if argv is None else argv

@@ -183,7 +183,8 @@ class _Recorder:
     def __init__(self, K: int, n: int) -> None:
         self.t = np.zeros(K)
         self.gamma, self.gamma_dot, self.z, self.V = (np.zeros((K, n)) for _ in range(4))
-        self.p, self.rpy, self.v, self.omega, self.e = (np.zeros((K, n, 3)) for _ in range(5))
+        self.p, self.v, self.omega, self.e = (np.zeros((K, n, 3)) for _ in range(4))
+        self.R = np.zeros((K, n, 3, 3))          # attitudes; roll, pitch, yaw at the end
         self.u_cmd, self.u_applied = np.zeros((K, n, 3)), np.zeros((K, n, 3))
         self.hears = np.zeros((K, n, n), dtype=bool)
         self.sent = np.zeros((K, n), dtype=bool)
@@ -197,16 +198,18 @@ class _Recorder:
                hears, sent) -> None:
         self.t[k] = t
         self.gamma[k], self.gamma_dot[k], self.z[k] = gamma, gamma_dot, z
-        self.p[k], self.rpy[k], self.v[k], self.omega[k] = p, rot_to_rpy(R), v, omega
+        self.p[k], self.R[k], self.v[k], self.omega[k] = p, R, v, omega
         self.e[k], self.V[k] = out.e, out.V
         self.u_cmd[k], self.u_applied[k], self.hears[k] = u_cmd, u_applied, hears
         self.sent[k] = sent
 
     def finish(self, sc: Scenario, setup: MissionSetup) -> MissionSeries:
+        K, n = self.R.shape[:2]
+        rpy = rot_to_rpy(self.R.reshape(K * n, 3, 3)).reshape(K, n, 3)     # one pass, not K
         return assemble(
             scenario_name=sc.name, ids=sc.ids, edges=setup.edges, paths=setup.paths,
             control_hz=sc.rates.control_hz, v_L=sc.coordination.v_L, a1=sc.coordination.a1,
             a2=sc.coordination.a2, t_s=self.t, gamma=self.gamma, gamma_dot=self.gamma_dot,
-            z=self.z, p_ned_m=self.p, rpy_rad=self.rpy, v_body_m_s=self.v,
+            z=self.z, p_ned_m=self.p, rpy_rad=rpy, v_body_m_s=self.v,
             omega_body_rad_s=self.omega, e_body_m=self.e, V=self.V, u_cmd=self.u_cmd,
             u_applied=self.u_applied, hears=self.hears, sent=self.sent)

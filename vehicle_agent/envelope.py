@@ -61,7 +61,10 @@ class Envelope:
         """Every vehicle at once: gamma (N,), e_norm_m (N,), ``values`` name -> (N, ...) arrays
         that must stay finite."""
         named = (("gamma", gamma), ("e_norm", e_norm_m), *values.items())
-        if not math.isfinite(sum(float(np.sum(arr)) for _, arr in named)):   # cheap first look
+        total = 0.0
+        for _, arr in named:
+            total += np.asarray(arr).sum()          # NaN and inf survive the sum
+        if not math.isfinite(total):                # cheap first look
             for name, arr in named:
                 bad = ~np.isfinite(np.asarray(arr, dtype=float).reshape(len(ids), -1)).all(axis=1)
                 if bad.any():
