@@ -102,15 +102,15 @@ def simulate(
     fleet: Optional[str] = NameOpt,
 ) -> None:
     """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
     from mission.simulate import simulate as run_simulation
 
     try:
         scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
-        if quiet:
+        if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
             metrics = run_simulation(scenario, out)
         else:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
             with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
                           TextColumn("{task.completed}/{task.total} ticks"), TimeRemainingColumn(),
                           transient=True) as bar:

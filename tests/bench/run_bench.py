@@ -69,7 +69,7 @@ def bench_simulate_process(repeat: int = 3) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         simulate = [sys.executable, "-m", "cpf.cli", "simulate", "deploy/scenarios/paper.yaml",
-                    "--out", tmp, "--quiet"]
+                    "--out", tmp]
         bare = [sys.executable, "-m", "tests.bench.bare_rk4"]
         timed(simulate)                     # the compiled kernels' cache, the page cache
         runs = [(timed(simulate), timed(bare)) for _ in range(repeat)]
@@ -172,7 +172,8 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "",
         f"Machine: {_machine()}  ",
         f"Date: {dt.datetime.now().strftime('%Y-%m-%d %H:%M')}  ",
-        "Produced by `make bench` (`tests/bench/run_bench.py`); best of 3 repetitions.",
+        "Produced by `make bench` (`tests/bench/run_bench.py`); best of 3 repetitions (the packet",
+        "latency and loop lateness: one run each).",
         "",
         "## In-process paper mission",
         "",
@@ -279,11 +280,16 @@ def main() -> None:
     mission = bench_paper_mission()
     sim_proc = bench_simulate_process()
     rows = bench_costs()
-    runtime = {"lockstep": rb.bench_lockstep(), "lockstep_noviews": rb.bench_lockstep(False), "latency": rb.bench_latency(),
-               "lockstep_secure": rb.bench_lockstep(False, secure=True),
+    best = lambda fn, key, reverse=False: sorted((fn() for _ in range(3)), key=lambda r: r[key],
+                                                 reverse=reverse)[0]     # best of 3
+    runtime = {"lockstep": best(rb.bench_lockstep, "mission_wall_s"),
+               "lockstep_noviews": best(lambda: rb.bench_lockstep(False), "mission_wall_s"),
+               "latency": rb.bench_latency(),
+               "lockstep_secure": best(lambda: rb.bench_lockstep(False, secure=True), "mission_wall_s"),
                "latency_secure": rb.bench_latency(secure=True),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
-               "recorder": rb.bench_recorder(), "recorder_noviews": rb.bench_recorder(views=False)}
+               "recorder": best(rb.bench_recorder, "record_rate", reverse=True),
+               "recorder_noviews": best(lambda: rb.bench_recorder(views=False), "record_rate", reverse=True)}
     from tests.bench import mavlink_bench as mb
     from tests.bench.relay_bench import bench_relay, relay_section
 
