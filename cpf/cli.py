@@ -11,6 +11,7 @@ import json
 import os
 import re
 import sys
+import threading
 from pathlib import Path
 from typing import Optional
 
@@ -651,22 +652,10 @@ def _plain_usage(typer_app: typer.Typer) -> None:
 _plain_usage(app)
 
 
-class _Done:
-    """Set by a command whose outputs are all written and closed, and that holds no session or
-    child process: the program may then leave without the interpreter's teardown (clearing
-    numba, llvmlite and numpy: ~0.3 s after ``cpf simulate`` has finished)."""
-
-    def __init__(self) -> None:
-        self._set = False
-
-    def set(self) -> None:
-        self._set = True
-
-    def is_set(self) -> bool:
-        return self._set
-
-
-_done = _Done()
+# set by a command whose outputs are all written and closed and that holds no session or child
+# process: the program may then leave without the interpreter's teardown (clearing numba,
+# llvmlite and numpy: ~0.3 s after ``cpf simulate`` has finished)
+_done = threading.Event()
 
 
 def main(argv: list[str] | None = None) -> int:
