@@ -3,9 +3,8 @@
 Importing matplotlib and drawing the two figures take longer than the paper mission itself.
 ``FigureWorker()`` forks one process (``multiprocessing``, fork start method) that imports
 ``ground_station.figures`` at once, on the machine's other core while this process runs the
-mission; ``draw(jobs)`` (or ``submit`` then ``wait``, to do other work meanwhile) hands it
-every figure job at the end, and the worker forks one child per job (each inherits the
-imported matplotlib) so the figures are drawn side by side.
+mission; ``draw(jobs)`` hands it every figure job at the end, and the worker forks one child
+per job (each inherits the imported matplotlib) so the figures are drawn side by side.
 
 A job is ``(name, series, path, kwargs)`` with ``name`` a ``plot_*`` function of
 ``ground_station.figures``; ``draw`` returns the paths written and raises FigureError naming
@@ -95,7 +94,6 @@ class FigureWorker:
         ctx = mp.get_context("fork")
         sys.stdout.flush()
         sys.stderr.flush()
-        self._jobs: list[Job] | None = None
         self._conn, child_conn = ctx.Pipe()
         self._process = ctx.Process(target=_serve, args=(child_conn, self._conn),
                                     name="cpf-figures", daemon=True)
@@ -104,26 +102,11 @@ class FigureWorker:
 
     def draw(self, jobs: Sequence[Job]) -> list[Path]:
         """Draw every job (in parallel in the worker); the paths written, in job order."""
-        self.submit(jobs)
-        return self.wait()
-
-    def submit(self, jobs: Sequence[Job]) -> None:
-        """Hand the worker every job (once); ``wait`` collects them."""
-        if self._jobs is not None:
-            raise RuntimeError("FigureWorker.submit() runs once")
-        self._jobs = list(jobs)
-        if self._conn is not None:
-            try:
-                self._conn.send(self._jobs)
-            except (OSError, BrokenPipeError):
-                self.close()                     # the worker is gone: wait() draws here
-
-    def wait(self) -> list[Path]:
-        """The paths the submitted jobs wrote, in job order (FigureError if one failed)."""
-        jobs = self._jobs or []
+        jobs = list(jobs)
         if self._conn is None:
             return _draw_here(jobs)
         try:
+            self._conn.send(jobs)
             results = self._conn.recv()
         except (EOFError, OSError):
             self.close()

@@ -36,6 +36,7 @@ def test_worker_draws_the_same_figures_side_by_side(series, tmp_path):
         written = worker.draw([("plot_errors", series, tmp_path / "e.png", {"e_expected_m": 2.36}),
                                ("plot_trajectories", series, tmp_path / "t.png", {})])
     assert written == [tmp_path / "e.png", tmp_path / "t.png"]
+    assert worker._process.exitcode == 0           # drawn by the worker, not the fallback
     plot_errors(series, tmp_path / "e_here.png", e_expected_m=2.36)
     plot_trajectories(series, tmp_path / "t_here.png")
     for a, b in (("e.png", "e_here.png"), ("t.png", "t_here.png")):
