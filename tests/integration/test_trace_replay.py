@@ -48,13 +48,15 @@ def test_export_of_a_recorded_gilbert_elliott_run_replays_exactly(tmp_path, laun
     replay.write_text(yaml.safe_dump({"extends": str(sc), "link": {"model": "trace", "file": "trace.csv"}}))
     setup = MissionSetup.build(load_scenario(replay))
     metrics = write_outputs(setup, run_mission(setup).series, tmp_path / "replay")
-    # (the packets of the last tick, t = duration, arrive after the end; the recorder may stop
-    # before their events)
+    # (the packets of the last tick, t = duration, arrive after the end: netem may or may not
+    # deliver them before it stops, so neither their events nor their rx messages are compared)
     replayed = sorted((d.t_s, d.src, d.dst, d.ok) for d in relays[0].decisions)
     assert [r for r in replayed if r[0] < 40.0 - 1e-9] == [r for r in recorded if r[0] < 40.0 - 1e-9]
     for (src, dst) in [(1, 2), (2, 1), (2, 3), (3, 2)]:
-        n = len(rec.messages.get(keys.acoustic_rx(rec.fleet, dst, src), []))
-        assert n == sum(d.ok for d in relays[0].decisions if (d.src, d.dst) == (src, dst))
+        n = sum(m["t_s"] < 40.0 - 1e-9 for m in rec.messages.get(keys.acoustic_rx(rec.fleet, dst, src), []))
+        assert n == sum(d.ok for d in relays[0].decisions
+                        if (d.src, d.dst) == (src, dst) and d.t_s < 40.0 - 1e-9)
+        assert n > 100
     _assert_close(run_.metrics(), metrics)
 
 
