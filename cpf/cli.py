@@ -195,6 +195,7 @@ def router(
                   stop_on_signals(), connect=list(connect) if connect else None)
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
         _fail(f"router: {exc}")
+    _done.set()
 
 
 ClockOpt = typer.Option(None, "--clock", help="lockstep | realtime (default: the scenario's clock.mode)")
@@ -262,6 +263,7 @@ def _serve(run, quiet: bool = False) -> None:
     except RuntimeError as exc:
         typer.echo(f"cpf: error: {exc}", err=True)
         raise typer.Exit(code=1)
+    _done.set()          # its session closed, its files written: no interpreter teardown needed
     raise typer.Exit(code=code)
 
 
@@ -653,8 +655,8 @@ _plain_usage(app)
 
 
 # set by a command whose outputs are all written and closed and that holds no session or child
-# process: the program may then leave without the interpreter's teardown (clearing numba,
-# llvmlite and numpy: ~0.3 s after ``cpf simulate`` has finished)
+# process (cpf simulate, every service run by _serve, the router): the program may then leave
+# without the interpreter's teardown (clearing numba, llvmlite and numpy: 0.3-0.6 s a process)
 _done = threading.Event()
 
 
