@@ -109,7 +109,17 @@ def open_session(cfg: zenoh.Config) -> zenoh.Session:
                            f"CA) [{reason}]") from None
 
 
-CONNECT_RETRY_S = 10.0
+def connect_retry_s(default: float = 10.0) -> float:
+    """How long a process waits for its router at start [s]: ``$CPF_CONNECT_RETRY_S`` (a
+    positive number; anything else is ignored), else ``default``."""
+    try:
+        value = float(os.environ.get("CPF_CONNECT_RETRY_S", ""))
+    except ValueError:
+        return default
+    return value if 0.0 < value < 1e6 else default
+
+
+CONNECT_RETRY_S = connect_retry_s()
 
 
 def open_client(connect: Iterable[str] | None = None, config_file: str | None = None,

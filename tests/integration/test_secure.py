@@ -5,6 +5,7 @@ and the recorder (which subscribes to everything) is the witness that it reached
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -76,7 +77,8 @@ def test_a_client_without_a_fleet_certificate_cannot_open_a_session(secure_route
     for name in ("no-certificate", "other-ca"):
         res = subprocess.run([sys.executable, "-m", "cpf.cli", "plant", str(SCENARIOS / "paper.yaml"),
                               "--vehicle", "1", "--zenoh-config", str(where / f"{name}.json5")],
-                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+                             cwd=ROOT, capture_output=True, text=True, timeout=60,
+                             env={**os.environ, "CPF_CONNECT_RETRY_S": "1"})   # refused: no wait
         lines = res.stderr.strip().splitlines()
         assert res.returncode == 2 and len(lines) == 1, (name, res.stderr)
         assert lines[0].startswith("cpf: error: cannot open a Zenoh session to " + endpoint), lines
@@ -106,8 +108,10 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
     """With agent 1's identity: commands to plant 2, packets into other vehicles' acoustic rx,
     a forged clock and another vehicle's telemetry; with plant 1's identity: a link cut. None
     of it reaches anyone: the recorder has none of it, plant 2's decoder saw nothing, the links
-    did not change, and the mission's metrics are cpf simulate's to 1e-9."""
-    sc = write_scenario(tmp_path, "paper", "secure-attack", duration_s=300)
+    did not change, and the mission's metrics are cpf simulate's to 1e-9: the paper's whole
+    mission, every service with its own certificate through a router with mutual TLS and access
+    control, equals cpf simulate (issue 11), attacked or not."""
+    sc = write_scenario(tmp_path, "paper", "secure-attack", duration_s=400)
     endpoint = _tls_endpoint()
     pki_dir = tmp_path / "pki"
     secure_init(pki_dir, sc, listen=endpoint)
@@ -152,8 +156,9 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
     with _session(pki_dir, "gs", endpoint) as gs:      # the links are as they were
         (reply,) = query(gs, keys.ctl(fleet, "links"), b'{"op": "show"}', 3.0)
         assert json.loads(reply)["cut"] == []
-    assert run_.wait(180) == 0, run_.log()[-3000:]
+    assert run_.wait(240) == 0, run_.log()[-3000:]
     log = run_.log()
+    assert "--zenoh-config" in log and endpoint in log           # every service its own identity
     assert "plant 2: dropped malformed commands" not in log     # its decoder saw nothing
     from ground_station.recording import read_recording
     rec = read_recording(run_.out / "run.mcap")
@@ -162,23 +167,11 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
     for key in (keys.acoustic_rx(fleet, 2, 1), keys.acoustic_rx(fleet, 3, 2)):
         assert rec.messages[key] and not any(m.get("seq") == 10**6 for m in rec.messages[key]), key
     assert all(m.get("valid", True) for m in rec.messages[keys.state(fleet, 1)])
-    K = 300 * 10
+    K = 400 * 10
     assert len(rec.messages[keys.telemetry(fleet, 2)]) == K       # agent 2's own, nothing more
     assert len(rec.messages[keys.clock(fleet)]) == K + 1          # netem's ticks 0..K, nothing more
     assert len(rec.messages[keys.cmd(fleet, 2)]) == K             # agent 2's commands only
     _assert_close(_simulate(sc, tmp_path), run_.metrics())
-
-
-def test_secure_lockstep_paper_mission_equals_simulate(tmp_path, launch):
-    """The paper's mission, every service with its own certificate through a router with
-    mutual TLS and access control, gives cpf simulate's metrics to 1e-9."""
-    endpoint = _tls_endpoint()
-    secure_init(tmp_path / "pki", SCENARIOS / "paper.yaml", listen=endpoint)
-    run_ = launch(SCENARIOS / "paper.yaml", "paper", "--secure", str(tmp_path / "pki"),
-                  "--listen", endpoint, "--no-views")
-    assert run_.wait(240) == 0, run_.log()[-3000:]
-    assert "--zenoh-config" in run_.log() and endpoint in run_.log()
-    _assert_close(_simulate(SCENARIOS / "paper.yaml", tmp_path), run_.metrics())
 
 
 def test_secure_realtime_mission_runs_and_gs_sees_it(tmp_path, launch):

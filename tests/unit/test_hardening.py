@@ -209,3 +209,12 @@ def test_the_zenoh_bus_drops_oversize_payloads_before_queueing():
     session.callback(SimpleNamespace(key_expr=key, payload=zenoh.ZBytes(_state(0))))
     assert bus.drain() == 1 and got == [_state(0)]
     assert bus.dropped == {"oversize": 1}
+
+
+@pytest.mark.parametrize("value, expected", [("2.5", 2.5), ("", 10.0), ("soon", 10.0), ("0", 10.0),
+                                             ("-3", 10.0), ("nan", 10.0), ("inf", 10.0)])
+def test_connect_retry_from_the_environment_takes_only_a_positive_number(monkeypatch, value, expected):
+    from cpf.zbus import connect_retry_s
+
+    monkeypatch.setenv("CPF_CONNECT_RETRY_S", value)
+    assert connect_retry_s() == expected
