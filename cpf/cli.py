@@ -615,6 +615,7 @@ def secure_init(
     hosts: Optional[Path] = typer.Option(None, "--hosts", help="hosts file: also a router identity per host (router-<host>)"),
     paths_root: Optional[str] = typer.Option(
         None, "--paths-root", help="configs name the files under this folder (where DIR is mounted, e.g. /run/cpf-secure in containers)"),
+    plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: for `cpf launch --plant mavlink` the agents may relay their vehicle's state, and each vehicle gets a MAVLink signing key"),
 ) -> None:
     """A CA, a certificate and key per service (CN = service name) and a Zenoh configuration
     per service: TLS only, mutual TLS, and for the router an access-control policy that denies
@@ -623,7 +624,7 @@ def secure_init(
 
     try:
         manifest = init(directory, scenario, listen=listen, router_hosts=tuple(router_host or ()),
-                        force=force, hosts_file=hosts, paths_root=paths_root)
+                        force=force, hosts_file=hosts, paths_root=paths_root, plant=plant)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     names = list(manifest["services"])

@@ -84,7 +84,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         services = host_services(services, hosts, host)
         connect = [hosts[host].local_endpoint]
     if secure_dir is not None:
-        services = secure_services(services, secure_dir, keys.fleet_name(scenario.name))
+        services = secure_services(services, secure_dir, keys.fleet_name(scenario.name), plant)
         supervisor_config = config_path(secure_dir, "launch")
     recorder_here = any(s.role == "recorder" for s in services)
     agents = [s.name for s in services if s.role == "agent"]

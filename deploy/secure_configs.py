@@ -13,6 +13,9 @@ Layout of DIR::
                            launch, plant-<id>, agent-<id>)
     <service>/key.pem      its private key (0600)
     <service>/zenoh.json5  its Zenoh configuration (absolute paths to the files above)
+    plant-<id>/mavlink.key with ``--plant mavlink``: vehicle <id>'s MAVLink 2 signing key (32
+    agent-<id>/mavlink.key bytes, 0600), the same in both: the agent and its vehicle sign every
+                           frame and take only signed ones
 
 Every configuration allows TLS links only (``transport/link/protocols: ["tls"]``), requires
 mutual TLS (``enable_mtls``, ``root_ca_certificate`` = ca.pem), checks the router's name on
@@ -38,11 +41,16 @@ What each grant means as Zenoh ACL rules (a subscription works only if both halv
 
 The routers of a mesh (``router``, ``router-<host>`` with ``--hosts FILE``) are allowed
 everything on ``**`` with each other: each one already filters its own clients.
+
+With ``--plant mavlink`` the plants are MAVLink vehicles, not on Zenoh (their identities get no
+grant at all), and agent i relays its vehicle's state and MAVLink messages to the fleet bus: it
+may also put ``v/<i>/state`` and ``v/<i>/mavlink/**``, its own vehicle's only.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -56,6 +64,7 @@ from deploy.services import Service, mission_services
 MANIFEST = "manifest.json"
 CA_CERT = "ca.pem"
 CA_KEY = "ca-key.pem"
+SIGNING_KEY = "mavlink.key"
 CERT, KEY, ZCONFIG = "cert.pem", "key.pem", "zenoh.json5"
 DEFAULT_LISTEN = "tls/127.0.0.1:7447"
 ROUTER = "router"
@@ -111,17 +120,26 @@ def _rule(rule_id: str, messages: list[str], flows: list[str], key_exprs: Iterab
             "permission": "allow", "key_exprs": list(key_exprs)}
 
 
-def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None) -> Grants:
-    """Exactly what service ``name`` (its role, and its vehicle for plants and agents) needs."""
+PLANTS = ("zenoh", "mavlink")
+
+
+def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None,
+               plant: str = "zenoh") -> Grants:
+    """Exactly what service ``name`` (its role, and its vehicle for plants and agents) needs;
+    ``plant``: zenoh (plant processes on the bus) or mavlink (MAVLink vehicles the agents fly,
+    which relay their state)."""
     f = fleet
     alive_all = (keys.alive(f, "**"),)
     if role == "agent":
         v = vehicle
+        relayed = (keys.state(f, v), keys.mavlink(f, v, "**")) if plant == "mavlink" else ()
         return Grants(
             publish=(keys.cmd(f, v), keys.acoustic_tx(f, v), keys.acoustic_idle(f, v),
-                     keys.telemetry(f, v), keys.events(f, v)),
+                     keys.telemetry(f, v), keys.events(f, v), *relayed),
             subscribe=(keys.state(f, v), keys.acoustic_rx(f, v, "*"), keys.clock(f)),
             token=(keys.alive(f, "agent", v),), watch=alive_all)
+    if role == "plant" and plant == "mavlink":
+        return Grants()              # a MAVLink vehicle: not on the bus at all
     if role == "plant":
         v = vehicle
         # the clock: in realtime the plant takes the mission epoch from netem's clock message
@@ -175,12 +193,14 @@ def fleet_identities(services: Sequence[Service], router_hosts: Iterable[str] = 
     return out
 
 
-def access_control(identities: Sequence[Identity], fleet: str) -> dict:
+def access_control(identities: Sequence[Identity], fleet: str, plant: str = "zenoh") -> dict:
     """The router's ``access_control`` section: deny by default, a subject and a policy per
-    identity."""
+    identity that is granted anything."""
     rules, subjects, policies = [], [], []
     for ident in identities:
-        own = grants_for(ident.name, ident.role, fleet, ident.vehicle).rules(ident.name, fleet)
+        own = grants_for(ident.name, ident.role, fleet, ident.vehicle, plant).rules(ident.name, fleet)
+        if not own:
+            continue                 # nothing granted: denied by default
         rules += own
         subjects.append({"id": ident.name, "cert_common_names": [ident.name]})
         policies.append({"id": ident.name, "rules": [r["id"] for r in own], "subjects": [ident.name]})
@@ -224,8 +244,12 @@ def _endpoint_host(endpoint: str) -> str:
 
 def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str = DEFAULT_LISTEN,
                 router_hosts: Sequence[str] = (), force: bool = False,
-                hosts_file: str | Path | None = None, paths_root: str | None = None) -> dict:
+                hosts_file: str | Path | None = None, paths_root: str | None = None,
+                plant: str = "zenoh") -> dict:
     """Write DIR (module docstring) for the scenario's mission; returns the manifest.
+
+    ``plant="mavlink"``: for ``cpf launch --plant mavlink`` (the agents relay their vehicles'
+    state; a signing key per vehicle).
 
     ``hosts_file`` (``deploy.hosts``, every endpoint ``tls/``): also a router identity per host,
     ``router-<host>``, its certificate naming the addresses it listens on, its configuration
@@ -236,12 +260,14 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
     scenario = load_scenario(scenario_path)
     out = Path(out_dir).resolve()
     _check_endpoint(listen)
+    if plant not in PLANTS:
+        raise ConfigError(f"--plant {plant!r}: expected zenoh or mavlink")
     if (out / CA_CERT).exists() and not force:
         raise SecureDirError(f"{out} already holds a CA ({CA_CERT}); pass --force to replace "
                              "every certificate and key in it")
     fleet = keys.fleet_name(scenario.name)
     services = mission_services(Path(scenario_path).resolve(), scenario, out_dir=out / "run",
-                                listen=listen)
+                                listen=listen, plant=plant)
     identities = fleet_identities(services, [_endpoint_host(listen), *router_hosts])
     mesh = {}
     if hosts_file is not None:
@@ -257,7 +283,12 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
     out.mkdir(parents=True, exist_ok=True)
     ca = pki.make_ca(f"cpf fleet {fleet} CA")
     ca.write(out / CA_CERT, out / CA_KEY)
-    acl = access_control(identities, fleet)
+    acl = access_control(identities, fleet, plant)
+    signing = {}
+    if plant == "mavlink":
+        from cpf.mavlink import SIGNING_KEY_BYTES
+
+        signing = {vid: os.urandom(SIGNING_KEY_BYTES) for vid in scenario.ids}
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     entries = {}
     named = Path(paths_root) if paths_root else out      # where the configurations find the files
@@ -277,8 +308,12 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
         (d / ZCONFIG).write_text(json.dumps(cfg, indent=2) + "\n")
         entries[ident.name] = {"role": ident.role, "vehicle": ident.vehicle,
                                "config": str(d / ZCONFIG)}
+        if ident.vehicle in signing and ident.role in ("plant", "agent"):
+            (d / SIGNING_KEY).write_bytes(signing[ident.vehicle])
+            (d / SIGNING_KEY).chmod(0o600)
+            entries[ident.name]["signing_key"] = str(named / ident.name / SIGNING_KEY)
     manifest = {"fleet": fleet, "scenario": str(Path(scenario_path).resolve()),
-                "listen": listen, "paths_root": str(named), "services": entries}
+                "listen": listen, "paths_root": str(named), "plant": plant, "services": entries}
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
 
@@ -294,19 +329,33 @@ def load_manifest(secure_dir: str | Path) -> dict:
         raise SecureDirError(f"--secure {d}: {MANIFEST} is not JSON: {exc}") from None
 
 
-def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: str) -> list[Service]:
+def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: str,
+                    plant: str = "zenoh") -> list[Service]:
     """The services with each one's own Zenoh configuration (``--config`` for the router,
-    ``--zenoh-config`` for the rest); SecureDirError if DIR is for another fleet or lacks one."""
+    ``--zenoh-config`` for the rest) and, for MAVLink plants and their agents, their vehicle's
+    signing key; SecureDirError if DIR is for another fleet or another kind of plant, or lacks
+    a file."""
     manifest = load_manifest(secure_dir)
     if manifest.get("fleet") != fleet:
         raise SecureDirError(f"--secure {secure_dir}: made for fleet {manifest.get('fleet')!r}, "
                              f"this scenario's fleet is {fleet!r}")
+    made_for = manifest.get("plant", "zenoh")
+    if made_for != plant:
+        raise SecureDirError(f"--secure {secure_dir}: made for --plant {made_for}, this launch runs "
+                             f"--plant {plant} (make one with `cpf secure init DIR --scenario "
+                             f"SCENARIO --plant {plant}`)")
     entries = manifest.get("services", {})
     out = []
     for s in services:
         path = config_path(secure_dir, s.name, entries)
         flag = "--config" if s.role == "router" else "--zenoh-config"
-        out.append(replace(s, argv=(*s.argv, flag, path)))
+        extra: tuple[str, ...] = ()
+        if plant == "mavlink" and s.role in ("plant", "agent"):
+            key = entries.get(s.name, {}).get("signing_key")
+            if not key or not Path(key).is_file():
+                raise SecureDirError(f"--secure {secure_dir}: no MAVLink signing key for {s.name!r}")
+            extra = ("--signing-key", key)
+        out.append(replace(s, argv=(*s.argv, flag, path, *extra)))
     return out
 
 

@@ -56,3 +56,47 @@ def test_fleet_over_mavlink_in_realtime_converges(tmp_path, launch):
     m = run_.metrics()
     assert m["coordination_error"] < 1e-2
     assert max(v["path_distance"] for v in m["vehicles"].values()) < 0.5
+
+
+def test_secure_fleet_over_signed_mavlink_in_lockstep(tmp_path, launch):
+    """``cpf secure init --plant mavlink`` then ``cpf launch --secure DIR --plant mavlink``:
+    mutual TLS and access control on the bus, where each agent may relay its own vehicle's state
+    and MAVLink messages (the recorder has them all), and every frame between an agent and its
+    vehicle signed with that vehicle's key (the .tlog read back with the key: every message
+    signed, none unsigned); the mission agrees with cpf simulate as the plain MAVLink run does."""
+    from pymavlink import mavutil
+
+    from cpf import keys
+    from deploy.secure_configs import secure_init
+    from ground_station.recording import read_recording
+
+    from .conftest import free_port
+
+    sc = write_scenario(tmp_path, "paper", "secure-mav", duration_s=40)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    pki_dir = tmp_path / "pki"
+    secure_init(pki_dir, sc, listen=endpoint, plant="mavlink")
+    run_ = launch(sc, "smav", "--plant", "mavlink", "--secure", str(pki_dir), "--listen", endpoint,
+                  "--no-views")
+    assert run_.wait(300) == 0, run_.log()[-3000:]
+    assert "--signing-key" in run_.log()
+    K = 400
+    rec = read_recording(run_.out / "run.mcap")
+    fleet = keys.fleet_name("secure-mav")
+    for vid in (1, 2, 3):
+        states = rec.messages[keys.state(fleet, vid)]                   # relayed by agent vid
+        assert len(states) >= K and all(m.get("valid", True) for m in states), vid
+        assert len(rec.messages[keys.mavlink(fleet, vid, "ODOMETRY")]) >= K, vid
+        key = (pki_dir / f"plant-{vid}" / "mavlink.key").read_bytes()
+        log = mavutil.mavlink_connection(str(run_.out / f"vehicle-{vid}.tlog"))
+        log.setup_signing(key, sign_outgoing=False, allow_unsigned_callback=lambda *_: False)
+        signed = unsigned = 0
+        while (msg := log.recv_msg()) is not None:
+            if msg.get_type() != "BAD_DATA":
+                signed += msg.get_signed()
+                unsigned += not msg.get_signed()
+        assert signed >= 2 * K and unsigned == 0, (vid, signed, unsigned)
+    m, sim = run_.metrics(), _simulate(sc, tmp_path)
+    assert abs(m["coordination_error"] - sim["coordination_error"]) < 1e-3   # 40 s: not yet converged
+    for vid, v in m["vehicles"].items():
+        assert abs(v["path_distance"] - sim["vehicles"][vid]["path_distance"]) < 0.01

@@ -232,3 +232,42 @@ def test_secure_compose_mounts_only_each_services_own_key(tmp_path):
         run = subprocess.run([binary, "-f", str(out), "config", "--quiet"], cwd=tmp_path,
                              capture_output=True, text=True, timeout=60)
         assert run.returncode == 0, run.stderr
+
+
+def test_mavlink_fleet_agents_relay_their_own_vehicle_only_and_each_vehicle_has_a_signing_key(tmp_path):
+    d = tmp_path / "pki-mav"
+    manifest = secure_init(d, PAPER, listen="tls/127.0.0.1:7998", plant="mavlink")
+    assert manifest["plant"] == "mavlink"
+    acl = _acl(d)
+    ok = lambda cn, message, key, flow="ingress": _allowed(acl, cn, flow, message, key)  # noqa: E731
+    # agent i puts its own vehicle's relayed state and MAVLink messages, no other vehicle's
+    assert ok("agent-1", "put", keys.state(F, 1)) and ok("agent-1", "put", keys.mavlink(F, 1, "ODOMETRY"))
+    assert not ok("agent-1", "put", keys.state(F, 2)) and not ok("agent-1", "put", keys.mavlink(F, 2, "ODOMETRY"))
+    # the MAVLink vehicles are not on the bus: nothing at all
+    for message, key in (("put", keys.state(F, 1)), ("declare_subscriber", keys.cmd(F, 1)),
+                         ("liveliness_token", keys.alive(F, "plant", 1))):
+        assert not ok("plant-1", message, key)
+    # a Zenoh-plant fleet's agents may not put a state
+    assert not _allowed(_acl(_plain(tmp_path)), "agent-1", "ingress", "put", keys.state(F, 1))
+    for vid in (1, 2, 3):
+        plant_key, agent_key = (d / f"{n}-{vid}" / "mavlink.key" for n in ("plant", "agent"))
+        assert plant_key.read_bytes() == agent_key.read_bytes() and len(plant_key.read_bytes()) == 32
+        assert stat.S_IMODE(plant_key.stat().st_mode) == 0o600
+    assert len({(d / f"plant-{v}" / "mavlink.key").read_bytes() for v in (1, 2, 3)}) == 3
+    # the launcher hands both ends of each link their vehicle's key
+    services = mission_services(PAPER, load_scenario(PAPER), out_dir="out", plant="mavlink")
+    for s in secure_services(services, d, F, "mavlink"):
+        if s.role in ("plant", "agent"):
+            assert s.argv[-2:] == ("--signing-key", str(d / s.name / "mavlink.key"))
+    # a directory made for one kind of plant is refused for the other, in one line
+    with pytest.raises(SecureDirError, match="made for --plant mavlink.*--plant zenoh"):
+        secure_services(_services(), d, F, "zenoh")
+    with pytest.raises(SecureDirError, match="made for --plant zenoh.*--plant mavlink"):
+        secure_services(services, _plain(tmp_path), F, "mavlink")
+
+
+def _plain(tmp_path: Path) -> Path:
+    d = tmp_path / "pki-plain"
+    if not (d / "manifest.json").exists():
+        secure_init(d, PAPER, listen="tls/127.0.0.1:7997")
+    return d
