@@ -9,7 +9,9 @@ state is ODOMETRY, in the 13-number layout of ``vehicle_agent.backend`` (float32
 quaternion renormalised); ``u_applied`` is the vehicle's ACTUATOR_CONTROL_TARGET of the same
 time. ``alive()`` is false once no state or no heartbeat has come for ``stale_after_s``; while
 so, commands are not sent (counted in ``stats['suppressed']``) and the transition is logged
-and counted; when messages return it resumes, re-arming if the vehicle disarmed itself.
+and counted; when messages return it resumes, re-arming if the vehicle disarmed itself. In
+lockstep a command given while the link looks dead is kept as the tick's setpoint, not
+dropped: the vehicle waits for exactly that command, and ``wait_state`` re-sends it.
 
 Link time (heartbeats, staleness): realtime, wall time x ``time_scale`` (the vehicle's own
 time base); lockstep, wall time.
@@ -209,14 +211,20 @@ class MavlinkBackend:
         if not np.all(np.isfinite(u)):
             self.stats["non_finite_command"] += 1
             return
-        if not self.alive():
+        alive = self.alive()
+        if not alive and not self.lockstep:
             self.stats["suppressed"] += 1
             return
         t_us = cm.usec(k * self.dt) if self.lockstep else cm.usec(t_s)
         msg = mav.MAVLink_set_actuator_control_target_message(
             t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
-        buf = self._send(msg)
+        with self._lock:
+            buf = cm.pack(msg, self.mav)
         self._last_setpoint = (k, buf)
+        if not alive:          # lockstep: kept; wait_state(k + 1) sends it when it retries
+            self.stats["suppressed"] += 1
+            return
+        self._send_raw(buf)
         self.stats["setpoints"] += 1
 
     def alive(self) -> bool:

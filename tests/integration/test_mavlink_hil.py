@@ -575,3 +575,22 @@ def test_realtime_closed_loop_at_a_time_scale(stop):
         assert server.core.armed and server.core.setpoints >= 190
     print(f"e_norm {e[0]:.3f} -> {e[-1]:.3f} m")
     assert e[-1] < 0.5 * e[0] and e[-1] < 4.0
+
+
+def test_lockstep_command_given_while_the_link_looks_dead_is_sent_by_the_retry(stop):
+    """Lockstep over a link that looks dead at the moment of a command (no state for longer
+    than stale_after_s of wall time: a slow machine): the command is kept, not dropped, and the
+    retry of wait_state(k + 1) delivers it, so the mission goes on instead of stalling."""
+    port = udp_port()
+    with serve_vehicle(PAPER, 1, f"udpin:127.0.0.1:{port}", lockstep=True), \
+            MavlinkBackend(f"udpout:127.0.0.1:{port}", 1, PARAMS.u_max, DT, lockstep=True,
+                           stale_after_s=0.05, retry_s=0.1) as be:
+        be.connect(WAIT_S, stop)
+        for k in range(5):
+            st = be.wait_state(k, WAIT_S, stop)
+            assert st is not None and st.k == k
+            time.sleep(0.2)                        # longer than stale_after_s: looks dead
+            assert not be.alive()
+            be.send_command(k, st.t_s, np.array([1500.0, 0.0, 0.0]))
+        assert be.wait_state(5, WAIT_S, stop) is not None
+        assert be.stats["suppressed"] == 5 and be.stats["setpoint_retries"] >= 5
