@@ -36,7 +36,14 @@ def rot(R: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), shape (N, 4), to R (N, 3, 3) mapping {B} to {I}."""
+    """Unit quaternion (w, x, y, z), shape (N, 4), to R (N, 3, 3) mapping {B} to {I}.
+    (One vehicle, an agent's every tick: the same operations on Python floats, the same bits,
+    without two dozen numpy calls on arrays of one element.)"""
+    if q.shape[0] == 1:
+        w, x, y, z = q[0].tolist()
+        return np.array([[[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                          [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                          [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]])
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     R = np.empty((q.shape[0], 3, 3))
     R[:, 0, 0] = 1 - 2 * (y * y + z * z)

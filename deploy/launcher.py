@@ -442,25 +442,27 @@ class Supervisor:
             self._changed.wait(max(0.0, min([STOP_SLICE_S, *grace_left])))
 
     # -- stop --------------------------------------------------------------------------------
-    def stop_all(self, timeout_s: float = 5.0) -> None:
-        """SIGTERM in reverse start order, SIGKILL after ``timeout_s``; reap all, join log threads."""
+    def stop_all(self, timeout_s: float | None = None) -> None:
+        """SIGTERM in reverse start order, SIGKILL after ``timeout_s`` (default: each service's
+        ``stop_grace_s``); reap all, join log threads."""
         if self._stopped:
             return
         self._stopped = True
         self._close_session()
         children = list(self.children.values())
         start = time.monotonic()
-        deadline = start + float(timeout_s)
+        grace = {c.name: float(timeout_s if timeout_s is not None else c.service.stop_grace_s)
+                 for c in children}
+        deadline = start + max(grace.values(), default=0.0)
         for child in reversed(children):
             if child.returncode is None:
                 self.note(f"stopping {child.name} (SIGTERM)")
                 child.signal_group(signal.SIGTERM)
-                self._reap(child, min(deadline, time.monotonic() + self.ordered_grace_s))
+                self._reap(child, min(start + grace[child.name], time.monotonic() + self.ordered_grace_s))
         for child in reversed(children):
-            self._reap(child, deadline)
-        for child in reversed(children):
+            self._reap(child, start + grace[child.name])
             if child.returncode is None:
-                self.note(f"{child.name} ignored SIGTERM for {timeout_s:g} s: SIGKILL")
+                self.note(f"{child.name} ignored SIGTERM for {grace[child.name]:g} s: SIGKILL")
                 child.signal_group(signal.SIGKILL)
         for child in children:
             try:

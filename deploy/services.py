@@ -25,9 +25,11 @@ class Service:
     vehicle: int | None = None
     stage: int | None = None   # started together with the neighbouring services of its stage,
                                # after the earlier ones are ready; None: a stage of its own
+    stop_grace_s: float = 5.0  # from SIGTERM to SIGKILL [s] (the recorder finishes its files)
 
 
 ROUTER_STAGE, SERVICE_STAGE, AGENT_STAGE = 0, 1, 2
+RECORDER_STOP_GRACE_S = 30.0   # closing run.mcap and flushing run.rrd on a loaded machine
 
 
 MAVLINK_BASE_PORT = 14550      # compose: vehicle i's MAVLink port is 14550 + i
@@ -59,7 +61,8 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
         services.append(Service("recorder", "recorder",
                                 ("gs", "record", "--out", str(out_dir), "--scenario", scen)
                                 + (() if views else ("--no-views",)),
-                                keys.alive(fleet, "recorder"), stage=SERVICE_STAGE))
+                                keys.alive(fleet, "recorder"), stage=SERVICE_STAGE,
+                                stop_grace_s=RECORDER_STOP_GRACE_S))
     links = mavlink_links or {vid: (f"udpin:0.0.0.0:{MAVLINK_BASE_PORT + vid}",
                                     f"udpout:plant-{vid}:{MAVLINK_BASE_PORT + vid}")
                               for vid in scenario.ids}

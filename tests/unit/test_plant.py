@@ -242,3 +242,18 @@ def test_step_rejects_bad_shapes():
         plant.step(x[:, :12], np.zeros((2, 3)), 0.1, 10, PARAMS)
     with pytest.raises(ValueError):
         plant.fast_step(x, np.zeros((2, 3)), 0.1, 0, PARAMS)
+
+
+def test_quat_to_rot_of_one_vehicle_is_the_fleet_formula_bit_for_bit():
+    from cpf.model import quat_to_rot
+
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    fleet = quat_to_rot(q)
+    for i in range(len(q)):
+        one = quat_to_rot(q[i:i + 1])
+        assert one.shape == (1, 3, 3) and one.dtype == np.float64
+        assert np.array_equal(one[0], fleet[i])
+    R = fleet[0]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
