@@ -135,7 +135,7 @@ def test_processes_in_lockstep_equal_simulate_with_delay_and_event_mode(tmp_path
                                       "transmit": {"mode": "event", "max_silence_s": 1.0}},
                         link={"model": "periodic", "period_s": 10, "down_fraction": 0.75,
                               "phase_s": 2.5, "delay": {"fixed_s": 3.0}})
-    run_ = launch(sc, "delay-event")
+    run_ = launch(sc, "delay-event", "--no-views")
     assert run_.wait(180) == 0, run_.log()[-3000:]
     setup = MissionSetup.build(load_scenario(sc))
     sim = write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
@@ -163,7 +163,7 @@ def test_six_second_delay_as_processes_equals_simulate_and_converges(tmp_path, l
     in-process run (whose full 400 s reach < 1e-3: test above)."""
     sc = write_scenario(tmp_path, "paper_noloss", "delay6", duration_s=150,
                         link={"model": "always", "delay": {"fixed_s": 6.0}})
-    run_ = launch(sc, "delay6")
+    run_ = launch(sc, "delay6", "--no-views")
     assert run_.wait(300) == 0, run_.log()[-3000:]
     setup = MissionSetup.build(load_scenario(sc))
     sim = write_outputs(setup, run_mission(setup).series, tmp_path / "sim")

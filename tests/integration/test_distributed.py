@@ -57,7 +57,7 @@ def test_lockstep_paper_mission_equals_simulate(tmp_path, launch):
 @pytest.mark.parametrize("base", ["paper", "paper_bernoulli50", "paper_gilbert"])
 def test_multiprocess_runs_converge_under_loss(tmp_path, launch, base):
     sc = write_scenario(tmp_path, base, f"{base}-short", duration_s=150)
-    run_ = launch(sc, base)
+    run_ = launch(sc, base, "--no-views")
     assert run_.wait(180) == 0, run_.log()[-3000:]
     m = run_.metrics()
     assert m["coordination_error"] < 1e-2, m["coordination_error"]
@@ -67,7 +67,7 @@ def test_multiprocess_runs_converge_under_loss(tmp_path, launch, base):
 def test_blackout_keeps_paths_at_v_L_and_reconverges(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper_noloss", "blackout", duration_s=180,
                         link={"model": "scripted", "windows": [{"start_s": 40, "end_s": 100}]})
-    run_ = launch(sc, "blackout")
+    run_ = launch(sc, "blackout", "--no-views")
     assert run_.wait(180) == 0, run_.log()[-3000:]
     ts = MissionSeries.load(run_.out / "timeseries.npz")
     t = ts.t_s
@@ -139,7 +139,7 @@ def _garbage(fleet: str, n: int):
 
 def test_garbage_is_counted_and_dropped_and_changes_nothing(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper_bernoulli50", "garbage", duration_s=200)
-    run_ = launch(sc, "garbage")
+    run_ = launch(sc, "garbage", "--no-views")
     run_.wait_for_line(r"all \d+ services up", 60)
     fleet = keys.fleet_name("garbage")
     sent = 0
@@ -169,7 +169,7 @@ def test_garbage_is_counted_and_dropped_and_changes_nothing(tmp_path, launch):
 
 def test_sigkill_of_one_agent_is_reported_and_the_others_go_on(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper_noloss", "kill", duration_s=300)
-    run_ = launch(sc, "kill")
+    run_ = launch(sc, "kill", "--no-views")
     run_.wait_for_line(r"all \d+ services up", 60)
     with zenoh.open(client_config([run_.endpoint])) as session:   # the mission is under way
         flying = threading.Event()
@@ -218,7 +218,7 @@ def test_delayed_links_in_lockstep_equal_simulate(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper", "delay", duration_s=60, link={
         "model": "periodic", "period_s": 10, "down_fraction": 0.75, "phase_s": 2.5,
         "delay": {"fixed_s": 0.2, "bit_rate_bps": 2000, "propagation": True}})
-    run_ = launch(sc, "delay")
+    run_ = launch(sc, "delay", "--no-views")
     assert run_.wait(120) == 0, run_.log()[-3000:]
     sim = _simulate(sc, tmp_path)
     _assert_close(sim, run_.metrics())
@@ -238,7 +238,7 @@ def test_channel_and_tdma_in_lockstep_equal_simulate(tmp_path, launch):
         "channel": {"modulation": "bpsk", "bit_rate_bps": 256, "max_range_m": 200},
         "mac": {"type": "tdma", "slot_s": 2.0, "guard_s": 0.5},
         "delay": {"fixed_s": 0.1, "propagation": True}})
-    run_ = launch(sc, "tdma")
+    run_ = launch(sc, "tdma", "--no-views")
     assert run_.wait(120) == 0, run_.log()[-3000:]
     sim = _simulate(sc, tmp_path)
     _assert_close(sim, run_.metrics())

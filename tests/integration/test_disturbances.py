@@ -44,7 +44,7 @@ def test_disturbances_push_the_vehicles_off_and_the_controller_brings_them_back(
 
 def test_disturbances_as_processes_equal_simulate(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper", "dist-proc", duration_s=130, disturbances=DISTURBANCES)
-    run_ = launch(sc, "dist-proc")
+    run_ = launch(sc, "dist-proc", "--no-views")
     assert run_.wait(120) == 0, run_.log()[-3000:]
     setup = MissionSetup.build(load_scenario(sc))
     _assert_close(write_outputs(setup, run_mission(setup).series, tmp_path / "sim"), run_.metrics())

@@ -27,7 +27,7 @@ def test_paper_mission_over_mavlink_in_lockstep_agrees_with_the_zenoh_plant(tmp_
     issue's tolerances: coordination error < 1e-3, path distance within 1 cm."""
     from mcap.reader import make_reader
 
-    run_ = launch(SCENARIOS / "paper.yaml", "mav", "--plant", "mavlink")
+    run_ = launch(SCENARIOS / "paper.yaml", "mav", "--plant", "mavlink", "--no-views")
     assert run_.wait(600) == 0, run_.log()[-3000:]
     m = run_.metrics()
     sim = _simulate(SCENARIOS / "paper.yaml", tmp_path)
@@ -51,7 +51,7 @@ def test_paper_mission_over_mavlink_in_lockstep_agrees_with_the_zenoh_plant(tmp_
 def test_fleet_over_mavlink_in_realtime_converges(tmp_path, launch):
     sc = write_scenario(tmp_path, "paper", "mav-rt", duration_s=100,
                         clock={"mode": "realtime", "time_scale": 5})
-    run_ = launch(sc, "mav-rt", "--plant", "mavlink")
+    run_ = launch(sc, "mav-rt", "--plant", "mavlink", "--no-views")
     assert run_.wait(180) == 0, run_.log()[-3000:]
     m = run_.metrics()
     assert m["coordination_error"] < 1e-2

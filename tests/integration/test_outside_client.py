@@ -107,7 +107,7 @@ def test_lockstep_mission_is_not_poisoned_by_one_message(tmp_path, launch):
     impossible packet counts. In lockstep the run must still equal cpf simulate exactly."""
     sc = write_scenario(tmp_path, "paper", "poison", duration_s=60)
     fleet = keys.fleet_name("poison")
-    run_ = launch(sc, "poison")
+    run_ = launch(sc, "poison", "--no-views")
     run_.wait_for_line(r"started netem", 60)
     with Outsider(run_.endpoint, fleet, epochs=False, queries=False, clock_ticks=600) as outsider:
         code = run_.wait(180)

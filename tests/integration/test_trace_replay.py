@@ -20,7 +20,7 @@ from .test_distributed import _assert_close
 
 def test_export_of_a_recorded_gilbert_elliott_run_replays_exactly(tmp_path, launch, monkeypatch):
     sc = write_scenario(tmp_path, "paper_gilbert", "ge", duration_s=40)
-    run_ = launch(sc, "ge")
+    run_ = launch(sc, "ge", "--no-views")
     assert run_.wait(120) == 0, run_.log()[-3000:]
     mcap = run_.out / "run.mcap"
     trace = tmp_path / "trace.csv"
