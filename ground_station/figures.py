@@ -28,6 +28,10 @@ LINKS_DOWN_GID = "links_down"
 FORMATION_GID = "formation"
 TRANSMISSIONS_GID = "transmissions"
 DESIGNED_LAG_GID = "designed_lag"
+# titles at the top of their axes, placed once: matplotlib's automatic title position measures
+# every tick label's box at each draw (half the errors figure's drawing time) to move a title
+# only above top-side ticks, which these figures never have
+TITLE_Y = 1.0
 
 
 def _new_figure(size_in: tuple[float, float]) -> Figure:
@@ -151,9 +155,9 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
         ax_e.axhline(e_expected_m, color="k", ls="--", lw=0.9, gid=DESIGNED_LAG_GID,
                      label=f"designed lag ‖Mδ‖/k_e = {e_expected_m:.2f} m")
     ax_e.set_ylabel("‖e_i‖ [m]")
-    ax_e.set_title("(a) path-following error")
+    ax_e.set_title("(a) path-following error", y=TITLE_Y)
     ax_d.set_ylabel("distance to path [m]")
-    ax_d.set_title("(b) distance to the path")
+    ax_d.set_title("(b) distance to the path", y=TITLE_Y)
     _log_or_linear(ax_d, dist)
 
     first = ids[0] if ids else ""
@@ -164,9 +168,9 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
         ax_gl.plot(t, np.abs(gam[:, n - 1]), color=c, lw=1.2, label=f"|γ{first}{vid}|")
     ax_g.axhline(0.0, color="k", lw=0.5)
     ax_g.set_ylabel("coordination error [-]")
-    ax_g.set_title(f"(c) γ{first}k := γ{first} − γk")
+    ax_g.set_title(f"(c) γ{first}k := γ{first} − γk", y=TITLE_Y)
     ax_gl.set_ylabel("|coordination error| [-]")
-    ax_gl.set_title("(d) same, log scale")
+    ax_gl.set_title("(d) same, log scale", y=TITLE_Y)
     _log_or_linear(ax_gl, np.abs(gam))
     for ax in (ax_g, ax_gl):
         _shade_outages(ax, intervals)
