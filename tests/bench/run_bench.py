@@ -156,6 +156,29 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
 - `cpf launch` start-up: services start by stage (router; netem, recorder and plants; agents),
   6 s instead of 10.5 s for the paper fleet; scipy is no longer imported by the agents, plants
   and netem.
+- Measured 2026-12-15 (this VM ran ~40 % slower that day than on 2026-12-14: the bare RK4
+  loop 2.2–2.7 s against 1.93 s; lockstep 21–29× from run to run), total CPU of every process
+  of one lockstep paper run (`/proc` per pid): recorder 7–9 s, each agent 4–5 s, router 3–4 s,
+  netem 3.4 s, each plant 2.7–3.1 s, about 40 s for a 22–28 s run: CPU-bound on two cores.
+  Where an agent's tick goes: `control_tick` alone is 53 µs, but a Zenoh put of one ~300-byte
+  message costs its publisher ~50 µs of wall and ~100 µs of CPU over all its threads when
+  messages are ~1 ms apart (1–2 µs in a tight loop, where Zenoh batches), and the receiving
+  side as much again: with ~20 messages a tick, forwarded by the router to one or two
+  subscribers each, the per-message cost of the transport is most of the budget of a tick.
+- Tried on 2026-12-15 and measured (CPU totals and mission wall, A/B runs in two worktrees),
+  not kept: Zenoh peer mode for every process (a full mesh: the router idles, 0.3 s, but each
+  publisher then sends to every subscriber itself and agents and recorder take what the router
+  did: no net gain); an agent's three messages of a tick published back to back so Zenoh
+  batches them (no gain); the recorder draining its queue every 10 ms instead of per sample
+  (no gain: the cost is in the transport's threads, not in the loop's wake-ups); Zenoh runtimes
+  with one worker thread each (`ZENOH_RUNTIME`: 10–20 % worse). Kept: `quat_to_rot` of one
+  vehicle on Python floats (same bits, 2 µs instead of ~25 µs an agent tick), every service
+  leaving with `os._exit` once its session is closed and its files written (0.3–0.6 s of
+  interpreter teardown a process: a launch's end from ~1.5 s to ~0.1 s), the errors figure's
+  titles placed once (same PNG).
+- What would reach 50× here: fewer messages a tick (e.g. netem's per-packet link events as one
+  message a tick, which changes the `net/links` wire form and its readers), or fewer processes
+  on the tick's critical path; neither is a change of this size.
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
