@@ -171,7 +171,10 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   did: no net gain); an agent's three messages of a tick published back to back so Zenoh
   batches them (no gain); the recorder draining its queue every 10 ms instead of per sample
   (no gain: the cost is in the transport's threads, not in the loop's wake-ups); Zenoh runtimes
-  with one worker thread each (`ZENOH_RUNTIME`: 10–20 % worse). Kept: `quat_to_rot` of one
+  with one worker thread each (`ZENOH_RUNTIME`: 10–20 % worse); the recorder started at
+  nice 10 (lockstep 29.3× against 27.5× over six interleaved pairs, inside the run-to-run
+  spread; a 2 h soak at ×20 that day, the machine near saturation at 1.7 cores: 6–7 % agent
+  overruns and the recorder's RSS up 9.5 % as it fell behind). Kept: `quat_to_rot` of one
   vehicle on Python floats (same bits, 2 µs instead of ~25 µs an agent tick), every service
   leaving with `os._exit` once its session is closed and its files written (0.3–0.6 s of
   interpreter teardown a process: a launch's end from ~1.5 s to ~0.1 s), the errors figure's

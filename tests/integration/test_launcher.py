@@ -50,6 +50,8 @@ with zenoh.open(client_config()) as s:
     if mode == "ignore-term":
         threading.Event().wait(60.0)
     stop.wait(60.0)
+    if mode == "slow-term":           # finishing its files: takes after_s after SIGTERM
+        time.sleep(after_s)
     print("terminated cleanly")
 """
 
@@ -313,3 +315,27 @@ def test_a_launcher_never_runs_on_another_launchers_router(monkeypatch):
         first_session = first._session
         assert first_session is not None and first.children["router"].returncode is None
     assert_none_left(first)
+
+
+def test_the_recorder_gets_time_to_finish_its_files():
+    """The recorder's role: 30 s from SIGTERM to SIGKILL (a stand-in that takes 6 s to finish
+    is not killed, where the default 5 s would have killed it)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from cpf.scenario import load_scenario
+    from deploy.services import mission_services
+
+    paper = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "paper.yaml"
+    by_role = {s.role: s for s in mission_services(paper, load_scenario(paper), out_dir="out")}
+    assert by_role["recorder"].stop_grace_s == 30.0 and by_role["agent"].stop_grace_s == 5.0
+
+    port, log = free_port(), io.StringIO()
+    slow = replace(stand_in("recorder", "slow-term", after_s=6.0, role="recorder"), stop_grace_s=30.0)
+    with supervisor([router(port), slow], port, log) as sup:
+        assert sup.start() is True
+        sup.stop_all()
+    assert sup.children["recorder"].returncode == 0, log.getvalue()
+    assert "terminated cleanly" in lines_of(log, "recorder")
+    assert "SIGKILL" not in log.getvalue()
+    assert_none_left(sup)
