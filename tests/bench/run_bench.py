@@ -179,6 +179,14 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   leaving with `os._exit` once its session is closed and its files written (0.3–0.6 s of
   interpreter teardown a process: a launch's end from ~1.5 s to ~0.1 s), the errors figure's
   titles placed once (same PNG).
+- `cpf simulate` timeline, measured 2026-12-15 (the bare RK4 loop then 2.2 s): imports 0.43 s;
+  the first kernel call 0.57 s, of which 0.43 s is numba importing ~200 of its own modules
+  (`load_additional_registries`, when the first cached kernel loads; the same mission run a
+  second time in the process takes 0.75 s instead of 1.55 s); the mission 0.75 s; the figures
+  0.6 s after it (errors figure ~0.4 s, mostly its tick labels, trajectories ~0.2 s, side by
+  side in the worker). Overlapping numba's imports with ours would need a second interpreter
+  (the GIL serialises imports); a kernel compiled ahead of time would need a C compiler on a
+  fresh machine.
 - What would reach 50× here: fewer messages a tick (e.g. netem's per-packet link events as one
   message a tick, which changes the `net/links` wire form and its readers), or fewer processes
   on the tick's critical path; neither is a change of this size.
