@@ -156,8 +156,9 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
 - `cpf launch` start-up: services start by stage (router; netem, recorder and plants; agents),
   6 s instead of 10.5 s for the paper fleet; scipy is no longer imported by the agents, plants
   and netem.
-- Measured 2026-12-15 (this VM ran ~40 % slower that day than on 2026-12-14: the bare RK4
-  loop 2.2–2.7 s against 1.93 s; lockstep 21–29× from run to run), total CPU of every process
+- Measured 2026-12-15 07:00–08:30 UTC (this VM then ran up to ~40 % slower than when the
+  tables above were measured at 06:28: the bare RK4 loop 2.2–2.7 s against 1.93 s; lockstep
+  21–33× from one run to the next), total CPU of every process
   of one lockstep paper run (`/proc` per pid): recorder 7–9 s, each agent 4–5 s, router 3–4 s,
   netem 3.4 s, each plant 2.7–3.1 s, about 40 s for a 22–28 s run: CPU-bound on two cores.
   Where an agent's tick goes: `control_tick` alone is 53 µs, but a Zenoh put of one ~300-byte
@@ -179,7 +180,7 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   leaving with `os._exit` once its session is closed and its files written (0.3–0.6 s of
   interpreter teardown a process: a launch's end from ~1.5 s to ~0.1 s), the errors figure's
   titles placed once (same PNG).
-- `cpf simulate` timeline, measured 2026-12-15 (the bare RK4 loop then 2.2 s): imports 0.43 s;
+- `cpf simulate` timeline, measured 2026-12-15 08:20 UTC (the bare RK4 loop then 2.2 s): imports 0.43 s;
   the first kernel call 0.57 s, of which 0.43 s is numba importing ~200 of its own modules
   (`load_additional_registries`, when the first cached kernel loads; the same mission run a
   second time in the process takes 0.75 s instead of 1.55 s); the mission 0.75 s; the figures
