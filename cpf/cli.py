@@ -247,9 +247,13 @@ def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zeno
                    tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
 
 
-def _serve(run, quiet: bool = False) -> None:
+def _serve(run, quiet: bool = False, fast_exit: bool = False) -> None:
     """Run a process body with SIGINT/SIGTERM handling; errors become one line, exit 2/1;
-    ``quiet``: nothing on stdout (``--quiet``)."""
+    ``quiet``: nothing on stdout (``--quiet``); ``fast_exit``: a body that publishes nothing
+    the others need at its end and has closed its files (the recorder, the launcher) lets the
+    program leave without the interpreter's teardown. (Not the agents, plants and netem: the
+    teardown is also the time their Zenoh runtime takes to send their last messages, such as an
+    agent's last telemetry and its ``finished`` event.)"""
     from cpf.proc import stop_on_signals
 
     stop = stop_on_signals()
@@ -263,7 +267,8 @@ def _serve(run, quiet: bool = False) -> None:
     except RuntimeError as exc:
         typer.echo(f"cpf: error: {exc}", err=True)
         raise typer.Exit(code=1)
-    _done.set()          # its session closed, its files written: no interpreter teardown needed
+    if fast_exit:
+        _done.set()      # its files written and closed: no interpreter teardown needed
     raise typer.Exit(code=code)
 
 
@@ -404,7 +409,7 @@ def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run
         typer.echo(f"recorded {summary.total} messages to {summary.path}")
         return 0
 
-    _serve(run, quiet)
+    _serve(run, quiet, fast_exit=True)
 
 
 @gs_app.command("replay")
@@ -596,7 +601,7 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     _serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
-        hosts_file=hosts, host=host), quiet)
+        hosts_file=hosts, host=host), quiet, fast_exit=True)
 
 
 secure_app = typer.Typer(no_args_is_help=True,
@@ -656,7 +661,7 @@ _plain_usage(app)
 
 
 # set by a command whose outputs are all written and closed and that holds no session or child
-# process (cpf simulate, every service run by _serve, the router): the program may then leave
+# process (cpf simulate, the recorder, the launcher, the router): the program may then leave
 # without the interpreter's teardown (clearing numba, llvmlite and numpy: 0.3-0.6 s a process)
 _done = threading.Event()
 

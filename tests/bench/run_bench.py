@@ -176,10 +176,12 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   nice 10 (lockstep 29.3× against 27.5× over six interleaved pairs, inside the run-to-run
   spread; a 2 h soak at ×20 that day, the machine near saturation at 1.7 cores: 6–7 % agent
   overruns and the recorder's RSS up 9.5 % as it fell behind). Kept: `quat_to_rot` of one
-  vehicle on Python floats (same bits, 2 µs instead of ~25 µs an agent tick), every service
-  leaving with `os._exit` once its session is closed and its files written (0.3–0.6 s of
-  interpreter teardown a process: a launch's end from ~1.5 s to ~0.1 s), the errors figure's
-  titles placed once (same PNG).
+  vehicle on Python floats (same bits, 2 µs instead of ~25 µs an agent tick), the recorder and
+  the launcher leaving with `os._exit` once their files are written (0.3–0.6 s of interpreter
+  teardown each), the errors figure's titles placed once (same PNG). Tried and taken back: the
+  same for agents, plants and netem (a launch's end from ~1.5 s to ~0.1 s), because one secure
+  run in three lost an agent's last telemetry and its `finished` event: closing a Zenoh session
+  does not wait for its send queue, and the teardown was what gave it the time.
 - `cpf simulate` timeline, measured 2026-12-15 08:20 UTC (the bare RK4 loop then 2.2 s): imports 0.43 s;
   the first kernel call 0.57 s, of which 0.43 s is numba importing ~200 of its own modules
   (`load_additional_registries`, when the first cached kernel loads; the same mission run a
