@@ -21,7 +21,10 @@ the fleet's CA certificate and its own folder of DIR (its certificate and key) u
 ``/run/cpf-secure``, never another service's key nor the CA's. Make DIR with::
 
     cpf secure init deploy/secure --scenario SCENARIO --listen tls/0.0.0.0:7447 \
-        --paths-root /run/cpf-secure
+        --paths-root /run/cpf-secure [--plant mavlink]
+
+(with ``--plant mavlink`` both here and there, each plant and its agent also sign their MAVLink
+link with their vehicle's key, ``mavlink.key`` in their own folder).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from pathlib import Path, PurePosixPath
 import yaml
 
 from cpf.scenario import Scenario, load_scenario
+from deploy.secure_configs import SIGNING_KEY
 from deploy.services import mission_services
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -92,6 +96,8 @@ def compose_dict(scenario_path: str | Path, scenario: Scenario, *, out_dir: str 
         if secure_dir is not None:
             flag = "--config" if svc.role == "router" else "--zenoh-config"
             entry["command"] += [flag, str(SECURE_ROOT / svc.name / "zenoh.json5")]
+            if plant == "mavlink" and svc.role in ("plant", "agent"):   # the link's signing key
+                entry["command"] += ["--signing-key", str(SECURE_ROOT / svc.name / SIGNING_KEY)]
             volumes += [f"{secure_dir}/ca.pem:{SECURE_ROOT}/ca.pem:ro",
                         f"{secure_dir}/{svc.name}:{SECURE_ROOT / svc.name}:ro"]
         if svc.role == "router":

@@ -271,3 +271,24 @@ def _plain(tmp_path: Path) -> Path:
     if not (d / "manifest.json").exists():
         secure_init(d, PAPER, listen="tls/127.0.0.1:7997")
     return d
+
+
+def test_secure_mavlink_compose_signs_each_link_with_its_vehicles_key(tmp_path):
+    """``python -m deploy.compose --plant mavlink --secure DIR``: each plant and its agent take
+    their own folder's signing key (mounted with it, nobody else's); Compose accepts the file."""
+    import yaml
+
+    from deploy import compose
+
+    secure_init(tmp_path / "secure", PAPER, listen="tls/0.0.0.0:7447", paths_root="/run/cpf-secure",
+                plant="mavlink")
+    out = tmp_path / "docker-compose.mavlink.yml"
+    compose.write_compose(PAPER, out, secure_dir="./secure", plant="mavlink")
+    spec = yaml.safe_load(out.read_text())["services"]
+    for name, entry in spec.items():
+        signed = name.startswith(("plant-", "agent-"))
+        assert ("--signing-key" in entry["command"]) == signed, name
+        if signed:
+            assert entry["command"][-2:] == ["--signing-key", f"/run/cpf-secure/{name}/mavlink.key"]
+            assert f"./secure/{name}:/run/cpf-secure/{name}:ro" in entry["volumes"]
+            assert (tmp_path / "secure" / name / "mavlink.key").stat().st_size == 32
