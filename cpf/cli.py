@@ -195,7 +195,6 @@ def router(
                   stop_on_signals(), connect=list(connect) if connect else None)
     except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
         _fail(f"router: {exc}")
-    _done.set()
 
 
 ClockOpt = typer.Option(None, "--clock", help="lockstep | realtime (default: the scenario's clock.mode)")
@@ -661,7 +660,7 @@ _plain_usage(app)
 
 
 # set by a command whose outputs are all written and closed and that holds no session or child
-# process (cpf simulate, the recorder, the launcher, the router): the program may then leave
+# process (cpf simulate, the recorder, the launcher): the program may then leave
 # without the interpreter's teardown (clearing numba, llvmlite and numpy: 0.3-0.6 s a process)
 _done = threading.Event()
 
