@@ -168,9 +168,17 @@ class EdgeTracker:
         except (KeyError, TypeError, ValueError):
             return []
         mine = self._ticks.setdefault(vid, {})
-        mine[k] = (t_s, gamma, heard)
-        for old in [kk for kk in mine if kk < k - TELEMETRY_WINDOW_TICKS]:
-            del mine[old]
+        if mine and k not in mine and k < next(reversed(mine)):     # out of order: keep k sorted
+            mine[k] = (t_s, gamma, heard)
+            mine = self._ticks[vid] = dict(sorted(mine.items()))
+        else:
+            mine[k] = (t_s, gamma, heard)
+        floor = k - TELEMETRY_WINDOW_TICKS
+        while mine:                        # the ticks older than the window are the first ones
+            oldest = next(iter(mine))
+            if oldest >= floor:
+                break
+            del mine[oldest]
         out = []
         for i, j in self.edges:
             if vid not in (i, j):

@@ -15,10 +15,12 @@ Entities (timeline ``mission_time``, a duration in seconds: the t_s of each mess
     plots/e_norm/<id>           Scalars: |e_i| [m] from the agent's telemetry
     plots/link/<i>-<j>          Scalars: 1 if edge i-j was up at tick k, else 0
 
-The scalar series are buffered and sent as columns (``rr.send_columns``: one call per entity
-for up to SERIES_BATCH_ROWS rows instead of one ``rr.log`` per row), at the latest after
-``flush_tick_s`` of wall time and on ``flush``/``close``. The log_time / log_tick timelines are off, so the same messages give the same content live and in
-a replay. A file sink writes chunks as they are batched (about every ``flush_tick_s``), so a
+The scalar series and the poses are buffered and sent as columns (``rr.send_columns``: one
+call per entity for up to SERIES_BATCH_ROWS rows instead of one ``rr.log`` per row, a third of
+the recorder's time before), at the latest ``flush_tick_s`` of wall time after the last send
+(``tick``, which the recorder also calls while no message comes) and on ``flush``/``close``.
+The log_time / log_tick timelines are off, so the same messages give the same content live and
+in a replay. A file sink writes chunks as they are batched (about every ``flush_tick_s``), so a
 killed process leaves a readable prefix (``rerun rrd verify --check-footers false``); ``close``
 flushes and writes the footer (then ``rerun rrd verify`` passes).
 """
@@ -58,6 +60,13 @@ def default_blueprint() -> rrb.Blueprint:
                      rrb.TimeSeriesView(origin="plots/e_norm", name="|e_i| [m]"),
                      rrb.TimeSeriesView(origin="plots/link", name="link up (1/0)")),
         column_shares=[3, 2]))
+
+
+def _time_column(times_s: list[float]) -> rr.TimeColumn:
+    """The mission_time column of rows at times_s [s], in ns rounded as
+    ``rr.set_time(duration=t_s)`` rounds."""
+    ns = np.rint(np.asarray(times_s) * 1e9).astype(np.int64).astype("timedelta64[ns]")
+    return rr.TimeColumn(TIMELINE, duration=ns)
 
 
 def _check_port_free(port: int) -> None:
@@ -109,6 +118,7 @@ class RerunLog:
         self.closed = False
         self.flush_tick_s = flush_tick_s
         self._series: dict[str, tuple[list[float], list[float]]] = {}   # entity -> (t_s, value)
+        self._poses: dict[int, tuple[list, list, list]] = {}    # vehicle -> (t_s, p, q_xyzw)
         self._buffered, self._sent_at = 0, time.monotonic()
         self._static()
 
@@ -153,11 +163,12 @@ class RerunLog:
             if vehicle not in self.index:
                 self._vehicle_static(vehicle)
             p, q_xyzw = pose
-            rec.set_time(TIMELINE, duration=float(t_s))
-            rec.log(f"world/vehicles/{vehicle}",
-                    rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=q_xyzw)))
-            rec.log(f"world/trails/{vehicle}", rr.Points3D([p], radii=0.15,
-                                                          colors=[self._color(vehicle)]))
+            times, positions, quaternions = self._poses.setdefault(vehicle, ([], [], []))
+            times.append(float(t_s))
+            positions.append(p)
+            quaternions.append(q_xyzw)
+            self._buffered += 1
+            self.tick()
         elif kind == "telemetry" and vehicle is not None:
             t_s, e = obj.get("t_s"), obj.get("e_norm_m")
             if not isinstance(t_s, (int, float)):
@@ -171,8 +182,14 @@ class RerunLog:
                     i, j = s.edge
                     self._scalar(f"plots/gamma_diff/{i}-{j}", s.t_s, s.gamma_diff)
                     self._scalar(f"plots/link/{i}-{j}", s.t_s, 1.0 if s.up else 0.0)
-            if self._buffered >= SERIES_BATCH_ROWS or time.monotonic() - self._sent_at >= self.flush_tick_s:
-                self.flush_series()
+            self.tick()
+
+    def tick(self) -> None:
+        """Send what is buffered once SERIES_BATCH_ROWS rows wait or flush_tick_s of wall time
+        has passed since the last send (the recorder calls this also when no message comes)."""
+        if self._buffered and (self._buffered >= SERIES_BATCH_ROWS
+                               or time.monotonic() - self._sent_at >= self.flush_tick_s):
+            self.flush_series()
 
     def _scalar(self, entity: str, t_s: float, value: float) -> None:
         times, values = self._series.setdefault(entity, ([], []))
@@ -181,14 +198,27 @@ class RerunLog:
         self._buffered += 1
 
     def flush_series(self) -> None:
-        """Send the buffered scalar rows, one column batch per entity."""
+        """Send the buffered rows: scalars, one column batch per entity; poses, one batch per
+        vehicle for its transform and one for its trail (a point per row)."""
         for entity, (times, values) in self._series.items():
             if times:
-                # [ns], rounded as rr.set_time(duration=t_s) rounds
-                ns = np.rint(np.asarray(times) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-                self.rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=ns)],
+                self.rec.send_columns(entity, indexes=[_time_column(times)],
                                       columns=rr.Scalars.columns(scalars=np.asarray(values)))
+        for vehicle, (times, positions, quaternions) in self._poses.items():
+            n = len(times)
+            if not n:
+                continue
+            index = [_time_column(times)]
+            p = np.asarray(positions, dtype=np.float32)
+            self.rec.send_columns(f"world/vehicles/{vehicle}", indexes=index,
+                                  columns=rr.Transform3D.columns(
+                                      translation=p, quaternion=np.asarray(quaternions, dtype=np.float32)))
+            self.rec.send_columns(f"world/trails/{vehicle}", indexes=index,
+                                  columns=rr.Points3D.columns(
+                                      positions=p, radii=np.full(n, 0.15, dtype=np.float32),
+                                      colors=np.tile(np.array(self._color(vehicle), dtype=np.uint8), (n, 1))))
         self._series.clear()
+        self._poses.clear()
         self._buffered, self._sent_at = 0, time.monotonic()
 
     def finalize_file(self) -> None:

@@ -177,6 +177,8 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                     ready.set()
                 while not stop.is_set():
                     drain(sink, lens, 0.05)
+                    if lens is not None:
+                        lens.tick()
                     if sink.dirty:
                         sink.sync(time.monotonic() - sink.chunk_opened >= flush_interval_s)
                 for h in reversed(handles):

@@ -105,6 +105,17 @@ class Views:
                 print(f"recorder: a view failed on {key} ({type(exc).__name__}: {exc}); "
                       f"messages it fails on are recorded without their views", flush=True)
 
+    def tick(self) -> None:
+        """Send what the Rerun view buffers once it is due (the recorder's loop, every pass)."""
+        if self.rerun is not None:
+            try:
+                self.rerun.tick()
+            except Exception as exc:  # noqa: BLE001 - the views never stop the recording
+                self.failures += 1
+                if self.failures == 1:
+                    print(f"recorder: the Rerun view failed ({type(exc).__name__}: {exc})",
+                          flush=True)
+
     def _json_schema(self, kind: str):
         schema = self.json_schemas.get(kind)
         if schema is None:
