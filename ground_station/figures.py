@@ -13,6 +13,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib as mpl
+import matplotlib.axis  # noqa: F401 - mpl.axis.GRIDLINE_INTERPOLATION_STEPS
+import matplotlib.patches as mpatches
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -120,9 +123,18 @@ def plot_trajectories(ts: MissionSeries, path: str | Path) -> Path:
 
 
 def _shade_outages(ax, intervals: list[tuple[float, float]]) -> None:
+    """One ``axvspan(a, b)`` per outage, but the x data limits widened once for them all
+    (``axvspan`` updates them per patch through a composite transform: 3 ms each)."""
     for m, (a, b) in enumerate(intervals):
-        ax.axvspan(a, b, color="0.85", lw=0, zorder=0, gid=LINKS_DOWN_GID,
-                   label="links down" if m == 0 else None)
+        span = mpatches.Rectangle((a, 0.0), b - a, 1.0, color="0.85", lw=0, zorder=0,
+                                  gid=LINKS_DOWN_GID, label="links down" if m == 0 else None)
+        span.set_transform(ax.get_xaxis_transform(which="grid"))
+        span.get_path()._interpolation_steps = mpl.axis.GRIDLINE_INTERPOLATION_STEPS
+        ax.add_artist(span)
+    if intervals:
+        lo, hi = min(a for a, _ in intervals), max(b for _, b in intervals)
+        ax.update_datalim([(lo, 0.0), (hi, 0.0)], updatey=False)
+        ax._request_autoscale_view("x")
 
 
 def _log_or_linear(ax, values: np.ndarray) -> None:

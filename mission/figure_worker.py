@@ -3,13 +3,16 @@
 Importing matplotlib and drawing the two figures take longer than the paper mission itself.
 ``FigureWorker()`` forks one process (``multiprocessing``, fork start method) that imports
 ``ground_station.figures`` at once, on the machine's other core while this process runs the
-mission; ``draw(jobs)`` hands it every figure job at the end, and the worker forks one child
-per job (each inherits the imported matplotlib) so the figures are drawn side by side.
+mission; ``draw(jobs)`` hands it every figure job at the end and waits (``start(jobs)`` hands
+them over and returns, ``finish()`` waits: the caller writes its other outputs meanwhile), and
+the worker forks one child per job (each inherits the imported matplotlib) so the figures are
+drawn side by side.
 
 A job is ``(name, series, path, kwargs)`` with ``name`` a ``plot_*`` function of
-``ground_station.figures``; ``draw`` returns the paths written and raises FigureError naming
-the figure and carrying the worker's traceback when one fails. If the worker is gone (it could
-not start, or died), ``draw`` draws in this process instead: the same figures, only later.
+``ground_station.figures``; ``draw`` (``finish``) returns the paths written and raises
+FigureError naming the figure and carrying the worker's traceback when one fails. If the worker
+is gone (it could not start, or died), they are drawn in this process instead: the same
+figures, only later.
 ``close()`` (or leaving ``with``) ends a worker that got no job. Fork it only from a process
 with no threads that the figures need (``cpf simulate``; not a process holding Zenoh sessions).
 """
@@ -94,6 +97,7 @@ class FigureWorker:
         ctx = mp.get_context("fork")
         sys.stdout.flush()
         sys.stderr.flush()
+        self._jobs: list[Job] = []
         self._conn, child_conn = ctx.Pipe()
         self._process = ctx.Process(target=_serve, args=(child_conn, self._conn),
                                     name="cpf-figures", daemon=True)
@@ -102,11 +106,27 @@ class FigureWorker:
 
     def draw(self, jobs: Sequence[Job]) -> list[Path]:
         """Draw every job (in parallel in the worker); the paths written, in job order."""
-        jobs = list(jobs)
+        self.start(jobs)
+        return self.finish()
+
+    def start(self, jobs: Sequence[Job]) -> None:
+        """Hand the worker its jobs and return at once (``finish`` waits for them): this
+        process can write its other outputs while the figures are drawn."""
+        self._jobs = list(jobs)
+        if self._conn is None:
+            return
+        try:
+            self._conn.send(self._jobs)
+        except (EOFError, OSError):
+            self.close()                        # the worker is gone: finish draws them here
+
+    def finish(self) -> list[Path]:
+        """Wait for the jobs given to ``start``; the paths written, in job order. FigureError
+        names a figure that could not be drawn."""
+        jobs, self._jobs = self._jobs, []
         if self._conn is None:
             return _draw_here(jobs)
         try:
-            self._conn.send(jobs)
             results = self._conn.recv()
         except (EOFError, OSError):
             self.close()

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from analysis.lag import expected_lag_m
 from analysis.metrics import mission_metrics
 from cpf.timeseries import MissionSeries
 from vehicle_agent.envelope import Divergence
@@ -24,6 +25,11 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     metrics.json (the launcher's ``run`` section); ``figures``: a worker started before the
     mission that draws the figures (``mission.figure_worker``), else they are drawn here."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    e_expected_m = expected_lag_m(setup.scenario, setup.params)
+    jobs = [("plot_errors", ts, out_dir / "errors.png", {"e_expected_m": e_expected_m}),
+            ("plot_trajectories", ts, out_dir / "trajectories.png", {})]
+    if figures is not None:
+        figures.start(jobs)                 # drawn in the worker while the rest is written
     metrics = mission_metrics(ts, setup.scenario, setup.params,
                               None if diverged is None else diverged.as_dict())
     if refused:
@@ -31,10 +37,8 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     metrics.update(extra or {})
     ts.save(out_dir / "timeseries.npz")
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    e_expected_m = metrics["e_norm_expected"]
     if figures is not None:
-        figures.draw([("plot_errors", ts, out_dir / "errors.png", {"e_expected_m": e_expected_m}),
-                      ("plot_trajectories", ts, out_dir / "trajectories.png", {})])
+        figures.finish()
     else:
         from ground_station.figures import plot_errors, plot_trajectories
 

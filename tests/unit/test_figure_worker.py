@@ -65,3 +65,16 @@ def test_a_worker_closed_without_a_job_exits():
     worker = FigureWorker()
     worker.close()
     assert worker._process.exitcode == 0
+
+
+def test_start_returns_before_the_figures_are_drawn_and_finish_waits(series, tmp_path):
+    """start() hands the jobs over and returns (the worker draws while the caller goes on);
+    finish() returns the same paths once both files are written."""
+    with FigureWorker() as worker:
+        worker.start([("plot_errors", series, tmp_path / "e.png", {"e_expected_m": 2.36}),
+                      ("plot_trajectories", series, tmp_path / "t.png", {})])
+        assert not (tmp_path / "e.png").exists()       # drawing takes ~0.4 s; start took none
+        written = worker.finish()
+    assert written == [tmp_path / "e.png", tmp_path / "t.png"]
+    assert all(p.stat().st_size > 10_000 for p in written)
+    assert worker._process.exitcode == 0
