@@ -35,8 +35,10 @@ from pathlib import Path, PurePosixPath
 
 import yaml
 
+from cpf import keys
 from cpf.scenario import Scenario, load_scenario
-from deploy.secure_configs import SIGNING_KEY
+from deploy.secure_configs import (SIGNING_KEY, SecureDirError, check_manifest, config_flag,
+                                   takes_signing_key)
 from deploy.services import mission_services
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -94,9 +96,8 @@ def compose_dict(scenario_path: str | Path, scenario: Scenario, *, out_dir: str 
         entry["command"] = list(svc.argv)
         volumes = []
         if secure_dir is not None:
-            flag = "--config" if svc.role == "router" else "--zenoh-config"
-            entry["command"] += [flag, str(SECURE_ROOT / svc.name / "zenoh.json5")]
-            if plant == "mavlink" and svc.role in ("plant", "agent"):   # the link's signing key
+            entry["command"] += [config_flag(svc.role), str(SECURE_ROOT / svc.name / "zenoh.json5")]
+            if takes_signing_key(svc.role, plant):                  # the link's signing key
                 entry["command"] += ["--signing-key", str(SECURE_ROOT / svc.name / SIGNING_KEY)]
             volumes += [f"{secure_dir}/ca.pem:{SECURE_ROOT}/ca.pem:ro",
                         f"{secure_dir}/{svc.name}:{SECURE_ROOT / svc.name}:ro"]
@@ -137,10 +138,27 @@ def render(scenario_path: str | Path, **kw) -> str:
 
 def write_compose(scenario_path: str | Path = DEFAULT_SCENARIO, path: str | Path = DEFAULT_OUT,
                   **kw) -> Path:
-    """Write the compose file for ``scenario_path`` to ``path``; return ``path``."""
+    """Write the compose file for ``scenario_path`` to ``path``; return ``path``. With
+    ``secure_dir`` (as the file names it: relative to its folder) the directory must be a
+    ``cpf secure init`` one for this scenario's fleet and this kind of plant, with a folder per
+    service (SecureDirError, one line, before anything is written)."""
     path = Path(path)
+    if kw.get("secure_dir") is not None:
+        check_secure_dir(scenario_path, path.parent / kw["secure_dir"], kw.get("plant", "zenoh"))
     path.write_text(render(scenario_path, **kw))
     return path
+
+
+def check_secure_dir(scenario_path: str | Path, secure_dir: Path, plant: str) -> None:
+    """SecureDirError unless ``secure_dir`` holds the identities of this scenario's services
+    for this kind of plant (the paths inside it are the containers', so only folders are
+    checked)."""
+    scenario = load_scenario(scenario_path)
+    check_manifest(secure_dir, keys.fleet_name(scenario.name), plant)
+    services = mission_services(str(scenario_path), scenario, out_dir="/data/out", plant=plant)
+    missing = [s.name for s in services if not (secure_dir / s.name).is_dir()]
+    if missing:
+        raise SecureDirError(f"--secure {secure_dir}: no identity folder for {', '.join(missing)}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,7 +176,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.out = args.out or (DEFAULT_OUT_MAVLINK if args.plant == "mavlink" else DEFAULT_OUT)
     if args.secure is not None:
-        print(f"wrote {write_compose(args.scenario, args.out, secure_dir=args.secure, plant=args.plant)}")
+        try:
+            written = write_compose(args.scenario, args.out, secure_dir=args.secure, plant=args.plant)
+        except SecureDirError as exc:
+            print(f"python -m deploy.compose: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {written}")
         return 0
     if args.check:
         out = Path(args.out)

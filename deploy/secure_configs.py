@@ -329,12 +329,9 @@ def load_manifest(secure_dir: str | Path) -> dict:
         raise SecureDirError(f"--secure {d}: {MANIFEST} is not JSON: {exc}") from None
 
 
-def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: str,
-                    plant: str = "zenoh") -> list[Service]:
-    """The services with each one's own Zenoh configuration (``--config`` for the router,
-    ``--zenoh-config`` for the rest) and, for MAVLink plants and their agents, their vehicle's
-    signing key; SecureDirError if DIR is for another fleet or another kind of plant, or lacks
-    a file."""
+def check_manifest(secure_dir: str | Path, fleet: str, plant: str = "zenoh") -> dict:
+    """DIR's manifest, if DIR was made for this fleet and this kind of plant; SecureDirError
+    (one line) if not."""
     manifest = load_manifest(secure_dir)
     if manifest.get("fleet") != fleet:
         raise SecureDirError(f"--secure {secure_dir}: made for fleet {manifest.get('fleet')!r}, "
@@ -344,18 +341,35 @@ def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: 
         raise SecureDirError(f"--secure {secure_dir}: made for --plant {made_for}, this launch runs "
                              f"--plant {plant} (make one with `cpf secure init DIR --scenario "
                              f"SCENARIO --plant {plant}`)")
-    entries = manifest.get("services", {})
+    return manifest
+
+
+def config_flag(role: str) -> str:
+    """The option that gives a service its Zenoh configuration file."""
+    return "--config" if role == "router" else "--zenoh-config"
+
+
+def takes_signing_key(role: str, plant: str) -> bool:
+    """Whether a service signs a MAVLink link: the plants and agents of a MAVLink fleet."""
+    return plant == "mavlink" and role in ("plant", "agent")
+
+
+def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: str,
+                    plant: str = "zenoh") -> list[Service]:
+    """The services with each one's own Zenoh configuration (``config_flag``) and, for MAVLink
+    plants and their agents, their vehicle's signing key; SecureDirError if DIR is for another
+    fleet or another kind of plant, or lacks a file."""
+    entries = check_manifest(secure_dir, fleet, plant).get("services", {})
     out = []
     for s in services:
         path = config_path(secure_dir, s.name, entries)
-        flag = "--config" if s.role == "router" else "--zenoh-config"
         extra: tuple[str, ...] = ()
-        if plant == "mavlink" and s.role in ("plant", "agent"):
+        if takes_signing_key(s.role, plant):
             key = entries.get(s.name, {}).get("signing_key")
             if not key or not Path(key).is_file():
                 raise SecureDirError(f"--secure {secure_dir}: no MAVLink signing key for {s.name!r}")
             extra = ("--signing-key", key)
-        out.append(replace(s, argv=(*s.argv, flag, path, *extra)))
+        out.append(replace(s, argv=(*s.argv, config_flag(s.role), path, *extra)))
     return out
 
 

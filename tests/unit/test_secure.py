@@ -292,3 +292,25 @@ def test_secure_mavlink_compose_signs_each_link_with_its_vehicles_key(tmp_path):
             assert entry["command"][-2:] == ["--signing-key", f"/run/cpf-secure/{name}/mavlink.key"]
             assert f"./secure/{name}:/run/cpf-secure/{name}:ro" in entry["volumes"]
             assert (tmp_path / "secure" / name / "mavlink.key").stat().st_size == 32
+
+
+def test_secure_compose_refuses_a_directory_for_another_plant_or_none(tmp_path, capsys):
+    """``python -m deploy.compose --secure DIR``: DIR (relative to the compose file's folder)
+    must be a ``cpf secure init`` directory for this fleet and kind of plant; else exit 2 with
+    one line naming the reason, and no file written."""
+    from deploy import compose
+
+    secure_init(tmp_path / "secure", PAPER, listen="tls/0.0.0.0:7447", paths_root="/run/cpf-secure")
+    out = tmp_path / "docker-compose.mavlink.yml"
+    assert compose.main([str(PAPER), "--out", str(out), "--plant", "mavlink", "--secure", "./secure"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "made for --plant zenoh" in err and "--plant mavlink" in err and "\n" not in err
+    assert compose.main([str(PAPER), "--out", str(out), "--secure", "./nowhere"]) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+    (tmp_path / "secure" / "agent-2").rename(tmp_path / "secure" / "agent-2.moved")
+    assert compose.main([str(PAPER), "--out", str(out), "--secure", "./secure"]) == 2
+    assert "no identity folder for agent-2" in capsys.readouterr().err
+    assert not out.exists()
+    (tmp_path / "secure" / "agent-2.moved").rename(tmp_path / "secure" / "agent-2")
+    assert compose.main([str(PAPER), "--out", str(out), "--secure", "./secure"]) == 0
+    assert out.exists()
