@@ -50,7 +50,7 @@ def bench_paper_mission() -> dict:
     return {"wall_s": wall, "rtf": setup.scenario.duration_s / wall}
 
 
-def bench_simulate_process(repeat: int = 3) -> dict:
+def bench_simulate_process(repeat: int = 5) -> dict:
     """``cpf simulate deploy/scenarios/paper.yaml`` as a process, start to exit with its figures,
     beside its baseline: a bare pure-Python RK4 loop doing the same plant work (3 vehicles x
     40,000 RK4 steps of the same model, ``tests.bench.bare_rk4``), also start to exit.
@@ -190,9 +190,41 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   side in the worker). Overlapping numba's imports with ours would need a second interpreter
   (the GIL serialises imports); a kernel compiled ahead of time would need a C compiler on a
   fresh machine.
+- Measured 2026-12-15 09:45–12:00 UTC (the bare RK4 loop 1.9–2.9 s from one run to the next).
+  The recorder with the views on did two `rr.log` per kept pose (a transform and a trail
+  point): a third of its work. Now the poses are buffered and sent as columns like the scalar
+  series: replaying one lockstep paper mission's 72,180 messages through the recorder's
+  writer and views in-process takes 1.1–1.2 s instead of 2.1–2.2 s (15–17 instead of 29–30 µs
+  a message; the telemetry-only flood of the table: 11 µs), and the recorder's CPU in a
+  lockstep run went from 7–9 s to 5.7–6.4 s. What remains per flood message: the compiled
+  checks ~2 µs (a checker written out per class was tried: 2.05 against 2.24 µs, not kept),
+  MCAP `add_message` ~3 µs, the rest spread thin. `cpf simulate`: the figure jobs go to the
+  worker before metrics.json and timeseries.npz are written (0.25 s now overlapped), and the
+  outage shading widens the axes' limits once (same PNG bytes); the process is then imports
+  0.40 s, the mission 1.15 s (with numba's 0.4 s of registry imports at the first kernel
+  call), 0.5 s after it of which the figures' own wait is 0.2–0.26 s.
+- Where the lockstep time goes on this VM: a thread that sleeps and is woken costs 30–45 µs
+  of CPU (a `time.sleep(0.001)` loop: 39–44 µs of CPU an iteration; two threads passing a
+  token: 26 µs a round trip), a Firecracker guest whose idle CPUs halt
+  (`haltpoll.guest_halt_poll_ns=0`); one lockstep paper run makes ~530,000 voluntary context
+  switches over all threads (~130 a tick). zenoh-python runs a subscriber's Python callback on
+  a Python thread of its own ("pyo3-closure"), so a sample crosses three threads (Zenoh's rx
+  thread, that one, the loop's). CPU a tick over all processes, start-ups left out: agents
+  3 × ~0.5 ms, plants 3 × ~0.25 ms, netem ~0.45 ms, router ~0.8 ms, recorder ~0.9 ms: about
+  4.7 ms, hence at least 2.35 ms a tick on two cores even perfectly packed, at most ~42×;
+  50× needs at most 4 ms of CPU a tick with no waiting at all.
+- Tried on 2026-12-15 (A/B runs in two worktrees, interleaved) and not kept: Zenoh callbacks
+  run on the network thread (`zenoh.handlers.Callback(cb, indirect=False)`, no Python thread
+  between): lockstep 20–24× against 24–27× plain over three pairs and 10 % more CPU, and in a
+  flood 10× slower (the network thread waits for the GIL); Zenoh's low-latency transport
+  (`transport/unicast/lowlatency`, QoS off: no tx thread, the write on the caller's thread):
+  43–48 s of CPU a run against 39–46 s; a Zenoh FIFO channel polled by the recorder instead of
+  a callback (2.9–4.1 against 4.0–5.4 µs a message in a flood, but a full channel blocks the
+  router and so the fleet, where the recorder now drops and counts).
 - What would reach 50× here: fewer messages a tick (e.g. netem's per-packet link events as one
   message a tick, which changes the `net/links` wire form and its readers), or fewer processes
-  on the tick's critical path; neither is a change of this size.
+  and threads on the tick's path (each hop is a wake-up, 30–45 µs of CPU here); neither is a
+  change of this size.
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
@@ -209,8 +241,9 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "",
         f"Machine: {_machine()}  ",
         f"Date: {dt.datetime.now().strftime('%Y-%m-%d %H:%M')}  ",
-        "Produced by `make bench` (`tests/bench/run_bench.py`); best of 3 repetitions (the packet",
-        "latency and loop lateness: one run each).",
+        "Produced by `make bench` (`tests/bench/run_bench.py`); best of 3 repetitions (`cpf simulate`",
+        "and its bare RK4 baseline: best of 5, alternated; the packet latency and loop lateness: one",
+        "run each).",
         "",
         "## In-process paper mission",
         "",
