@@ -38,14 +38,17 @@ def test_paper_mission_over_mavlink_in_lockstep_agrees_with_the_zenoh_plant(tmp_
     with open(run_.out / "run.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
     for vid in (1, 2, 3):
         assert names[f"cpf/paper/v/{vid}/mavlink/ODOMETRY"] == "mavlink.common.ODOMETRY"
         assert names[f"cpf/paper/v/{vid}/state"] == "cpf.PlantState"       # relayed by the agent
-        tlog = run_.out / f"vehicle-{vid}.tlog"
-        dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types",
-                               "ODOMETRY", str(tlog)], capture_output=True, text=True, cwd=ROOT,
-                              timeout=120)
-        assert dump.returncode == 0 and dump.stdout.count("ODOMETRY {") >= 4000, dump.stderr[-500:]
+        assert counts[f"cpf/paper/v/{vid}/mavlink/ODOMETRY"] >= 4000
+        assert (run_.out / f"vehicle-{vid}.tlog").stat().st_size > 4000 * 100
+    # a third-party reader takes the telemetry log (one vehicle's: they are written alike)
+    dump = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types",
+                           "ODOMETRY", str(run_.out / "vehicle-2.tlog")], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120)
+    assert dump.returncode == 0 and dump.stdout.count("ODOMETRY {") >= 4000, dump.stderr[-500:]
 
 
 def test_fleet_over_mavlink_in_realtime_converges(tmp_path, launch):
