@@ -44,6 +44,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     the mission ends for it when its own vehicles have finished (and, on the recorder's host,
     when no vehicle of the fleet is left anywhere); outputs are written where the recorder is.
     ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP."""
+    from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
     from ground_station.recording import (divergence_from_recording, read_recording,
@@ -128,17 +129,20 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if not mcap_path.exists():
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
         return 1
-    rec = read_recording(mcap_path)
-    notes: list[str] = []
-    ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
-    diverged = divergence_from_recording(rec, scenario=scenario)
-    run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
-                     int(np.asarray(ts.t_s).size), clock=clock,
-                     failed=[name for name, _ in outcome.failed if name not in diverged_agents],
-                     lost=list(outcome.lost))
-    run["notes"] = notes
-    metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
-                            extra={"run": run})
+    # the figure worker imports matplotlib while the recording is read, then draws both figures
+    # while metrics.json and timeseries.npz are written (the supervisor's session is closed)
+    with FigureWorker() as figures:
+        rec = read_recording(mcap_path)
+        notes: list[str] = []
+        ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
+        diverged = divergence_from_recording(rec, scenario=scenario)
+        run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
+                         int(np.asarray(ts.t_s).size), clock=clock,
+                         failed=[name for name, _ in outcome.failed if name not in diverged_agents],
+                         lost=list(outcome.lost))
+        run["notes"] = notes
+        metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
+                                extra={"run": run}, figures=figures)
     print(f"coordination_error = {_g(metrics['coordination_error'])}, "
           f"speed_error = {_g(metrics['speed_error'])}, "
           f"packets saved = {_g(metrics['packets_saved_fraction'])}")

@@ -14,7 +14,9 @@ FigureError naming the figure and carrying the worker's traceback when one fails
 is gone (it could not start, or died), they are drawn in this process instead: the same
 figures, only later.
 ``close()`` (or leaving ``with``) ends a worker that got no job. Fork it only from a process
-with no threads that the figures need (``cpf simulate``; not a process holding Zenoh sessions).
+with no threads that the figures need and no Zenoh session open (``cpf simulate``; ``cpf
+launch`` once its supervisor's session is closed: the worker then imports matplotlib while the
+recording is read).
 """
 
 from __future__ import annotations
