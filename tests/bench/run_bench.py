@@ -202,7 +202,11 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   worker before metrics.json and timeseries.npz are written (0.25 s now overlapped), and the
   outage shading widens the axes' limits once (same PNG bytes); the process is then imports
   0.40 s, the mission 1.15 s (with numba's 0.4 s of registry imports at the first kernel
-  call), 0.5 s after it of which the figures' own wait is 0.2–0.26 s.
+  call), 0.5 s after it of which the figures' own wait is 0.2–0.26 s. Six alternated runs
+  each at 10:50: this code 1.92–2.19 s (median 1.99), the code before 1.96–2.59 s (median
+  2.27), the bare RK4 loop 1.89–2.43 s (median 1.95). `cpf launch`'s report (reading the
+  recording, metrics, figures) uses the same figure worker, forked once the supervisor's
+  session is closed: the end of a paper launch 2.5 s → 1.5 s.
 - Where the lockstep time goes on this VM: a thread that sleeps and is woken costs 30–45 µs
   of CPU (a `time.sleep(0.001)` loop: 39–44 µs of CPU an iteration; two threads passing a
   token: 26 µs a round trip), a Firecracker guest whose idle CPUs halt
