@@ -244,16 +244,20 @@ def test_step_rejects_bad_shapes():
         plant.fast_step(x, np.zeros((2, 3)), 0.1, 0, PARAMS)
 
 
-def test_quat_to_rot_of_one_vehicle_is_the_fleet_formula_bit_for_bit():
-    from cpf.model import quat_to_rot
+def test_quat_to_rot_of_small_fleets_is_the_fleet_formula_bit_for_bit():
+    """Up to SMALL_FLEET vehicles the rotation is computed on Python floats: the same bits as
+    the numpy formula of a large fleet, for every size (and an empty fleet keeps its shape)."""
+    from cpf.model import SMALL_FLEET, quat_to_rot
 
     rng = np.random.default_rng(7)
     q = rng.normal(size=(200, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     fleet = quat_to_rot(q)
-    for i in range(len(q)):
-        one = quat_to_rot(q[i:i + 1])
-        assert one.shape == (1, 3, 3) and one.dtype == np.float64
-        assert np.array_equal(one[0], fleet[i])
+    for n in range(1, SMALL_FLEET + 3):
+        for i in range(0, len(q) - n, 17):
+            small = quat_to_rot(q[i:i + n])
+            assert small.shape == (n, 3, 3) and small.dtype == np.float64
+            assert np.array_equal(small, fleet[i:i + n])
+    assert quat_to_rot(q[:0]).shape == (0, 3, 3)
     R = fleet[0]
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
