@@ -233,6 +233,10 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
 """
 
 
+FASTEST_BARE_S = 1.93                  # the bare RK4 loop in the fastest make bench seen here [s]
+FASTEST_BARE_AT = "2026-12-15 06:28"
+
+
 def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
                  relay: list[str] | None = None, sim_proc: dict | None = None) -> str:
     r1000 = next(r for r in rows if r["n"] == 1000)
@@ -248,6 +252,9 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "Produced by `make bench` (`tests/bench/run_bench.py`); best of 3 repetitions (`cpf simulate`",
         "and its bare RK4 baseline: best of 5, alternated; the packet latency and loop lateness: one",
         "run each).",
+        *([f"Machine speed in this run: the bare RK4 loop took {sim_proc['bare_s']:.2f} s ({FASTEST_BARE_S} s in "
+           f"the fastest run seen on this VM, {FASTEST_BARE_AT}); the times below move with it."]
+          if sim_proc else []),
         "",
         "## In-process paper mission",
         "",
