@@ -38,7 +38,8 @@ class FigureError(CpfError):
     """A figure could not be drawn; the message names it and holds the worker's traceback."""
 
 
-def _draw_here(jobs: Sequence[Job]) -> list[Path]:
+def draw_here(jobs: Sequence[Job]) -> list[Path]:
+    """Draw the jobs in this process, one after the other (no worker); the paths written."""
     import ground_station.figures as figures
 
     return [Path(getattr(figures, name)(ts, path, **kw)) for name, ts, path, kw in jobs]
@@ -127,12 +128,12 @@ class FigureWorker:
         names a figure that could not be drawn."""
         jobs, self._jobs = self._jobs, []
         if self._conn is None:
-            return _draw_here(jobs)
+            return draw_here(jobs)
         try:
             results = self._conn.recv()
         except (EOFError, OSError):
             self.close()
-            return _draw_here(jobs)             # the worker is gone: draw them here
+            return draw_here(jobs)             # the worker is gone: draw them here
         self.close()
         failed = [f"{name}: {message.strip()}" for name, message in results if message != "ok"]
         if failed:

@@ -40,8 +40,7 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     if figures is not None:
         figures.finish()
     else:
-        from ground_station.figures import plot_errors, plot_trajectories
+        from mission.figure_worker import draw_here
 
-        plot_trajectories(ts, out_dir / "trajectories.png")
-        plot_errors(ts, out_dir / "errors.png", e_expected_m=e_expected_m)
+        draw_here(jobs)
     return metrics
