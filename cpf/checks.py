@@ -29,6 +29,16 @@ def check_runtime(clock: str, time_scale: float) -> None:
         raise ConfigError(f"--time-scale {time_scale}: must be > 0 and at most {MAX_TIME_SCALE:g}")
 
 
+RT_PRIORITY_RANGE = (1, 99)     # SCHED_FIFO's priorities on Linux
+
+
+def check_rt_priority(priority: int | None) -> None:
+    """--rt-priority: a SCHED_FIFO priority, or None (the default scheduler)."""
+    lo, hi = RT_PRIORITY_RANGE
+    if priority is not None and not lo <= priority <= hi:
+        raise ConfigError(f"--rt-priority {priority}: a SCHED_FIFO priority is {lo}-{hi}")
+
+
 def check_port(port: int | None, option: str) -> None:
     if port is not None and not 1 <= port <= 65535:
         raise ConfigError(f"{option} {port}: not a TCP port (1-65535)")

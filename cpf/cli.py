@@ -221,6 +221,19 @@ def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple
 ConnectOpt = typer.Option(None, "--connect", help="router endpoint(s) (default $CPF_ZENOH_CONNECT or tcp/127.0.0.1:7447)")
 ZConfigOpt = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 configuration file")
 FleetOpt = typer.Option(None, "--fleet", help="fleet name in the key expressions (default: the scenario name)")
+RtOpt = typer.Option(None, "--rt-priority", help="run the process under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE): realtime ticks start on time on a busy machine")
+
+
+def _realtime_priority(priority: int | None, who: str) -> None:
+    """--rt-priority, checked (exit 2) and applied before the process opens its session."""
+    from cpf.checks import check_rt_priority
+    from cpf.proc import set_rt_priority
+
+    try:
+        check_rt_priority(priority)
+    except CpfError as exc:
+        _fail(exc)
+    set_rt_priority(priority, who)
 
 
 def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zenoh_config, fleet):
@@ -280,10 +293,11 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
           controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
           origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
           tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE"),
-          quiet: bool = QuietOpt) -> None:
+          rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
     """Serve one vehicle's Sirene plant over Zenoh (or, with --mavlink, over MAVLink 2)."""
     from sim_backend.process import run_plant
 
+    _realtime_priority(rt_priority, f"plant {vehicle}")
     if mavlink:
         from cpf.scenario import load_scenario
         from sim_backend.mavlink_process import run_mavlink_plant
@@ -308,10 +322,11 @@ def agent(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="fly a MAVLink 2 vehicle on ENDPOINT (udpout:HOST:PORT, udpin:..., tcp:..., serial) instead of the Zenoh plant"),
           signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
           tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE"),
-          quiet: bool = QuietOpt) -> None:
+          rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
     """Run one vehicle's PF and CC loop against its plant (Zenoh, or a MAVLink vehicle)."""
     from vehicle_agent.process import run_agent
 
+    _realtime_priority(rt_priority, f"agent {vehicle}")
     link = None if not mavlink else {"endpoint": mavlink, "signing_key": str(signing_key) if signing_key else None,
                                      "tlog": str(tlog) if tlog else None}
     _serve(lambda stop: run_agent(str(scenario), vehicle,
@@ -584,13 +599,19 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            host: Optional[str] = typer.Option(
                None, "--host", help="with --hosts: start this host's router and services only"),
            seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
-           fleet: Optional[str] = NameOpt, quiet: bool = QuietOpt) -> None:
+           fleet: Optional[str] = NameOpt,
+           rt_priority: Optional[int] = typer.Option(
+               None, "--rt-priority", help="run the plants and agents under SCHED_FIFO at this "
+                                           "priority (1-99; needs root or CAP_SYS_NICE)"),
+           quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
+    from cpf.checks import check_rt_priority
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
 
     try:        # the clock is checked before anything starts
+        check_rt_priority(rt_priority)
         scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
         clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
         if plant not in ("zenoh", "mavlink"):
@@ -600,7 +621,7 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     _serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
-        hosts_file=hosts, host=host), quiet, fast_exit=True)
+        hosts_file=hosts, host=host, rt_priority=rt_priority), quiet, fast_exit=True)
 
 
 secure_app = typer.Typer(no_args_is_help=True,

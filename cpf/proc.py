@@ -41,6 +41,48 @@ class Runtime:
     connect_retry_s: float = CONNECT_RETRY_S   # how long to wait for the router at start
 
 
+def set_rt_priority(priority: int | None, who: str) -> bool:
+    """Run the calling thread, and every thread it starts from now on (Zenoh's, the callbacks'),
+    under SCHED_FIFO at ``priority`` (1-99, ``cpf.checks.check_rt_priority``): a realtime loop
+    then starts its ticks on time while the machine is busy with the rest of the fleet, as a
+    vehicle's control loop is run. Call it before the Zenoh session opens. None: nothing.
+    Without the permission (root or CAP_SYS_NICE) or on a system without SCHED_FIFO it says so
+    in one line and returns False: the process runs on, under the default scheduler."""
+    if priority is None:
+        return False
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return True
+    except (PermissionError, AttributeError, OSError) as exc:
+        why = "not permitted (needs root or CAP_SYS_NICE)" if isinstance(exc, PermissionError) \
+            else f"not available here ({exc})"
+        print(f"{who}: --rt-priority {priority}: {why}; running under the default scheduler",
+              flush=True)
+        return False
+
+
+_M_ARENA_MAX = -8      # glibc's mallopt parameter (malloc.h)
+
+
+def limit_malloc_arenas(arenas: int) -> bool:
+    """At most ``arenas`` glibc malloc arenas for this process from now on (``mallopt
+    M_ARENA_MAX``, what ``MALLOC_ARENA_MAX`` sets at start). A process whose bytes are allocated
+    on one thread (a Zenoh callback's) and freed on another (its loop) otherwise grows a heap per
+    thread whose freed memory the others do not reuse, and its RSS creeps up over hours. False
+    where the C library is not glibc (nothing done)."""
+    import ctypes
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        return bool(ctypes.CDLL(None).mallopt(_M_ARENA_MAX, int(arenas)))
+    except (OSError, AttributeError):
+        return False
+
+
 def stop_on_signals() -> threading.Event:
     """An event set by SIGINT or SIGTERM (the process then leaves its loops and closes)."""
     stop = threading.Event()

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from cpf import keys
-from cpf.checks import check_endpoint, check_runtime, make_out_dir
+from cpf.checks import check_endpoint, check_rt_priority, check_runtime, make_out_dir
 from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
@@ -35,8 +35,11 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    time_scale: float = 1.0, listen: str | None = "tcp/127.0.0.1:7447",
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
                    plant: str = "zenoh", log=sys.stdout, secure_dir: str | Path | None = None,
-                   hosts_file: str | Path | None = None, host: str | None = None) -> int:
-    """``secure_dir``: a ``cpf secure init`` directory; every child gets its own Zenoh
+                   hosts_file: str | Path | None = None, host: str | None = None,
+                   rt_priority: int | None = None) -> int:
+    """``rt_priority``: plants and agents under SCHED_FIFO at it (``cpf.proc.set_rt_priority``).
+
+    ``secure_dir``: a ``cpf secure init`` directory; every child gets its own Zenoh
     configuration from it (``deploy.secure_configs.secure_services``), the router listens on
     ``listen`` (None: the directory's endpoint) with mutual TLS and access control.
 
@@ -53,6 +56,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
 
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
+    check_rt_priority(rt_priority)
     if listen is not None:           # None with --secure: the directory's endpoint
         check_endpoint(listen, "--listen", listen=True)
     scenario_path = Path(scenario_path).resolve()
@@ -74,7 +78,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     listen = listen or "tcp/127.0.0.1:7447"
     services = mission_services(scenario_path, scenario, out_dir=out_dir, clock=clock,
                                 time_scale=time_scale, listen=listen, views=views, plant=plant,
-                                mavlink_links=links)
+                                mavlink_links=links, rt_priority=rt_priority)
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     if (hosts_file is None) != (host is None):
         raise ConfigError("--hosts and --host go together (a hosts file, and which host this is)")

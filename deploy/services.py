@@ -39,19 +39,21 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
                      clock: str = "lockstep", time_scale: float = 1.0,
                      listen: str = "tcp/127.0.0.1:7447", record: bool = True,
                      views: bool = True, plant: str = "zenoh",
-                     mavlink_links: dict[int, tuple[str, str]] | None = None) -> list[Service]:
+                     mavlink_links: dict[int, tuple[str, str]] | None = None,
+                     rt_priority: int | None = None) -> list[Service]:
     """Router, netem, recorder, then per vehicle its plant and its agent. ``views``: the
     recorder also writes the Foxglove channels and run.rrd (they cost CPU in a lockstep run).
     ``plant="mavlink"``: each plant is a MAVLink 2 vehicle (``cpf plant --mavlink``, its traffic
     in ``OUT/vehicle-<id>.tlog``) that its agent flies; ``mavlink_links`` gives per vehicle the
     (vehicle endpoint, agent endpoint) pair (default: compose's, UDP port 14550 + id on the
     plant's service name). A MAVLink vehicle has no liveliness token: its agent waits for its
-    heartbeat."""
+    heartbeat. ``rt_priority``: plants and agents run under SCHED_FIFO at it (``--rt-priority``)."""
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     fleet = keys.fleet_name(scenario.name)
     scen = str(scenario_path)
     common = ("--clock", clock, "--time-scale", repr(float(time_scale)))
+    loop = common + (("--rt-priority", str(rt_priority)) if rt_priority is not None else ())
     services = [
         Service("router", "router", ("router", "--listen", listen), None, stage=ROUTER_STAGE),
         Service("netem", "netem", ("netem", scen, *common), keys.alive(fleet, "netem"),
@@ -70,14 +72,14 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
         if plant == "mavlink":
             tlog = str(Path(out_dir) / f"vehicle-{vid}.tlog")
             services.append(Service(f"plant-{vid}", "plant",
-                                    ("plant", scen, "--vehicle", str(vid), *common,
+                                    ("plant", scen, "--vehicle", str(vid), *loop,
                                      "--mavlink", links[vid][0], "--tlog", tlog), None, vid,
                                     stage=SERVICE_STAGE))
         else:
-            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common),
+            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *loop),
                                     keys.alive(fleet, "plant", vid), vid, stage=SERVICE_STAGE))
     for vid in scenario.ids:
         extra = ("--mavlink", links[vid][1]) if plant == "mavlink" else ()
-        services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *common, *extra),
+        services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *loop, *extra),
                                 keys.alive(fleet, "agent", vid), vid, stage=AGENT_STAGE))
     return services

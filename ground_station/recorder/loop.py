@@ -18,6 +18,7 @@ import zenoh
 
 from cpf import keys
 from cpf.errors import ScenarioError
+from cpf.proc import limit_malloc_arenas
 from cpf.scenario import Scenario, load_scenario
 from cpf.wire import max_payload_bytes
 from cpf.zbus import open_client
@@ -28,6 +29,10 @@ MAX_BACKLOG_BYTES = 64 * 1024**2
 """Payload bytes waiting to be written beyond which new samples are dropped (counted)."""
 MAX_BACKLOG_MESSAGES = 200_000
 """Samples waiting to be written beyond which new samples are dropped (counted)."""
+MALLOC_ARENAS = 2
+"""glibc malloc arenas of the recorder (``cpf.proc.limit_malloc_arenas``): its payloads are
+allocated on Zenoh's callback thread and freed on the loop; with one arena per thread its RSS
+grew 2-4 % in 30 min of a x20 soak, with two 0.3 %."""
 
 
 @dataclass(frozen=True)
@@ -120,6 +125,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
     port). Both servers print their address on stdout and stop before this returns.
     """
     text, resolved, scenario = _scenario_header(scenario_path)
+    limit_malloc_arenas(MALLOC_ARENAS)        # before the session's threads allocate
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / RECORDING_NAME

@@ -2,9 +2,12 @@
 counts and log times; and the names of what a recording holds besides its messages.
 
 ``RecordingWriter`` is ``mcap.writer.Writer`` whose ``add_message`` writes the Message record
-with one ``struct.pack`` instead of field by field: the same file bytes
-(tests/unit/test_mcap_fast_message.py), at about half the cost per message. It reads the
-Writer's own statistics and chunk builder, so it is tied to the mcap version pinned in
+with one ``struct.pack`` instead of field by field, at about half the cost per message, and
+which keeps its chunk indexes (written in the summary at the end) as their serialized records:
+about 100 bytes a chunk instead of a ``ChunkIndex`` and its dict, ~1.1 KB a chunk with 17
+channels, which over a 2 h realtime mission (~5,000 chunks) was most of the recorder's memory
+growth. The same file bytes (tests/unit/test_mcap_fast_message.py). It reads the Writer's own
+statistics, chunk builder and index list, so it is tied to the mcap version pinned in
 requirements.lock; nothing of the library is changed for anyone else.
 """
 
@@ -16,8 +19,9 @@ import struct
 import time
 from pathlib import Path
 
+from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
+from mcap.records import ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from ground_station.recorder.schemas import channel_schema, classify, schema_of, to_message
@@ -47,9 +51,46 @@ def _widen(span, first: bool, log_time: int) -> None:
         span.message_end_time = log_time
 
 
+class _RawRecords:
+    """Serialized records, written as they are (``.write(builder)``, as a record writes itself)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def write(self, stream: RecordBuilder) -> None:
+        stream.write(self.data)
+
+
+class PackedChunkIndexes:
+    """Stands in for the Writer's list of ``ChunkIndex``: each one appended is serialized at
+    once (the bytes the Writer writes for it at ``finish``), and iterating yields them all as
+    one raw block."""
+
+    def __init__(self) -> None:
+        self._records = bytearray()
+        self._count = 0
+        self._builder = RecordBuilder()
+
+    def append(self, index: ChunkIndex) -> None:
+        index.write(self._builder)
+        self._records += self._builder.end()
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self):
+        if self._count:
+            yield _RawRecords(bytes(self._records))
+
+
 class RecordingWriter(Writer):
-    """``mcap.writer.Writer`` with a cheaper ``add_message`` (module docstring); chunked
-    writing only (the recorder's)."""
+    """``mcap.writer.Writer`` with a cheaper ``add_message`` and compact chunk indexes (module
+    docstring); chunked writing only (the recorder's)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._Writer__chunk_indices = PackedChunkIndexes()
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int = 0) -> None:

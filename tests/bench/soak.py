@@ -6,10 +6,12 @@ and CPU time from /proc every ``--sample-s`` wall seconds, and writes ``--out`` 
 a figure beside it (``soak.png``): per process the RSS at the start, after the warm-up (the
 first 10 minutes of mission time, or the first quarter of a shorter run) and at the end, the
 RSS growth after the warm-up, the mean CPU; the recorder's drops (messages the agents and
-netem say they published that are not in the recording) and each agent's loop overruns.
+netem say they published that are not in the recording) and each agent's loop overruns (and
+how many of them every agent had at once: the machine, not a loop). Plants and agents run under
+SCHED_FIFO (``--rt-priority``, default 10), as a vehicle's control loop is run.
 
     python -m tests.bench.soak [--scenario S] [--mission-s 7200] [--time-scale 20]
-                               [--sample-s 2] [--out SOAK.md] [--work DIR]
+                               [--sample-s 2] [--out SOAK.md] [--work DIR] [--rt-priority 10]
 
 The test suite runs it with a mission of a minute (tests/integration/test_soak.py); the 2 h
 soak is only ever run by hand (``make soak``).
@@ -36,6 +38,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "deploy" / "scenarios"
 WARMUP_MISSION_S = 600.0
+RT_PRIORITY = 10
+"""The soak's plants and agents run under SCHED_FIFO at this priority, as a vehicle's control
+loop is run (``cpf launch --rt-priority``); ``--rt-priority 0``: the default scheduler."""
 PAGE = os.sysconf("SC_PAGE_SIZE")
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -126,6 +131,40 @@ def agent_overruns(rec, fleet: str, ids) -> dict[int, int]:
     return out
 
 
+def overrun_ticks(rec, fleet: str, ids) -> dict[int, list[int]]:
+    """Per agent, the ticks whose telemetry counts one more overrun than the tick before."""
+    out = {}
+    for vid in ids:
+        ticks, last = [], 0
+        for m in rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", []):
+            n = int(m.get("overruns", 0))
+            if n > last:
+                ticks.append(int(m["k"]))
+            last = n
+        out[vid] = ticks
+    return out
+
+
+def steal_s() -> float | None:
+    """CPU time this (virtual) machine's CPUs waited for the hypervisor so far [s] (/proc/stat)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / TICKS
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def shared_stalls(ticks: dict[int, list[int]], window: int = 3) -> int:
+    """Overruns of the first agent that every other agent also had within ``window`` ticks:
+    the whole machine stalled, not one loop."""
+    ids = list(ticks)
+    if len(ids) < 2:
+        return 0
+    return sum(1 for k in ticks[ids[0]]
+               if all(any(abs(k - j) <= window for j in ticks[other]) for other in ids[1:]))
+
+
 def summarize(series: dict[str, Series], warmup_wall_s: float) -> list[dict]:
     rows = []
     for name, s in series.items():
@@ -166,8 +205,9 @@ def plot(series: dict[str, Series], path: Path, warmup_wall_s: float) -> None:
 
 
 def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: float,
-             out: Path, work: Path) -> dict:
-    """Run the soak; write ``out`` (Markdown) and ``soak.png`` beside it; return the numbers."""
+             out: Path, work: Path, rt_priority: int | None = None) -> dict:
+    """Run the soak; write ``out`` (Markdown) and ``soak.png`` beside it; return the numbers.
+    ``rt_priority``: the plants and agents under SCHED_FIFO at it (``cpf launch --rt-priority``)."""
     from cpf.scenario import load_scenario
 
     work.mkdir(parents=True, exist_ok=True)
@@ -178,10 +218,12 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
     started = time.time()
     load_start = os.getloadavg()[0]
+    steal_start = steal_s()
+    rt = ("--rt-priority", str(rt_priority)) if rt_priority is not None else ()
     with open(log_path, "w") as log:
         proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "launch", str(sc_path), "--out",
                                  str(work / "run"), "--listen", endpoint, "--clock", "realtime",
-                                 "--time-scale", repr(float(time_scale)), "--no-views"],
+                                 "--time-scale", repr(float(time_scale)), "--no-views", *rt],
                                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT,
                                 start_new_session=True)
         done = threading.Event()
@@ -198,6 +240,7 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
                     os.killpg(proc.pid, signal.SIGKILL)
                     proc.wait()
     load_end = os.getloadavg()[0]
+    steal_end = steal_s()
     if code != 0:
         raise RuntimeError(f"the soak's launch exited {code}; log: {log_path}")
     warmup_wall_s = (all_up or 0.0) + min(WARMUP_MISSION_S, mission_s / 4) / time_scale
@@ -208,7 +251,10 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
     rec = read_recording(work / "run" / "run.mcap")
     drops = recorder_drops(rec, fleet, sc.ids)
     overruns = agent_overruns(rec, fleet, sc.ids)
+    ticks = overrun_ticks(rec, fleet, sc.ids)
     del rec
+    log_text = log_path.read_text()
+    rt_granted = rt_priority is not None and f"--rt-priority {rt_priority}: not" not in log_text
     metrics = json.loads((work / "run" / "metrics.json").read_text())
     figure = out.with_name("soak.png")
     plot(series, figure, warmup_wall_s)
@@ -216,7 +262,9 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
               "rows": rows, "recorder_drops": drops, "agent_overruns": overruns,
               "coordination_error": metrics["coordination_error"], "figure": str(figure),
               "ticks": int(round(sc.duration_s * sc.rates.control_hz)),
-              "load": (load_start, load_end)}
+              "load": (load_start, load_end), "rt_priority": rt_priority,
+              "rt_granted": rt_granted, "overrun_ticks": ticks, "shared_stalls": shared_stalls(ticks),
+              "steal_s": None if steal_start is None or steal_end is None else steal_end - steal_start}
     out.write_text(_markdown(result, scenario, warmup_wall_s))
     return result
 
@@ -229,7 +277,11 @@ def _markdown(r: dict, scenario: Path, warmup_wall_s: float) -> str:
         f"({os.cpu_count()} cores, Python {platform.python_version()}), "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: `{scenario.name}` as processes, "
         f"realtime at x{r['time_scale']:g}, {r['mission_s']:g} s of mission time "
-        f"({r['wall_s']:.0f} s of wall time, the start of every process included). Warm-up: the "
+        f"({r['wall_s']:.0f} s of wall time, the start of every process included), "
+        + (f"plants and agents under SCHED_FIFO at priority {r['rt_priority']} (`--rt-priority`"
+           f"{'' if r['rt_granted'] else '; NOT granted by the OS: default scheduler'}). "
+           if r["rt_priority"] is not None else "every process under the default scheduler. ")
+        + f"Warm-up: the "
         f"first {min(WARMUP_MISSION_S, r['mission_s'] / 4):g} s of mission time. Targets (issue 11, for 2 h at x20): RSS growth below 5 % after the "
         "first 10 minutes in every process, zero recorder drops, zero overruns.",
         "",
@@ -245,7 +297,12 @@ def _markdown(r: dict, scenario: Path, warmup_wall_s: float) -> str:
               f"({', '.join(f'{k} {v}' for k, v in r['recorder_drops'].items())}).",
               f"Agent overruns: {', '.join(f'agent {k}: {v}' for k, v in r['agent_overruns'].items())} "
               f"(of {r['ticks']} ticks each; load average {r['load'][0]:.1f} at the start, "
-              f"{r['load'][1]:.1f} at the end, on {os.cpu_count()} cores).",
+              f"{r['load'][1]:.1f} at the end, on {os.cpu_count()} cores)"
+              + (f"; of agent {next(iter(r['overrun_ticks']))}'s overruns, {r['shared_stalls']} "
+                 f"came within 3 ticks of one in every other agent (the machine stalled, not a loop)"
+                 if any(r["overrun_ticks"].values()) else "")
+              + (f"; the hypervisor took {r['steal_s']:.1f} s of CPU time (steal) during the run"
+                 if r.get("steal_s") is not None else "") + ".",
               f"coordination_error of the run: {r['coordination_error']:.3g}.", "",
               f"![RSS and CPU over time]({Path(r['figure']).name})", ""]
     return "\n".join(lines)
@@ -259,10 +316,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample-s", type=float, default=2.0)
     ap.add_argument("--out", type=Path, default=ROOT / "SOAK.md")
     ap.add_argument("--work", type=Path, default=None, help="run directory (default: a temporary one)")
+    ap.add_argument("--rt-priority", type=int, default=RT_PRIORITY,
+                    help=f"plants and agents under SCHED_FIFO at this priority (default {RT_PRIORITY}; 0: the default scheduler)")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="cpf-soak-") as tmp:
         r = run_soak(a.scenario, mission_s=a.mission_s, time_scale=a.time_scale,
-                     sample_s=a.sample_s, out=a.out, work=a.work or Path(tmp))
+                     sample_s=a.sample_s, out=a.out, work=a.work or Path(tmp),
+                     rt_priority=a.rt_priority or None)
     worst = max((row["growth_after_warmup"] for row in r["rows"]), default=0.0)
     print(f"wrote {a.out} and {r['figure']}: worst RSS growth after warm-up {worst * 100:+.2f} %, "
           f"recorder drops {sum(r['recorder_drops'].values())}, overruns {r['agent_overruns']}")

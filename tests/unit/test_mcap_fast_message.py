@@ -1,5 +1,5 @@
-"""The recorder's MCAP writer (one struct.pack per Message record) writes exactly the library's
-file, and leaves the library itself as it is."""
+"""The recorder's MCAP writer (one struct.pack per Message record, chunk indexes kept packed)
+writes exactly the library's file, and leaves the library itself as it is."""
 
 import io
 
@@ -26,6 +26,28 @@ def _file(cls, chunk_size: int) -> bytes:
 def test_recording_writer_bytes_equal_the_library():
     for chunk_size in (256, 1024 * 1024):        # many chunks, and one
         assert _file(RecordingWriter, chunk_size) == _file(Writer, chunk_size)
+
+
+def test_the_chunk_indexes_are_kept_packed_and_read_back():
+    from mcap.reader import make_reader
+    from ground_station.recorder.mcap_file import PackedChunkIndexes
+
+    out = io.BytesIO()
+    w = RecordingWriter(out, chunk_size=256, compression=CompressionType.NONE)
+    w.start(profile="", library="test")
+    sid = w.register_schema("s", "jsonschema", b"{}")
+    cid = w.register_channel("t", "json", sid)
+    for n in range(200):
+        w.add_message(cid, n, b"x" * 100, n)
+    kept = w._Writer__chunk_indices
+    w.add_message(cid, 200, b"y", 200)        # a chunk still open at finish
+    assert isinstance(kept, PackedChunkIndexes) and len(kept) == 100
+    w.finish()
+    out.seek(0)
+    summary = make_reader(out).get_summary()
+    assert len(summary.chunk_indexes) == summary.statistics.chunk_count == len(kept) == 101
+    out.seek(0)
+    assert [m.log_time for _, _, m in make_reader(out).iter_messages()] == list(range(201))
 
 
 def test_the_library_is_not_patched():

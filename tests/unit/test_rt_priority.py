@@ -1,0 +1,109 @@
+"""What a long realtime run asks of the OS: ``--rt-priority`` (SCHED_FIFO for a process's loop
+and the threads it starts, checked before anything starts, a clear line where the OS does not
+grant it) and the recorder's malloc arena limit."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from cpf.checks import check_rt_priority
+from cpf.errors import ConfigError
+from deploy.services import mission_services
+from cpf.scenario import load_scenario
+
+from tests.integration.conftest import SCENARIOS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.mark.parametrize("bad", [0, -1, 100, 1000])
+def test_a_priority_outside_sched_fifo_is_refused(bad):
+    with pytest.raises(ConfigError, match=rf"--rt-priority {bad}: a SCHED_FIFO priority is 1-99"):
+        check_rt_priority(bad)
+    check_rt_priority(None)
+    check_rt_priority(1)
+    check_rt_priority(99)
+
+
+def test_the_cli_refuses_it_in_one_line_with_exit_2():
+    done = subprocess.run([sys.executable, "-m", "cpf.cli", "agent", str(SCENARIOS / "paper.yaml"),
+                           "--vehicle", "1", "--rt-priority", "0"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2, done
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "--rt-priority 0" in lines[0], done.stderr
+
+
+CHILD = r"""
+import os, threading
+from cpf.proc import set_rt_priority
+granted = set_rt_priority(7, "test")
+seen = {}
+t = threading.Thread(target=lambda: seen.update(policy=os.sched_getscheduler(0),
+                                                prio=os.sched_getparam(0).sched_priority))
+t.start(); t.join()
+print(granted, os.sched_getscheduler(0) == os.SCHED_FIFO, seen["policy"] == os.SCHED_FIFO, seen["prio"])
+"""
+
+
+def test_the_loop_and_the_threads_it_starts_run_under_sched_fifo():
+    done = subprocess.run([sys.executable, "-c", CHILD], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    out = done.stdout.strip().splitlines()
+    if out[-1].startswith("False"):          # not root, no CAP_SYS_NICE: said, and runs on
+        assert "--rt-priority 7: not permitted" in done.stdout, done.stdout
+        assert out[-1] == "False False False 0"
+    else:
+        assert out[-1] == "True True True 7"
+
+
+def test_the_launcher_gives_it_to_plants_and_agents_only():
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    services = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out", clock="realtime",
+                                rt_priority=10)
+    for s in services:
+        has = "--rt-priority" in s.argv
+        assert has == (s.role in ("plant", "agent")), s
+        if has:
+            assert s.argv[s.argv.index("--rt-priority") + 1] == "10"
+    plain = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out")
+    assert not any("--rt-priority" in s.argv for s in plain)
+
+
+ARENAS = r"""
+import ctypes, sys, threading
+from cpf.proc import limit_malloc_arenas
+if sys.argv[1] == "limit":
+    assert limit_malloc_arenas(1)
+go = threading.Barrier(4)
+def work():
+    go.wait()
+    keep = [bytes(4096 + i) for i in range(2000)]     # malloc's, not pymalloc's, memory
+    del keep
+threads = [threading.Thread(target=work) for _ in range(4)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+ctypes.CDLL(None).malloc_stats()                     # one "Arena N:" block per arena, on stderr
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_the_recorder_s_arena_limit_holds_threads_to_it():
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("not glibc")
+
+    def arenas(mode: str) -> int:
+        done = subprocess.run([sys.executable, "-c", ARENAS, mode], cwd=ROOT, capture_output=True,
+                              text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        return sum(1 for ln in done.stderr.splitlines() if ln.startswith("Arena "))
+
+    assert arenas("free") > 1          # threads allocating at once get arenas of their own
+    assert arenas("limit") == 1
