@@ -601,8 +601,8 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
            fleet: Optional[str] = NameOpt,
            rt_priority: Optional[int] = typer.Option(
-               None, "--rt-priority", help="run the plants and agents under SCHED_FIFO at this "
-                                           "priority (1-99; needs root or CAP_SYS_NICE)"),
+               None, "--rt-priority", help="run the agents (the control loops) under SCHED_FIFO at "
+                                           "this priority (1-99; needs root or CAP_SYS_NICE)"),
            quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""

@@ -63,22 +63,40 @@ def set_rt_priority(priority: int | None, who: str) -> bool:
         return False
 
 
-_M_ARENA_MAX = -8      # glibc's mallopt parameter (malloc.h)
+def settle_heap() -> None:
+    """Collect once, then put every object alive now (modules, the scenario, numba's kernels,
+    the session) out of the cyclic collector's reach (``gc.freeze``); call it when a process's
+    set-up is done and its loop begins. Its later collections then traverse only what the loop
+    allocated since: a full collection of a set-up agent's heap stops every thread for 20-100 ms
+    (the GIL is held), a realtime loop's overrun each time."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
-def limit_malloc_arenas(arenas: int) -> bool:
-    """At most ``arenas`` glibc malloc arenas for this process from now on (``mallopt
-    M_ARENA_MAX``, what ``MALLOC_ARENA_MAX`` sets at start). A process whose bytes are allocated
-    on one thread (a Zenoh callback's) and freed on another (its loop) otherwise grows a heap per
-    thread whose freed memory the others do not reuse, and its RSS creeps up over hours. False
-    where the C library is not glibc (nothing done)."""
+_M_ARENA_MAX, _M_MMAP_THRESHOLD = -8, -3      # glibc's mallopt parameters (malloc.h)
+MMAP_THRESHOLD_BYTES = 128 * 1024
+
+
+def tame_malloc(arenas: int) -> bool:
+    """For a long-running process whose bytes are allocated on one thread (a Zenoh callback's)
+    and freed on another (its loop), with large buffers coming and going (MCAP chunks, their
+    compression): at most ``arenas`` glibc malloc arenas from now on (``M_ARENA_MAX``; otherwise
+    a heap per thread whose freed memory the others do not reuse), and allocations from
+    MMAP_THRESHOLD_BYTES up always mapped on their own and returned on free (``M_MMAP_THRESHOLD``
+    fixed; glibc otherwise raises it after the first large free, and the large buffers then
+    leave holes in the heap). Without these the RSS creeps up over hours. False where the C
+    library is not glibc (nothing done)."""
     import ctypes
     import platform
 
     if platform.libc_ver()[0] != "glibc":
         return False
     try:
-        return bool(ctypes.CDLL(None).mallopt(_M_ARENA_MAX, int(arenas)))
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(_M_ARENA_MAX, int(arenas))) and \
+            bool(libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES))
     except (OSError, AttributeError):
         return False
 

@@ -47,13 +47,15 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     in ``OUT/vehicle-<id>.tlog``) that its agent flies; ``mavlink_links`` gives per vehicle the
     (vehicle endpoint, agent endpoint) pair (default: compose's, UDP port 14550 + id on the
     plant's service name). A MAVLink vehicle has no liveliness token: its agent waits for its
-    heartbeat. ``rt_priority``: plants and agents run under SCHED_FIFO at it (``--rt-priority``)."""
+    heartbeat. ``rt_priority``: the agents (the control loops) run under SCHED_FIFO at it
+    (``--rt-priority``); the plants stay under the default scheduler: a plant catching up after
+    a stall at that priority would hold a core its agent is waiting for (2 h soak at x20)."""
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     fleet = keys.fleet_name(scenario.name)
     scen = str(scenario_path)
     common = ("--clock", clock, "--time-scale", repr(float(time_scale)))
-    loop = common + (("--rt-priority", str(rt_priority)) if rt_priority is not None else ())
+    control = common + (("--rt-priority", str(rt_priority)) if rt_priority is not None else ())
     services = [
         Service("router", "router", ("router", "--listen", listen), None, stage=ROUTER_STAGE),
         Service("netem", "netem", ("netem", scen, *common), keys.alive(fleet, "netem"),
@@ -72,14 +74,14 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
         if plant == "mavlink":
             tlog = str(Path(out_dir) / f"vehicle-{vid}.tlog")
             services.append(Service(f"plant-{vid}", "plant",
-                                    ("plant", scen, "--vehicle", str(vid), *loop,
+                                    ("plant", scen, "--vehicle", str(vid), *common,
                                      "--mavlink", links[vid][0], "--tlog", tlog), None, vid,
                                     stage=SERVICE_STAGE))
         else:
-            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *loop),
+            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common),
                                     keys.alive(fleet, "plant", vid), vid, stage=SERVICE_STAGE))
     for vid in scenario.ids:
         extra = ("--mavlink", links[vid][1]) if plant == "mavlink" else ()
-        services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *loop, *extra),
+        services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *control, *extra),
                                 keys.alive(fleet, "agent", vid), vid, stage=AGENT_STAGE))
     return services

@@ -26,7 +26,7 @@ from cpf import keys
 from cpf.bus import InMemoryBus
 from cpf.clock import WALL, Clock, RealtimeClock
 from cpf.graph import normalize_edges
-from cpf.proc import Runtime, open_bus
+from cpf.proc import Runtime, open_bus, settle_heap
 from cpf.scenario import LinkSpec, load_scenario
 from cpf.vehicle import format_validation_error
 from cpf.jsonmsg import encode
@@ -187,6 +187,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
             while pending_events:
                 bus.publish(links_key, encode(LinkEvent(t_s=t_s, **pending_events.pop(0))))
 
+        settle_heap()                       # set up: the loop's collections skip all of it
         if rt.clock == "lockstep":
             k = 0
             everyone_gone = False            # every agent has been seen and has left

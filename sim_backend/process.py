@@ -24,7 +24,7 @@ from cpf import keys
 from cpf.bus import InMemoryBus
 from cpf.clock import WALL, Clock, RealtimeClock, Ticker
 from cpf.errors import CpfError
-from cpf.proc import EpochListener, Runtime, open_bus, wait_reporting
+from cpf.proc import EpochListener, Runtime, open_bus, settle_heap, wait_reporting
 from cpf.scenario import load_scenario, parse_disturbance
 from cpf.vehicle import load_vehicle_file
 from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json, realtime_limit
@@ -93,6 +93,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         def publish(k: int, t_s: float, u_applied: np.ndarray) -> None:
             bus.publish(state_key, StateMsg(vehicle, k, t_s, tuple(x[0]), tuple(u_applied)).encode())
 
+        settle_heap()                       # set up: the loop's collections skip all of it
         if rt.clock == "lockstep":
             k, u_applied = 0, np.zeros(3)
             now_s = lambda: k * dt

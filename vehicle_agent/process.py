@@ -30,7 +30,7 @@ from cpf.bus import InMemoryBus
 from cpf.clock import WALL, Clock, RealtimeClock, Ticker
 from cpf.graph import normalize_edges
 from cpf.paths import FleetPaths, build_paths
-from cpf.proc import EpochListener, Runtime, open_bus, wait_alive, wait_reporting
+from cpf.proc import EpochListener, Runtime, open_bus, settle_heap, wait_alive, wait_reporting
 from cpf.scenario import load_scenario
 from cpf.state import unpack
 from cpf.vehicle import load_vehicle_file
@@ -185,6 +185,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         if opening is not None:
             bus.publish(tx_key, opening)
 
+        settle_heap()                       # set up: the loop's collections skip all of it
         ticker, late_ms = None, 0.0
         if rt.clock == "realtime":
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):

@@ -18,8 +18,9 @@ File layout (MCAP, readable without cpf by any MCAP reader):
   channel's schema admits that form;
 - log_time = mission time: the recording's start (the mission epoch) plus the message's own
   ``t_s`` [ns since the Unix epoch] (a message without one: the latest mission time seen), so
-  Foxglove, Rerun and mcap tools replay a lockstep mission at mission pace; publish_time = wall
-  clock at receipt; sequence = per-channel message counter from 1.
+  Foxglove, Rerun and mcap tools replay a lockstep mission at mission pace; publish_time = the
+  router's timestamp of the sample (Zenoh's, on its wall clock), else the recorder's wall clock at
+  receipt; sequence = per-channel message counter from 1.
 
 Chunks are zstd-compressed (lz4, then none, if unavailable), closed when they exceed
 ``chunk_size`` bytes or are ``flush_interval_s`` old, and written through to the OS at once, so a
@@ -39,8 +40,7 @@ incrementally and finalized on stop. They are not counted in ``messages_by_chann
 a Foxglove WebSocket server streaming every channel (cpf JSON channels and Foxglove ones).
 """
 
-from ground_station.recorder.loop import (MAX_BACKLOG_BYTES, MAX_BACKLOG_MESSAGES, Intake,
-                                          RecordSummary, record)
+from ground_station.recorder.loop import INTAKE_SAMPLES, Intake, RecordSummary, record
 from ground_station.recorder.mcap_file import (DROPPED_METADATA, MAX_CHANNELS, MAX_INVALID_PER_KEY,
                                                METADATA_NAME, RECORDING_NAME, RERUN_NAME,
                                                RESOLVED_ATTACHMENT, SCENARIO_ATTACHMENT, McapSink,
@@ -49,7 +49,7 @@ from ground_station.recorder.schemas import (SCHEMAS, channel_schema, classify, 
                                              to_message)
 from ground_station.recorder.views import SHED_BACKLOG, SHED_RESUME, VIEW_POSE_HZ, Views
 
-__all__ = ["DROPPED_METADATA", "MAX_BACKLOG_BYTES", "MAX_BACKLOG_MESSAGES", "MAX_CHANNELS",
+__all__ = ["DROPPED_METADATA", "INTAKE_SAMPLES", "MAX_CHANNELS",
            "MAX_INVALID_PER_KEY", "METADATA_NAME", "RECORDING_NAME", "RERUN_NAME",
            "RESOLVED_ATTACHMENT", "SCENARIO_ATTACHMENT", "SCHEMAS", "SHED_BACKLOG", "SHED_RESUME",
            "VIEW_POSE_HZ", "Intake", "McapSink", "RecordSummary", "RecordingWriter", "Views",

@@ -1,6 +1,6 @@
-"""``cpf gs record``: the recorder's loop. Every sample under ``cpf/<fleet>/**`` is taken in
-by the Zenoh callback (bounded: ``Intake``), written by the owner thread into the MCAP file
-(``McapSink``) and, with views, fed to the views (``Views``); queries on
+"""``cpf gs record``: the recorder's loop. Every sample under ``cpf/<fleet>/**`` waits in
+Zenoh's FIFO channel (bounded: ``Intake``) until the owner thread writes it into the MCAP file
+(``McapSink``) and, with views, feeds it to the views (``Views``); queries on
 ``cpf/<fleet>/ctl/recorder`` are answered from the same thread, after the puts before them.
 """
 
@@ -18,21 +18,24 @@ import zenoh
 
 from cpf import keys
 from cpf.errors import ScenarioError
-from cpf.proc import limit_malloc_arenas
+from cpf.proc import settle_heap, tame_malloc
 from cpf.scenario import Scenario, load_scenario
 from cpf.wire import max_payload_bytes
 from cpf.zbus import open_client
 from ground_station.recorder.mcap_file import RECORDING_NAME, RERUN_NAME, McapSink
 from ground_station.recorder.views import Views
 
-MAX_BACKLOG_BYTES = 64 * 1024**2
-"""Payload bytes waiting to be written beyond which new samples are dropped (counted)."""
-MAX_BACKLOG_MESSAGES = 200_000
-"""Samples waiting to be written beyond which new samples are dropped (counted)."""
+INTAKE_SAMPLES = 20_000
+"""Samples the intake channel holds (``Intake``): 2-4 s of a paper fleet in realtime at x20."""
+PASS_SAMPLES = 2_000
+"""Samples the loop takes per pass before it answers queries and flushes."""
+POLL_S = 0.005
+"""How long the loop sleeps when a pass found nothing [s]."""
 MALLOC_ARENAS = 2
-"""glibc malloc arenas of the recorder (``cpf.proc.limit_malloc_arenas``): its payloads are
-allocated on Zenoh's callback thread and freed on the loop; with one arena per thread its RSS
-grew 2-4 % in 30 min of a x20 soak, with two 0.3 %."""
+"""glibc malloc arenas of the recorder (``cpf.proc.tame_malloc``): its payloads are allocated on
+Zenoh's callback thread and freed on the loop. 1.8 million soak messages fed to a recorder
+process at 30,000/s: RSS +4-5 % with glibc's defaults (8 arenas: +5.3 %), +0.9 % with two arenas
+and a fixed mmap threshold."""
 
 
 @dataclass(frozen=True)
@@ -47,37 +50,39 @@ class RecordSummary:
 
 
 class Intake:
-    """What the recorder takes in while its loop writes: payloads up to their key kind's size
-    (``cpf.wire.max_payload_bytes``), and at most MAX_BACKLOG_BYTES / MAX_BACKLOG_MESSAGES
-    waiting. The rest is dropped and counted, so a flood bounds the recorder's memory and never
-    blocks the Zenoh callback (hence never the publishers)."""
+    """What the recorder takes in while its loop writes. Zenoh's own thread puts every sample
+    under ``cpf/<fleet>/**`` in a FIFO channel (``zenoh.handlers.FifoChannel``: no Python, no
+    GIL on that path) of INTAKE_SAMPLES; the loop takes them out in passes of at most PASS_SAMPLES
+    and drops (counted) the payloads larger than their key kind allows
+    (``cpf.wire.max_payload_bytes``). While the channel is full Zenoh stops reading the
+    recorder's link, so the router holds the publishers (congestion control BLOCK): a recorder
+    that falls that far behind slows the fleet rather than losing what it published."""
 
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self.pending_bytes = 0
-        self.pending = 0
+    def __init__(self, subscriber) -> None:
+        self._subscriber = subscriber
         self.dropped: collections.Counter = collections.Counter()
 
-    def admit(self, key: str, size: int) -> bool:
-        with self._lock:
-            if size > max_payload_bytes(key):
+    def take(self) -> list[tuple[int, str, bytes]]:
+        """(receive time [ns since the Unix epoch: the router's timestamp, else now], key,
+        payload) of the samples waiting, at most PASS_SAMPLES, oldest first."""
+        out = []
+        try_recv = self._subscriber.try_recv
+        while len(out) < PASS_SAMPLES:
+            sample = try_recv()
+            if sample is None:
+                break
+            key = str(sample.key_expr)
+            payload = sample.payload
+            if len(payload) > max_payload_bytes(key):
                 self.dropped["oversize"] += 1
-                return False
-            if self.pending >= MAX_BACKLOG_MESSAGES or self.pending_bytes + size > MAX_BACKLOG_BYTES:
-                self.dropped["backlog"] += 1
-                return False
-            self.pending += 1
-            self.pending_bytes += size
-            return True
+                continue
+            stamp = sample.timestamp
+            out.append((stamp.get_time_as_ntp64().as_nanos() if stamp is not None else time.time_ns(),
+                        key, payload.to_bytes()))
+        return out
 
     def snapshot(self) -> dict[str, int]:
-        with self._lock:
-            return dict(self.dropped)
-
-    def release(self, size: int) -> None:
-        with self._lock:
-            self.pending -= 1
-            self.pending_bytes -= size
+        return dict(self.dropped)
 
 
 def _scenario_header(scenario_path: str | None) -> tuple[str | None, dict | None, Scenario | None]:
@@ -125,41 +130,38 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
     port). Both servers print their address on stdout and stop before this returns.
     """
     text, resolved, scenario = _scenario_header(scenario_path)
-    limit_malloc_arenas(MALLOC_ARENAS)        # before the session's threads allocate
+    tame_malloc(MALLOC_ARENAS)        # before the session's threads allocate
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / RECORDING_NAME
     rrd_path = out / RERUN_NAME if views else None
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
-    intake = Intake()
-
-    def on_sample(sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        if intake.admit(key, len(sample.payload)):
-            inbox.put((time.time_ns(), key, sample.payload.to_bytes()))
+    queries: queue.SimpleQueue = queue.SimpleQueue()
+    intake: Intake | None = None
 
     def on_query(q: zenoh.Query) -> None:
-        inbox.put((0, None, q))
+        queries.put(q)
 
-    def drain(sink: McapSink, lens: Views | None, timeout_s: float | None) -> None:
-        try:
-            item = inbox.get(timeout=timeout_s) if timeout_s else inbox.get_nowait()
-            while True:
-                t_ns, key, payload = item
-                if key is None:
-                    try:
-                        payload.reply(payload.key_expr, _counts_reply(sink, intake))
-                    finally:
-                        payload.drop()
-                else:
-                    intake.release(len(payload))
-                    written = sink.write(t_ns, key, payload)
-                    if written is not None and lens is not None and lens.keep_up(inbox.qsize()):
-                        kind, vehicle, data, obj, log_ns = written
-                        lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
-                item = inbox.get_nowait()
-        except queue.Empty:
-            return
+    def drain(sink: McapSink, lens: Views | None) -> int:
+        """One pass: the samples waiting (written, then their views), then the queries that
+        came meanwhile (answered after the puts before them). Returns the samples taken."""
+        batch = intake.take()
+        waiting = len(batch)
+        for t_ns, key, payload in batch:
+            waiting -= 1
+            written = sink.write(t_ns, key, payload)
+            if written is not None and lens is not None and lens.keep_up(waiting):
+                kind, vehicle, data, obj, log_ns = written
+                lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
+        while True:
+            try:
+                q = queries.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                q.reply(q.key_expr, _counts_reply(sink, intake))
+            finally:
+                q.drop()
+        return len(batch)
 
     lens = None
     if views or rerun_serve or foxglove_ws_port is not None:
@@ -175,23 +177,30 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 lens.start(sink, started_ns)
                 sink.sync(True)     # the paths scene is on disk before anything else
             with open_client(connect, zenoh_config_file, stop=stop) as session:
-                handles = [session.declare_subscriber(f"cpf/{fleet}/**", on_sample),
-                           session.declare_queryable(keys.ctl(fleet, "recorder"), on_query,
-                                                     complete=True)]
+                subscriber = session.declare_subscriber(
+                    f"cpf/{fleet}/**", zenoh.handlers.FifoChannel(INTAKE_SAMPLES))
+                intake = Intake(subscriber)
+                handles = [subscriber, session.declare_queryable(
+                    keys.ctl(fleet, "recorder"), on_query, complete=True)]
                 handles.append(session.liveliness().declare_token(keys.alive(fleet, "recorder")))
+                settle_heap()       # set up: the loop's collections skip all of it
                 if ready is not None:
                     ready.set()
                 while not stop.is_set():
-                    drain(sink, lens, 0.05)
+                    if drain(sink, lens) < PASS_SAMPLES // 2:
+                        stop.wait(POLL_S)       # nearly idle: let samples gather
                     if lens is not None:
                         lens.tick()
                     if sink.dirty:
                         sink.sync(time.monotonic() - sink.chunk_opened >= flush_interval_s)
-                for h in reversed(handles):
+                for h in reversed(handles[1:]):     # the token, the queryable
                     h.undeclare()
-                drain(sink, lens, None)   # what arrived before the subscriber was undeclared
+                while drain(sink, lens) == PASS_SAMPLES:   # what arrived before the stop
+                    pass
+                subscriber.undeclare()       # (its channel goes with it)
         finally:
-            sink.dropped.update(intake.dropped)
+            if intake is not None:
+                sink.dropped.update(intake.dropped)
             sink.finish()
     finally:
         if lens is not None:

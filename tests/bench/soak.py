@@ -7,7 +7,7 @@ a figure beside it (``soak.png``): per process the RSS at the start, after the w
 first 10 minutes of mission time, or the first quarter of a shorter run) and at the end, the
 RSS growth after the warm-up, the mean CPU; the recorder's drops (messages the agents and
 netem say they published that are not in the recording) and each agent's loop overruns (and
-how many of them every agent had at once: the machine, not a loop). Plants and agents run under
+how many of them every agent had at once: the machine, not a loop). The agents run under
 SCHED_FIFO (``--rt-priority``, default 10), as a vehicle's control loop is run.
 
     python -m tests.bench.soak [--scenario S] [--mission-s 7200] [--time-scale 20]
@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENARIOS = ROOT / "deploy" / "scenarios"
 WARMUP_MISSION_S = 600.0
 RT_PRIORITY = 10
-"""The soak's plants and agents run under SCHED_FIFO at this priority, as a vehicle's control
+"""The soak's agents run under SCHED_FIFO at this priority, as a vehicle's control
 loop is run (``cpf launch --rt-priority``); ``--rt-priority 0``: the default scheduler."""
 PAGE = os.sysconf("SC_PAGE_SIZE")
 TICKS = os.sysconf("SC_CLK_TCK")
@@ -207,7 +207,7 @@ def plot(series: dict[str, Series], path: Path, warmup_wall_s: float) -> None:
 def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: float,
              out: Path, work: Path, rt_priority: int | None = None) -> dict:
     """Run the soak; write ``out`` (Markdown) and ``soak.png`` beside it; return the numbers.
-    ``rt_priority``: the plants and agents under SCHED_FIFO at it (``cpf launch --rt-priority``)."""
+    ``rt_priority``: the agents under SCHED_FIFO at it (``cpf launch --rt-priority``)."""
     from cpf.scenario import load_scenario
 
     work.mkdir(parents=True, exist_ok=True)
@@ -278,7 +278,7 @@ def _markdown(r: dict, scenario: Path, warmup_wall_s: float) -> str:
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: `{scenario.name}` as processes, "
         f"realtime at x{r['time_scale']:g}, {r['mission_s']:g} s of mission time "
         f"({r['wall_s']:.0f} s of wall time, the start of every process included), "
-        + (f"plants and agents under SCHED_FIFO at priority {r['rt_priority']} (`--rt-priority`"
+        + (f"the agents under SCHED_FIFO at priority {r['rt_priority']} (`--rt-priority`"
            f"{'' if r['rt_granted'] else '; NOT granted by the OS: default scheduler'}). "
            if r["rt_priority"] is not None else "every process under the default scheduler. ")
         + f"Warm-up: the "
@@ -317,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "SOAK.md")
     ap.add_argument("--work", type=Path, default=None, help="run directory (default: a temporary one)")
     ap.add_argument("--rt-priority", type=int, default=RT_PRIORITY,
-                    help=f"plants and agents under SCHED_FIFO at this priority (default {RT_PRIORITY}; 0: the default scheduler)")
+                    help=f"the agents under SCHED_FIFO at this priority (default {RT_PRIORITY}; 0: the default scheduler)")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="cpf-soak-") as tmp:
         r = run_soak(a.scenario, mission_s=a.mission_s, time_scale=a.time_scale,

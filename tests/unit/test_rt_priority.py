@@ -62,13 +62,13 @@ def test_the_loop_and_the_threads_it_starts_run_under_sched_fifo():
         assert out[-1] == "True True True 7"
 
 
-def test_the_launcher_gives_it_to_plants_and_agents_only():
+def test_the_launcher_gives_it_to_the_agents_only():
     sc = load_scenario(SCENARIOS / "paper.yaml")
     services = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out", clock="realtime",
                                 rt_priority=10)
     for s in services:
         has = "--rt-priority" in s.argv
-        assert has == (s.role in ("plant", "agent")), s
+        assert has == (s.role == "agent"), s
         if has:
             assert s.argv[s.argv.index("--rt-priority") + 1] == "10"
     plain = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out")
@@ -77,9 +77,9 @@ def test_the_launcher_gives_it_to_plants_and_agents_only():
 
 ARENAS = r"""
 import ctypes, sys, threading
-from cpf.proc import limit_malloc_arenas
+from cpf.proc import tame_malloc
 if sys.argv[1] == "limit":
-    assert limit_malloc_arenas(1)
+    assert tame_malloc(1)
 go = threading.Barrier(4)
 def work():
     go.wait()
