@@ -224,7 +224,18 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   (`transport/unicast/lowlatency`, QoS off: no tx thread, the write on the caller's thread):
   43–48 s of CPU a run against 39–46 s; a Zenoh FIFO channel polled by the recorder instead of
   a callback (2.9–4.1 against 4.0–5.4 µs a message in a flood, but a full channel blocks the
-  router and so the fleet, where the recorder now drops and counts).
+  router and so the fleet, where the recorder then dropped and counted; taken up again below,
+  once it was clear the callback's own 256-deep channel blocked the same way).
+- Measured 2026-12-15 13:00–13:40 UTC. The recorder took its samples through zenoh-python's
+  callback, which runs on a Python thread of its own fed by a 256-deep channel: every sample
+  took the GIL twice (that thread, then the loop), and while the loop held the GIL (a chunk's
+  compression, a collection) the channel filled and Zenoh stopped reading, so the router held
+  the fleet's publishers. Now the subscriber is Zenoh's FIFO channel (filled by Zenoh's own
+  thread, no Python), emptied by the loop in passes: a flood with the views on 46–48k → 70–78k
+  messages/s, the recorder's CPU in a lockstep paper run 5.2 → 4.4 s (its Python threads' context
+  switches 31,000 → 2,000); the lockstep mission 29–31× → 32× (two runs each). Every process
+  also moves its set-up heap out of the cyclic collector before its loop (`gc.freeze`: a full
+  collection of a set-up agent or plant was 20–100 ms with the GIL held).
 - What would reach 50× here: fewer messages a tick (e.g. netem's per-packet link events as one
   message a tick, which changes the `net/links` wire form and its readers), or fewer processes
   and threads on the tick's path (each hop is a wake-up, 30–45 µs of CPU here); neither is a
@@ -244,6 +255,7 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
     lsn, recn = runtime["lockstep_noviews"], runtime["recorder_noviews"]
     lss, lats = runtime["lockstep_secure"], runtime["latency_secure"]
     j10, j50 = runtime["jitter10"], runtime["jitter50"]
+    j10r, j50r = runtime.get("jitter10_rt"), runtime.get("jitter50_rt")
     lines = [
         "# Benchmarks",
         "",
@@ -327,6 +339,10 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         f"| agent loop lateness at 50 Hz, whole stack, realtime ×1 | p50 {j50['p50_ms']:.2f} ms, "
         f"p99 {j50['p99_ms']:.2f} ms, overruns {100 * j50['overrun_frac']:.2f} % of {j50['ticks']} ticks | "
         f"p99 < 2 ms, overruns < 0.1 % | {met(j50['p99_ms'] < 2 and j50['overrun_frac'] < 1e-3)} |",
+        *[f"| the same at {j['control_hz']:.0f} Hz, agents under SCHED_FIFO (`cpf launch --rt-priority 10`) | "
+          f"p50 {j['p50_ms']:.2f} ms, p99 {j['p99_ms']:.2f} ms, overruns {100 * j['overrun_frac']:.2f} % of "
+          f"{j['ticks']} ticks | p99 < 2 ms, overruns < 0.1 % | "
+          f"{met(j['p99_ms'] < 2 and j['overrun_frac'] < 1e-3)} |" for j in (j10r, j50r) if j],
         "",
         "## Recorder",
         "",
@@ -369,6 +385,8 @@ def main() -> None:
                "lockstep_secure": best(lambda: rb.bench_lockstep(False, secure=True), "mission_wall_s"),
                "latency_secure": rb.bench_latency(secure=True),
                "jitter10": rb.bench_jitter(10.0), "jitter50": rb.bench_jitter(50.0),
+               "jitter10_rt": rb.bench_jitter(10.0, rt_priority=10),
+               "jitter50_rt": rb.bench_jitter(50.0, rt_priority=10),
                "recorder": best(rb.bench_recorder, "record_rate", reverse=True),
                "recorder_noviews": best(lambda: rb.bench_recorder(views=False), "record_rate", reverse=True)}
     from tests.bench import mavlink_bench as mb

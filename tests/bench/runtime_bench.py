@@ -100,13 +100,15 @@ def bench_lockstep(views: bool = True, secure: bool = False) -> dict:
                 "rtf": 400.0 / mission_wall, "rtf_total": 400.0 / wall_total}
 
 
-def bench_jitter(control_hz: float, duration_s: float = 30.0) -> dict:
-    """Agent loop lateness with the whole stack running in realtime at scale 1."""
+def bench_jitter(control_hz: float, duration_s: float = 30.0, rt_priority: int | None = None) -> dict:
+    """Agent loop lateness with the whole stack running in realtime at scale 1 (``rt_priority``:
+    the agents under SCHED_FIFO, ``cpf launch --rt-priority``)."""
     with tempfile.TemporaryDirectory() as tmp:
         sc = _scenario(Path(tmp), f"jitter{int(control_hz)}", duration_s=duration_s,
                        rates={"control_hz": control_hz, "plant_hz": 100})
         out = Path(tmp) / "out"
-        _launch(sc, out, "--clock", "realtime")
+        _launch(sc, out, "--clock", "realtime",
+                *(("--rt-priority", str(rt_priority)) if rt_priority is not None else ()))
         late, overruns, ticks = [], 0, 0
         for msgs, _ in _telemetry(out, sc.stem).values():
             late += [m["late_ms"] for m in msgs[5:]]
@@ -251,7 +253,8 @@ def bench_recorder(n: int = 100_000, vehicles: int = 50, rate_hz: float = 50.0,
 if __name__ == "__main__":
     which = sys.argv[1] if len(sys.argv) > 1 else "all"
     fns = {"lockstep": bench_lockstep, "lockstep_noviews": lambda: bench_lockstep(False), "latency": bench_latency, "recorder": bench_recorder,
-           "recorder_noviews": lambda: bench_recorder(views=False), "jitter10": lambda: bench_jitter(10.0), "jitter50": lambda: bench_jitter(50.0)}
+           "recorder_noviews": lambda: bench_recorder(views=False), "jitter10": lambda: bench_jitter(10.0), "jitter50": lambda: bench_jitter(50.0),
+           "jitter50_rt": lambda: bench_jitter(50.0, rt_priority=10)}
     for name, fn in fns.items():
         if which in ("all", name):
             print(name, json.dumps(fn(), indent=1), flush=True)
