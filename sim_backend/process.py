@@ -117,6 +117,11 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                 k += 1
                 publish(k, k * dt, u_app[0])
         else:
+            # its pose before the mission starts, once its agent listens (as a vehicle reports
+            # its pose before a mission): the agent's first tick, at the epoch, then has it
+            if bus.wait_until(lambda: agent_up() or epoch.epoch_unix_s is not None, 120.0, stop) \
+                    and agent_up():
+                publish(0, 0.0, np.zeros(3))
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail("no mission epoch from netem")
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s, wall)
