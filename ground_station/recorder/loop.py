@@ -27,13 +27,16 @@ from ground_station.recorder.views import Views
 
 INTAKE_SAMPLES = 20_000
 """Samples the intake channel holds (``Intake``): 2-4 s of a paper fleet in realtime at x20."""
-PASS_SAMPLES = 2_000
-"""Samples the loop takes per pass before it answers queries and flushes."""
+PASS_SAMPLES = INTAKE_SAMPLES
+"""Samples the loop takes per pass before it answers queries and flushes (those still to write
+in a pass are the backlog by which the views shed: ``Views.keep_up``)."""
 POLL_S = 0.005
-"""How long the loop sleeps when a pass found nothing [s]."""
+"""How long the loop sleeps after a pass that found fewer than IDLE_PASS samples [s]: the
+samples of a paper fleet then come in dozens a pass, not one by one."""
+IDLE_PASS = 64
 MALLOC_ARENAS = 2
-"""glibc malloc arenas of the recorder (``cpf.proc.tame_malloc``): its payloads are allocated on
-Zenoh's callback thread and freed on the loop. 1.8 million soak messages fed to a recorder
+"""glibc malloc arenas of the recorder (``cpf.proc.tame_malloc``): its samples are allocated on
+Zenoh's threads and freed on the loop. 1.8 million soak messages fed to a recorder
 process at 30,000/s: RSS +4-5 % with glibc's defaults (8 arenas: +5.3 %), +0.9 % with two arenas
 and a fixed mmap threshold."""
 
@@ -187,7 +190,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 if ready is not None:
                     ready.set()
                 while not stop.is_set():
-                    if drain(sink, lens) < PASS_SAMPLES // 2:
+                    if drain(sink, lens) < IDLE_PASS:
                         stop.wait(POLL_S)       # nearly idle: let samples gather
                     if lens is not None:
                         lens.tick()

@@ -233,7 +233,10 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   the fleet's publishers. Now the subscriber is Zenoh's FIFO channel (filled by Zenoh's own
   thread, no Python), emptied by the loop in passes: a flood with the views on 46–48k → 70–78k
   messages/s, the recorder's CPU in a lockstep paper run 5.2 → 4.4 s (its Python threads' context
-  switches 31,000 → 2,000); the lockstep mission 29–31× → 32× (two runs each). Every process
+  switches 31,000 → 2,000); the lockstep mission 29–31× → 32× (two runs each). In the flood
+  the views are skipped while more than 5,000 samples wait (recording first, as before); make
+  bench at 14:06 took passes of at most 2,000, so every message got its views: 78,893
+  messages/s with the views on. Every process
   also moves its set-up heap out of the cyclic collector before its loop (`gc.freeze`: a full
   collection of a set-up agent or plant was 20–100 ms with the GIL held).
 - What would reach 50× here: fewer messages a tick (e.g. netem's per-packet link events as one
