@@ -80,7 +80,7 @@ MMAP_THRESHOLD_BYTES = 128 * 1024
 
 
 def tame_malloc(arenas: int) -> bool:
-    """For a long-running process whose bytes are allocated on one thread (a Zenoh callback's)
+    """For a long-running process whose bytes are allocated on one thread (Zenoh's)
     and freed on another (its loop), with large buffers coming and going (MCAP chunks, their
     compression): at most ``arenas`` glibc malloc arenas from now on (``M_ARENA_MAX``; otherwise
     a heap per thread whose freed memory the others do not reuse), and allocations from

@@ -49,7 +49,8 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     plant's service name). A MAVLink vehicle has no liveliness token: its agent waits for its
     heartbeat. ``rt_priority``: the agents (the control loops) run under SCHED_FIFO at it
     (``--rt-priority``); the plants stay under the default scheduler: a plant catching up after
-    a stall at that priority would hold a core its agent is waiting for (2 h soak at x20)."""
+    a stall at that priority would hold a core its agent is waiting for (30-min soaks at x20:
+    more overruns with the plants at the agents' priority than without)."""
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     fleet = keys.fleet_name(scenario.name)
