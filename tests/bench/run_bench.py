@@ -239,10 +239,10 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   messages/s with the views on. Every process
   also moves its set-up heap out of the cyclic collector before its loop (`gc.freeze`: a full
   collection of a set-up agent or plant was 20–100 ms with the GIL held).
-- What would reach 50× here: fewer messages a tick (e.g. netem's per-packet link events as one
-  message a tick, which changes the `net/links` wire form and its readers), or fewer processes
-  and threads on the tick's path (each hop is a wake-up, 30–45 µs of CPU here); neither is a
-  change of this size.
+- What would reach 50× here: fewer processes and threads on the tick's path (each hop is a
+  wake-up, 30–45 µs of CPU here). Fewer messages a tick alone does not: netem's per-packet link
+  events sent as one message a tick (a throw-away change at 14:55, three interleaved pairs)
+  gave 29–35× against 31–35×, inside the spread.
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
