@@ -144,9 +144,18 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
     def on_query(q: zenoh.Query) -> None:
         queries.put(q)
 
+    held: list[zenoh.Query] = []       # queries waiting for the puts that came before them
+
     def drain(sink: McapSink, lens: Views | None) -> int:
-        """One pass: the samples waiting (written, then their views), then the queries that
-        came meanwhile (answered after the puts before them). Returns the samples taken."""
+        """One pass: the samples waiting (written, then their views), then the queries that had
+        come before the pass began, once the pass has emptied the channel: Zenoh puts a sample
+        in the channel before it hands over a query that came after it, so each is answered
+        after the puts before it. Returns the samples taken."""
+        while True:
+            try:
+                held.append(queries.get_nowait())
+            except queue.Empty:
+                break
         batch = intake.take()
         waiting = len(batch)
         for t_ns, key, payload in batch:
@@ -155,15 +164,13 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
             if written is not None and lens is not None and lens.keep_up(waiting):
                 kind, vehicle, data, obj, log_ns = written
                 lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
-        while True:
-            try:
-                q = queries.get_nowait()
-            except queue.Empty:
-                break
-            try:
-                q.reply(q.key_expr, _counts_reply(sink, intake))
-            finally:
-                q.drop()
+        if len(batch) < PASS_SAMPLES:          # the channel was emptied after they came
+            while held:
+                q = held.pop(0)
+                try:
+                    q.reply(q.key_expr, _counts_reply(sink, intake))
+                finally:
+                    q.drop()
         return len(batch)
 
     lens = None
