@@ -27,6 +27,11 @@ Handler = Callable[[str, bytes], None]
 Answer = Callable[[str, bytes], bytes]
 
 WAIT_SLICE_S = 0.05      # how often a wait looks at the stop event and the liveliness tokens
+DEPARTURE_GRACE_S = 1.0
+"""How long [s, wall] a process still waits for the last samples of a peer whose liveliness
+token has gone: Zenoh does not order a token's withdrawal with its owner's samples (the
+declaration travels at its own priority and reaches this process on another thread), so an
+agent's last command can arrive after the plant has seen the agent leave."""
 
 
 class Bus(Protocol):

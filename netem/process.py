@@ -19,11 +19,12 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 
 from pydantic import ValidationError
 
 from cpf import keys
-from cpf.bus import InMemoryBus
+from cpf.bus import DEPARTURE_GRACE_S, InMemoryBus
 from cpf.clock import WALL, Clock, RealtimeClock
 from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus, settle_heap
@@ -156,14 +157,20 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
         bus.queryable(keys.ctl(fleet, "links"), control.answer)
         bus.watch_alive(keys.alive(fleet, "agent", "*"))
         seen_alive: set[int] = set()
+        last_up: dict[int, float] = {}      # when each agent's token was last seen [s, monotonic]
         links_key, clock_key = keys.links(fleet), keys.clock(fleet)
         bus.declare_token(keys.alive(fleet, "netem"))
 
         def live_agents() -> set[int]:
+            """The agents still counted on: up, not yet seen, or gone for less than
+            DEPARTURE_GRACE_S (their last packets may still be on the way)."""
             alive = bus.alive(keys.alive(fleet, "agent", "*"))
             now = {vid for vid, key in agents.items() if key in alive}
             seen_alive.update(now)
-            return {vid for vid in sc.ids if vid in now or vid not in seen_alive}
+            t = time.monotonic()
+            last_up.update((vid, t) for vid in now)
+            return {vid for vid in sc.ids
+                    if vid not in seen_alive or t - last_up[vid] < DEPARTURE_GRACE_S}
 
         last_ok: dict[tuple[int, int], bool] = {}
         edge_state: dict[tuple[int, int], bool] = {}

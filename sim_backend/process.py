@@ -21,7 +21,7 @@ import threading
 import numpy as np
 
 from cpf import keys
-from cpf.bus import InMemoryBus
+from cpf.bus import DEPARTURE_GRACE_S, InMemoryBus
 from cpf.clock import WALL, Clock, RealtimeClock, Ticker
 from cpf.errors import CpfError
 from cpf.proc import EpochListener, Runtime, open_bus, settle_heap, wait_reporting
@@ -108,7 +108,8 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                         lambda: k in commands or not agent_up(), t_s, stop), stop,
                         f"plant {vehicle}: tick {k}: its agent's command"):
                     break
-                if k not in commands:
+                if k not in commands and not bus.wait_until(lambda: k in commands,
+                                                            DEPARTURE_GRACE_S, stop):
                     print(f"plant {vehicle}: agent gone at tick {k}; stopping", flush=True)
                     break
                 u = np.array(commands.pop(k).u, dtype=float)[None, :]

@@ -4,6 +4,7 @@ in a thread of the test, which plays the processes it talks to."""
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -138,3 +139,71 @@ def test_agent_and_plant_run_a_lockstep_tick_as_the_in_process_run_does(tmp_path
     assert [t["k"] for t in telemetry] == [0, 1, 2, 3]
     assert events[-1]["event"] == "finished"
     assert max(s.k for s in states) == 4
+
+
+@pytest.mark.parametrize("late_s, applied", [(0.3, True), (None, False)])
+def test_lockstep_plant_waits_a_grace_for_the_command_of_an_agent_that_has_just_left(
+        tmp_path, late_s, applied):
+    """Zenoh does not order a token's withdrawal with its owner's last samples: the plant that
+    sees its agent leave still applies a command arriving within DEPARTURE_GRACE_S (the state of
+    the mission's last tick is then published), and stops at that tick when none comes."""
+    from cpf.bus import DEPARTURE_GRACE_S
+    from cpf.wire import CommandMsg
+    from sim_backend.process import run_plant
+
+    assert late_s is None or late_s < DEPARTURE_GRACE_S / 2
+    path = _scenario(tmp_path, "paper_noloss", duration_s=0.4)      # K = 4 ticks
+    vid = load_scenario(path).ids[0]
+    bus = InMemoryBus()
+    states: list[StateMsg] = []
+    decoder = SealedDecoder("state", vid)
+    bus.subscribe(keys.state(FLEET, vid),
+                  lambda _k, p: states.append(msg) if (msg := decoder.decode(p)) else None)
+    token = bus.declare_token(keys.alive(FLEET, "agent", vid))
+
+    def command(k: int) -> None:
+        bus.publish(keys.cmd(FLEET, vid), CommandMsg(vid, k, k * 0.1, (10.0, 0.0, 0.0)).encode())
+
+    with _Loop(run_plant, str(path), vid, Runtime(FLEET), bus=bus) as plant:
+        for k in range(3):
+            assert bus.wait_until(lambda: any(s.k == k for s in states), 30.0)
+            command(k)
+        assert bus.wait_until(lambda: any(s.k == 3 for s in states), 30.0)
+        token.undeclare()                 # the agent leaves before its last command arrives
+        if late_s is not None:
+            time.sleep(late_s)
+            command(3)
+        assert plant.join(30.0) == 0
+    bus.drain()
+    assert max(s.k for s in states) == (4 if applied else 3)
+
+
+def test_netem_waits_a_grace_for_the_packet_of_an_agent_that_has_just_left(tmp_path):
+    """An agent's packet that arrives after its token went (within DEPARTURE_GRACE_S) is still
+    routed in its tick: the tick's deliveries are those of a fleet where nobody left."""
+    from netem.process import run_netem
+
+    path = _scenario(tmp_path, "paper_noloss", duration_s=1.0)
+    sc = load_scenario(path)
+    edges = normalize_edges(sc.graph.edges)
+    degree = {v: sum(v in e for e in edges) for v in sc.ids}
+    bus = InMemoryBus()
+    clocks: list[dict] = []
+    bus.subscribe(keys.clock(FLEET), lambda _k, p: clocks.append(decode_json(p)))
+    tokens = {v: bus.declare_token(keys.alive(FLEET, "agent", v)) for v in sc.ids}
+    last = sc.ids[-1]
+    with _Loop(run_netem, str(path), Runtime(FLEET), bus=bus):
+        assert bus.wait_until(lambda: bus.alive(keys.alive(FLEET, "netem")), 30.0)
+        for v in sc.ids:
+            bus.publish(keys.acoustic_tx(FLEET, v), CoordinationPacket(v, 0, 0.0, 1.0, 0.5).encode())
+        assert bus.wait_until(lambda: bool(clocks), 10.0)
+        for v in sc.ids[:-1]:
+            bus.publish(keys.acoustic_tx(FLEET, v), CoordinationPacket(v, 1, 0.1, 1.05, 0.5).encode())
+        tokens[last].undeclare()          # it leaves; its packet of tick 1 is still on the way
+        time.sleep(0.3)
+        bus.publish(keys.acoustic_tx(FLEET, last), CoordinationPacket(last, 1, 0.1, 1.05, 0.5).encode())
+        assert bus.wait_until(lambda: len(clocks) == 2, 10.0)
+        assert clocks[1]["k"] == 1
+        assert clocks[1]["delivered"] == {str(v): 2 * degree[v] for v in sc.ids}
+        for v in sc.ids[:-1]:
+            tokens[v].undeclare()
