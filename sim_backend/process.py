@@ -35,7 +35,8 @@ from sim_backend.plant_setup import initial_state
 
 def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Event, *,
               bus: InMemoryBus | None = None, wall: Clock = WALL) -> int:
-    """The plant of ``vehicle`` until the mission's last tick, its agent's leaving, or ``stop``.
+    """The plant of ``vehicle`` until the mission's last tick, its agent's leaving (lockstep:
+    no command DEPARTURE_GRACE_S after its token went), or ``stop``.
     ``bus``: an in-memory bus instead of a Zenoh session (a test); ``wall``: the wall clock of
     the realtime mission clock."""
     sc = load_scenario(scenario_path)
