@@ -207,3 +207,40 @@ def test_netem_waits_a_grace_for_the_packet_of_an_agent_that_has_just_left(tmp_p
         assert clocks[1]["delivered"] == {str(v): 2 * degree[v] for v in sc.ids}
         for v in sc.ids[:-1]:
             tokens[v].undeclare()
+
+
+def test_realtime_plant_reports_its_initial_pose_once_its_agent_listens_before_the_epoch(tmp_path):
+    """Realtime: a plant publishes nothing before its agent is up, then its initial pose as the
+    state of tick 0 (t = 0, no command applied) before netem's epoch, so the agent's first tick
+    at the epoch has it; after the epoch it runs its own ticks to the end of the mission."""
+    from cpf.jsonmsg import encode
+    from cpf.wire import ClockTick
+    from sim_backend.plant_setup import initial_state
+    from sim_backend.process import run_plant
+
+    path = _scenario(tmp_path, "paper_noloss", duration_s=0.4)
+    sc = load_scenario(path)
+    vid = sc.ids[1]
+    x0 = initial_state(sc)[sc.ids.index(vid)]
+    bus = InMemoryBus()
+    states: list[StateMsg] = []
+    decoder = SealedDecoder("state", vid)
+    bus.subscribe(keys.state(FLEET, vid),
+                  lambda _k, p: states.append(msg) if (msg := decoder.decode(p)) else None)
+    with _Loop(run_plant, str(path), vid, Runtime(FLEET, clock="realtime", time_scale=10.0),
+               bus=bus) as plant:
+        assert bus.wait_until(lambda: bus.alive(keys.alive(FLEET, "plant", vid)), 30.0)
+        assert not bus.wait_until(lambda: bool(states), 0.3)      # nobody listens yet
+        bus.declare_token(keys.alive(FLEET, "agent", vid))
+        assert bus.wait_until(lambda: bool(states), 10.0)
+        first = states[0]
+        assert (first.k, first.t_s, first.u_applied) == (0, 0.0, (0.0, 0.0, 0.0))
+        np.testing.assert_array_equal(first.x, x0)
+        assert not bus.wait_until(lambda: len(states) > 1, 0.3)   # and waits for the epoch
+        bus.publish(keys.clock(FLEET), encode(ClockTick(k=0, t_s=0.0, epoch_unix_s=time.time() + 0.2)))
+        assert plant.join(30.0) == 0
+    bus.drain()
+    ks = [s.k for s in states]
+    assert ks == list(range(len(ks))) and len(ks) > 1
+    assert dict(decoder.rejected) == {"replayed_seq": 1}    # tick 0's state again at the epoch
+    assert all(s.t_s < sc.duration_s for s in states)
