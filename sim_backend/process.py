@@ -121,9 +121,10 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         else:
             # its pose before the mission starts, once its agent listens (as a vehicle reports
             # its pose before a mission): the agent's first tick, at the epoch, then has it
-            if bus.wait_until(lambda: agent_up() or epoch.epoch_unix_s is not None, 120.0, stop) \
-                    and agent_up():
-                publish(0, 0.0, np.zeros(3))
+            announced = bus.wait_until(lambda: agent_up() or epoch.epoch_unix_s is not None,
+                                       120.0, stop) and agent_up()
+            if announced:
+                publish(0, 0.0, np.zeros(3))     # tick 0's state: not published again below
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, 120.0, stop):
                 return 0 if stop.is_set() else _fail("no mission epoch from netem")
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s, wall)
@@ -144,7 +145,7 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                         latest = newest
                         u = np.array(commands[newest].u, dtype=float)[None, :]
                     commands.clear()
-                if (ticker.k - 1) % sc.rates.state_every == 0:
+                if (ticker.k - 1) % sc.rates.state_every == 0 and not (announced and ticker.k == 1):
                     publish(ticker.k - 1, t, u_app[0])
                 x, u_app = disturbed_step(x, u, t, dt_plant, 1, params, (vehicle,), disturbances)
         if decoder.rejected:

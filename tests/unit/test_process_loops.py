@@ -212,7 +212,7 @@ def test_netem_waits_a_grace_for_the_packet_of_an_agent_that_has_just_left(tmp_p
 def test_realtime_plant_reports_its_initial_pose_once_its_agent_listens_before_the_epoch(tmp_path):
     """Realtime: a plant publishes nothing before its agent is up, then its initial pose as the
     state of tick 0 (t = 0, no command applied) before netem's epoch, so the agent's first tick
-    at the epoch has it; after the epoch it runs its own ticks to the end of the mission."""
+    at the epoch has it, once; after the epoch it runs its own ticks to the end of the mission."""
     from cpf.jsonmsg import encode
     from cpf.wire import ClockTick
     from sim_backend.plant_setup import initial_state
@@ -242,5 +242,5 @@ def test_realtime_plant_reports_its_initial_pose_once_its_agent_listens_before_t
     bus.drain()
     ks = [s.k for s in states]
     assert ks == list(range(len(ks))) and len(ks) > 1
-    assert dict(decoder.rejected) == {"replayed_seq": 1}    # tick 0's state again at the epoch
+    assert dict(decoder.rejected) == {}         # tick 0's state is not published again
     assert all(s.t_s < sc.duration_s for s in states)
