@@ -161,14 +161,20 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
         links_key, clock_key = keys.links(fleet), keys.clock(fleet)
         bus.declare_token(keys.alive(fleet, "netem"))
 
-        def live_agents() -> set[int]:
-            """The agents still counted on: up, not yet seen, or gone for less than
-            DEPARTURE_GRACE_S (their last packets may still be on the way)."""
+        def agents_up() -> set[int]:
+            """The agents whose token is up now."""
             alive = bus.alive(keys.alive(fleet, "agent", "*"))
             now = {vid for vid, key in agents.items() if key in alive}
             seen_alive.update(now)
             t = time.monotonic()
             last_up.update((vid, t) for vid in now)
+            return now
+
+        def live_agents() -> set[int]:
+            """The agents whose packets are still counted on: up, not yet seen, or gone for
+            less than DEPARTURE_GRACE_S (their last packets may still be on the way)."""
+            agents_up()
+            t = time.monotonic()
             return {vid for vid in sc.ids
                     if vid not in seen_alive or t - last_up[vid] < DEPARTURE_GRACE_S}
 
@@ -240,9 +246,9 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
                 if everyone_gone:          # this tick closed with what they sent: no more
                     break
             # mission over: stay up (answering queries) until every agent has left
-            if not bus.wait_until(lambda: not (live_agents() & seen_alive), LIVENESS_S, stop) \
+            if not bus.wait_until(lambda: not agents_up(), LIVENESS_S, stop) \
                     and not stop.is_set():
-                print(f"netem: agents {sorted(live_agents() & seen_alive)} still up "
+                print(f"netem: agents {sorted(agents_up())} still up "
                       f"{LIVENESS_S:g} s after the last tick; leaving", flush=True)
         else:
             bus.wait_until(lambda: live_agents() and seen_alive >= set(sc.ids), 120.0, stop)
@@ -265,7 +271,7 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
                 late = relay.deliver(t_mission / dt)       # medium losses are decided on arrival
                 if late:
                     flush_events(t_mission, late)
-                if t_mission > sc.duration_s + 1.0 and not (live_agents() & seen_alive):
+                if t_mission > sc.duration_s + 1.0 and not agents_up():
                     break
         print(f"netem: {dict(relay.stats)}", flush=True)
     return 0
