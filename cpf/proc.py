@@ -9,6 +9,7 @@ from it.
 
 from __future__ import annotations
 
+import faulthandler
 import math
 import signal
 import threading
@@ -101,11 +102,20 @@ def tame_malloc(arenas: int) -> bool:
         return False
 
 
+STACKS_SIGNAL = signal.SIGUSR1
+"""On this signal a cpf process writes the Python stack of every thread to stderr and goes on
+(``faulthandler``: it works while the main thread is blocked in native code, where a Python
+signal handler, and so SIGTERM, waits). The launcher sends it to a child that ignored SIGTERM
+for its grace, before SIGKILL, so the log says where it hung."""
+
+
 def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM (the process then leaves its loops and closes)."""
+    """An event set by SIGINT or SIGTERM (the process then leaves its loops and closes); also
+    the thread stacks on STACKS_SIGNAL."""
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
     return stop
 
 

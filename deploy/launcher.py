@@ -57,6 +57,7 @@ from typing import Literal, TextIO
 
 import zenoh
 
+from cpf.proc import STACKS_SIGNAL
 from cpf.zbus import ZenohBus, client_config
 from deploy.services import Service
 
@@ -68,6 +69,7 @@ TAIL_LINES = 20
 POLL_S = 0.02           # retry period of the supervisor's session while no router lets it in [s]
 STOP_SLICE_S = 0.1      # how often a wait on children and tokens looks at the stop event [s]
 _ZID = re.compile(r"router listening on .* \(zid ([0-9a-f]+)\)")
+STACKS_WAIT_S = 0.5     # how long a hung child has to write its thread stacks before SIGKILL [s]
 SESSION_OPEN_TIMEOUT_S = 2.0   # Zenoh handshake timeout of the supervisor's session (default 10 s)
 
 
@@ -172,13 +174,26 @@ class Child:
             pass
         self._changed.set()
 
-    def signal_group(self, sig: int) -> None:
-        """Signal the child's process group, only while the child is not reaped (no pid reuse)."""
+    def catches(self, sig: int) -> bool:
+        """Whether the running child has a handler for ``sig`` (``SigCgt`` in /proc)."""
+        try:
+            with open(f"/proc/{self.pid}/status") as f:
+                mask = next((int(line.split()[1], 16) for line in f if line.startswith("SigCgt:")), 0)
+        except (OSError, ValueError):
+            return False
+        return self.popen.poll() is None and bool(mask >> (int(sig) - 1) & 1)
+
+    def signal(self, sig: int, group: bool = False) -> None:
+        """Signal the child (``group``: its process group), only while the child is not reaped
+        (no pid reuse)."""
         if self.popen.poll() is None:
             try:
-                os.killpg(self.pid, sig)
+                (os.killpg if group else os.kill)(self.pid, sig)
             except (ProcessLookupError, PermissionError):
                 pass
+
+    def signal_group(self, sig: int) -> None:
+        self.signal(sig, group=True)
 
 
 def _stages(services: Sequence[Service]) -> list[list[Service]]:
@@ -462,7 +477,13 @@ class Supervisor:
         for child in reversed(children):
             self._reap(child, start + grace[child.name])
             if child.returncode is None:
-                self.note(f"{child.name} ignored SIGTERM for {grace[child.name]:g} s: SIGKILL")
+                if child.catches(STACKS_SIGNAL):
+                    self.note(f"{child.name} ignored SIGTERM for {grace[child.name]:g} s: "
+                              f"its thread stacks follow, then SIGKILL")
+                    child.signal(STACKS_SIGNAL)
+                    self._reap(child, time.monotonic() + STACKS_WAIT_S)
+                else:
+                    self.note(f"{child.name} ignored SIGTERM for {grace[child.name]:g} s: SIGKILL")
                 child.signal_group(signal.SIGKILL)
         for child in children:
             try:

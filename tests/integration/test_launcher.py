@@ -19,6 +19,7 @@ import time
 
 import pytest
 
+from cpf.proc import STACKS_SIGNAL
 from deploy.launcher import LaunchError, Outcome, Supervisor, describe_returncode, install_signal_handlers
 from deploy.services import Service
 
@@ -29,6 +30,9 @@ from cpf.zbus import client_config
 key, mode, after_s, code, expect = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
 stop = threading.Event()
 signal.signal(signal.SIGTERM, signal.SIG_IGN if mode == "ignore-term" else (lambda *_: stop.set()))
+if mode == "ignore-term":          # as every cpf process does (cpf.proc.stop_on_signals)
+    import faulthandler
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
 print(f"start {time.monotonic():.6f}")
 if mode == "die-early":
     print("boom: configuration is wrong")
@@ -209,6 +213,10 @@ def test_stop_event_stops_all_and_sigkills_one_that_ignores_sigterm():
     with supervisor(services, port, log) as sup:
         assert sup.start(stop)
         pids = sup.pids()
+        # a real cpf process (the router) writes its stacks on STACKS_SIGNAL; a stand-in that
+        # does not register it is not sent it
+        assert sup.children["router"].catches(STACKS_SIGNAL)
+        assert not sup.children["agent-1"].catches(STACKS_SIGNAL)
         restore = install_signal_handlers(stop)
         try:
             os.kill(os.getpid(), signal.SIGINT)  # what Ctrl-C does to the launcher
@@ -224,7 +232,10 @@ def test_stop_event_stops_all_and_sigkills_one_that_ignores_sigterm():
     assert_none_left(sup)
     assert sup.pids() == pids
     assert sup.returncodes() == {"router": 0, "netem": 0, "stubborn": -signal.SIGKILL, "agent-1": 0}
-    assert "stubborn ignored SIGTERM for 2 s: SIGKILL" in lines_of(log, "launch")
+    assert "stubborn ignored SIGTERM for 2 s: its thread stacks follow, then SIGKILL" in lines_of(log, "launch")
+    stacks = lines_of(log, "stubborn")           # where it hung, in the log before SIGKILL
+    assert any(line.startswith("Current thread 0x") for line in stacks), stacks
+    assert any('in wait' in line for line in stacks), stacks
 
 
 def test_a_child_that_dies_before_readiness_raises_launch_error_naming_it():
