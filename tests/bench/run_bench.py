@@ -243,6 +243,17 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   wake-up, 30–45 µs of CPU here). Fewer messages a tick alone does not: netem's per-packet link
   events sent as one message a tick (a throw-away change at 14:55, three interleaved pairs)
   gave 29–35× against 31–35×, inside the spread.
+- Measured 2026-12-15 16:00 UTC: the CPU of every thread in the mission window of one lockstep
+  paper run (`/proc`, from "all services up" to the first agent's exit; 22-26 s of CPU in a
+  14-16 s window with the sampler running): each agent 3.2-3.5 s (its loop's thread 2.25 s,
+  zenoh-python's callback thread 0.35 s, Zenoh rx 0.4 s, tx 0.3 s, app 0.15 s), the recorder
+  3.1-3.5 s (loop 1.7-2.0 s, rx 1.2 s), the router 3.1-3.4 s (tx 1.3-1.4 s, rx 1.4 s, accept
+  0.5 s), netem 2.6-2.9 s (loop 1.3-1.7 s), each plant 1.2-1.5 s (loop 0.7-0.8 s). An agent's
+  loop under cProfile: 12,000 `Publisher.put` took 1.04 s (86 us each: the three puts of a tick
+  are ~0.26 ms of its ~0.56 ms). Tried again and not kept: Zenoh callbacks on the network
+  thread (35x and 31x against 38x and 36x plain, two interleaved pairs); one rx worker thread
+  per process (`ZENOH_RUNTIME='(rx: (worker_threads: 1))'`: 30x, 29x, 27x against 26x, 28x,
+  27x plain, three pairs, the VM slow that hour).
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
