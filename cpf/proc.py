@@ -115,7 +115,10 @@ def stop_on_signals() -> threading.Event:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    faulthandler.register(STACKS_SIGNAL, all_threads=True)
+    try:
+        faulthandler.register(STACKS_SIGNAL, all_threads=True)
+    except (AttributeError, ValueError, OSError):     # stderr is no file (a test's capture)
+        pass
     return stop
 
 
