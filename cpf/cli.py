@@ -172,18 +172,34 @@ def gains(
     typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
 
 
+RtOpt = typer.Option(None, "--rt-priority", help="run the process under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE): its ticks start on time, and a lockstep tick is not put behind the recorder")
+
+
+def _realtime_priority(priority: int | None, who: str) -> None:
+    """--rt-priority, checked (exit 2) and applied before the process opens its session."""
+    from cpf.checks import check_rt_priority
+    from cpf.proc import set_rt_priority
+
+    try:
+        check_rt_priority(priority)
+    except CpfError as exc:
+        _fail(exc)
+    set_rt_priority(priority, who)
+
+
 @app.command()
 def router(
     listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on (default: the --config file's, else tcp/127.0.0.1:7447)"),
     config: Optional[Path] = typer.Option(None, "--zenoh-config", "--config", help="Zenoh JSON5 configuration file"),
     connect: Optional[list[str]] = typer.Option(None, "--connect", help="other routers to link to (a router per host)"),
-    quiet: bool = QuietOpt,
+    rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt,
 ) -> None:
     """Run the Zenoh router every other process connects to."""
     from cpf.checks import check_endpoints
     from cpf.proc import stop_on_signals
     from cpf.router import serve
 
+    _realtime_priority(rt_priority, "router")
     try:
         check_endpoints(listen, "--listen", listen=True)
         check_endpoints(connect, "--connect")
@@ -221,19 +237,6 @@ def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple
 ConnectOpt = typer.Option(None, "--connect", help="router endpoint(s) (default $CPF_ZENOH_CONNECT or tcp/127.0.0.1:7447)")
 ZConfigOpt = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 configuration file")
 FleetOpt = typer.Option(None, "--fleet", help="fleet name in the key expressions (default: the scenario name)")
-RtOpt = typer.Option(None, "--rt-priority", help="run the process under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE): realtime ticks start on time on a busy machine")
-
-
-def _realtime_priority(priority: int | None, who: str) -> None:
-    """--rt-priority, checked (exit 2) and applied before the process opens its session."""
-    from cpf.checks import check_rt_priority
-    from cpf.proc import set_rt_priority
-
-    try:
-        check_rt_priority(priority)
-    except CpfError as exc:
-        _fail(exc)
-    set_rt_priority(priority, who)
 
 
 def _runtime(scenario: Path | None, clock: str, time_scale: float, connect, zenoh_config, fleet):
@@ -337,10 +340,12 @@ def agent(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
 @app.command()
 def netem(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: float = ScaleOpt,
           connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
-          fleet: Optional[str] = FleetOpt, quiet: bool = QuietOpt) -> None:
+          fleet: Optional[str] = FleetOpt, rt_priority: Optional[int] = RtOpt,
+          quiet: bool = QuietOpt) -> None:
     """Run the acoustic-link emulator (and, in lockstep, the mission clock)."""
     from netem.process import run_netem
 
+    _realtime_priority(rt_priority, "netem")
     _serve(lambda stop: run_netem(str(scenario),
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop),
            quiet)
@@ -601,8 +606,9 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
            fleet: Optional[str] = NameOpt,
            rt_priority: Optional[int] = typer.Option(
-               None, "--rt-priority", help="run the agents (the control loops) under SCHED_FIFO at "
-                                           "this priority (1-99; needs root or CAP_SYS_NICE)"),
+               None, "--rt-priority", help="SCHED_FIFO at this priority (1-99; needs root or "
+                                           "CAP_SYS_NICE) for the agents, and in lockstep for the "
+                                           "whole tick chain: router, netem, plants, agents"),
            quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""

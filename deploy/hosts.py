@@ -112,6 +112,8 @@ def host_services(services: Sequence[Service], hosts: dict[str, Host], host: str
                 argv += ["--listen", e]
             for e in h.connect:
                 argv += ["--connect", e]
+            if "--rt-priority" in s.argv:                     # lockstep's tick chain
+                argv += s.argv[s.argv.index("--rt-priority"):][:2]
             out.append(replace(s, name=f"router-{host}", argv=tuple(argv)))
         elif s.name in h.services:
             out.append(s)

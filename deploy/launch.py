@@ -37,7 +37,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    plant: str = "zenoh", log=sys.stdout, secure_dir: str | Path | None = None,
                    hosts_file: str | Path | None = None, host: str | None = None,
                    rt_priority: int | None = None) -> int:
-    """``rt_priority``: the agents under SCHED_FIFO at it (``cpf.proc.set_rt_priority``).
+    """``rt_priority``: SCHED_FIFO at it (``cpf.proc.set_rt_priority``) for the agents, and in
+    lockstep for the router, netem and the plants as well (``deploy.services``).
 
     ``secure_dir``: a ``cpf secure init`` directory; every child gets its own Zenoh
     configuration from it (``deploy.secure_configs.secure_services``), the router listens on

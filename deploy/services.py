@@ -47,19 +47,26 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     in ``OUT/vehicle-<id>.tlog``) that its agent flies; ``mavlink_links`` gives per vehicle the
     (vehicle endpoint, agent endpoint) pair (default: compose's, UDP port 14550 + id on the
     plant's service name). A MAVLink vehicle has no liveliness token: its agent waits for its
-    heartbeat. ``rt_priority``: the agents (the control loops) run under SCHED_FIFO at it
-    (``--rt-priority``); the plants stay under the default scheduler: a plant catching up after
-    a stall at that priority would hold a core its agent is waiting for (30-min soaks at x20:
-    more overruns with the plants at the agents' priority than without)."""
+    heartbeat. ``rt_priority`` (``--rt-priority``): in realtime the agents (the control loops)
+    run under SCHED_FIFO at it; the other processes stay under the default scheduler: a plant
+    catching up after a stall at that priority would hold a core its agent is waiting for
+    (30-min soaks at x20: more overruns with the plants at the agents' priority than without).
+    In lockstep every tick waits on the whole chain (agent -> router -> plant and netem ->
+    router -> agent), so the router, netem, the plants and the agents all run at it: under the
+    default scheduler each hop's wake-up waits behind whatever else the cores run (the
+    recorder above all), and the paper mission runs ~1.8x slower here (BENCHMARKS.md). The
+    recorder never does: nothing waits for it."""
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     fleet = keys.fleet_name(scenario.name)
     scen = str(scenario_path)
     common = ("--clock", clock, "--time-scale", repr(float(time_scale)))
-    control = common + (("--rt-priority", str(rt_priority)) if rt_priority is not None else ())
+    rt = ("--rt-priority", str(rt_priority)) if rt_priority is not None else ()
+    chain = rt if clock == "lockstep" else ()          # the tick's chain besides the agents
+    control = common + rt
     services = [
-        Service("router", "router", ("router", "--listen", listen), None, stage=ROUTER_STAGE),
-        Service("netem", "netem", ("netem", scen, *common), keys.alive(fleet, "netem"),
+        Service("router", "router", ("router", "--listen", listen, *chain), None, stage=ROUTER_STAGE),
+        Service("netem", "netem", ("netem", scen, *common, *chain), keys.alive(fleet, "netem"),
                 stage=SERVICE_STAGE),
     ]
     if record:
@@ -75,11 +82,11 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
         if plant == "mavlink":
             tlog = str(Path(out_dir) / f"vehicle-{vid}.tlog")
             services.append(Service(f"plant-{vid}", "plant",
-                                    ("plant", scen, "--vehicle", str(vid), *common,
+                                    ("plant", scen, "--vehicle", str(vid), *common, *chain,
                                      "--mavlink", links[vid][0], "--tlog", tlog), None, vid,
                                     stage=SERVICE_STAGE))
         else:
-            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common),
+            services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common, *chain),
                                     keys.alive(fleet, "plant", vid), vid, stage=SERVICE_STAGE))
     for vid in scenario.ids:
         extra = ("--mavlink", links[vid][1]) if plant == "mavlink" else ()

@@ -266,7 +266,7 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
                  relay: list[str] | None = None, sim_proc: dict | None = None) -> str:
     r1000 = next(r for r in rows if r["n"] == 1000)
     ls, lat, rec = runtime["lockstep"], runtime["latency"], runtime["recorder"]
-    lsn, recn = runtime["lockstep_noviews"], runtime["recorder_noviews"]
+    lsn, recn, lscfs = runtime["lockstep_noviews"], runtime["recorder_noviews"], runtime["lockstep_cfs"]
     lss, lats = runtime["lockstep_secure"], runtime["latency_secure"]
     j10, j50 = runtime["jitter10"], runtime["jitter50"]
     j10r, j50r = runtime.get("jitter10_rt"), runtime.get("jitter50_rt")
@@ -333,14 +333,19 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "",
         "| measure | value | target | |",
         "|---|---|---|---|",
-        f"| lockstep paper mission (400 s): mission wall time | {ls['mission_wall_s']:.1f} s = "
-        f"{ls['rtf']:.0f}× real time ({ls['wall_total_s']:.1f} s with start-up and the report) | ≥ 50× | {met(ls['rtf'] >= 50)} |",
-        f"| the same, recorder without views (`cpf launch --no-views`) | {lsn['mission_wall_s']:.1f} s = "
+        f"| lockstep paper mission (400 s), recorder views on, the tick's chain (router, netem, plants, "
+        f"agents) under SCHED_FIFO (`cpf launch --rt-priority {rb.RT_PRIORITY}`): mission wall time | "
+        f"{ls['mission_wall_s']:.1f} s = {ls['rtf']:.0f}× real time ({ls['wall_total_s']:.1f} s with "
+        f"start-up and the report) | ≥ 50× | {met(ls['rtf'] >= 50)} |",
+        f"| the same, recorder without views (`--no-views`) | {lsn['mission_wall_s']:.1f} s = "
         f"{lsn['rtf']:.0f}× real time | ≥ 50× | {met(lsn['rtf'] >= 50)} |",
+        f"| the same as the first, every process under the default scheduler (no `--rt-priority`) | "
+        f"{lscfs['mission_wall_s']:.1f} s = {lscfs['rtf']:.0f}× real time | — | baseline |",
         f"| coordination packet latency agent → netem → agent (realtime, no emulated delay) | "
         f"p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms ({lat['received']}/{lat['sent']} packets) | "
         f"p50 < 1 ms, p99 < 5 ms | {met(lat['p50_ms'] < 1 and lat['p99_ms'] < 5)} |",
-        f"| with mutual TLS and access control (`cpf launch --secure`): lockstep paper mission, no views | "
+        f"| with mutual TLS and access control (`cpf launch --secure`): lockstep paper mission, no views, "
+        f"`--rt-priority {rb.RT_PRIORITY}` | "
         f"{lss['mission_wall_s']:.1f} s = {lss['rtf']:.0f}× real time (plain, no views: {lsn['rtf']:.0f}×) | "
         f"≥ 40× | {met(lss['rtf'] >= 40)} |",
         f"| with mutual TLS and access control: packet latency agent → netem → agent | "
@@ -395,6 +400,7 @@ def main() -> None:
                                                  reverse=reverse)[0]     # best of 3
     runtime = {"lockstep": best(rb.bench_lockstep, "mission_wall_s"),
                "lockstep_noviews": best(lambda: rb.bench_lockstep(False), "mission_wall_s"),
+               "lockstep_cfs": best(lambda: rb.bench_lockstep(rt_priority=None), "mission_wall_s"),
                "latency": rb.bench_latency(),
                "lockstep_secure": best(lambda: rb.bench_lockstep(False, secure=True), "mission_wall_s"),
                "latency_secure": rb.bench_latency(secure=True),

@@ -64,6 +64,9 @@ def _scenario(tmp: Path, name: str, **overrides) -> Path:
     return path
 
 
+RT_PRIORITY = 10     # SCHED_FIFO priority of the tick's chain in the lockstep benches
+
+
 def _launch(scenario: Path, out: Path, *extra: str, secure: bool = False) -> float:
     endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{_free_port()}"
     if secure:      # every service with its own certificate, mTLS and access control
@@ -86,13 +89,16 @@ def _telemetry(out: Path, fleet: str):
     return {t: (rec.messages[t], rec.publish_time_ns[t]) for t in rec.messages if t.endswith("/telemetry")}
 
 
-def bench_lockstep(views: bool = True, secure: bool = False) -> dict:
+def bench_lockstep(views: bool = True, secure: bool = False, rt_priority: int | None = RT_PRIORITY) -> dict:
     """The paper mission (400 s) as processes in lockstep: mission-time / wall-time
-    (``secure``: with mutual TLS and access control, ``cpf launch --secure``)."""
+    (``secure``: with mutual TLS and access control, ``cpf launch --secure``; ``rt_priority``:
+    the tick's chain under SCHED_FIFO, ``cpf launch --rt-priority``; None: the default
+    scheduler)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
+        rt = ("--rt-priority", str(rt_priority)) if rt_priority is not None else ()
         wall_total = _launch(SCENARIOS / "paper.yaml", out, *(() if views else ("--no-views",)),
-                             secure=secure)
+                             *rt, secure=secure)
         tel = _telemetry(out, "paper")
         spans = [(lt[-1] - lt[0]) / 1e9 for _, lt in tel.values()]
         mission_wall = max(spans) * 4000 / 3999
@@ -252,7 +258,9 @@ def bench_recorder(n: int = 100_000, vehicles: int = 50, rate_hz: float = 50.0,
 
 if __name__ == "__main__":
     which = sys.argv[1] if len(sys.argv) > 1 else "all"
-    fns = {"lockstep": bench_lockstep, "lockstep_noviews": lambda: bench_lockstep(False), "latency": bench_latency, "recorder": bench_recorder,
+    fns = {"lockstep": bench_lockstep, "lockstep_noviews": lambda: bench_lockstep(False),
+           "lockstep_cfs": lambda: bench_lockstep(rt_priority=None),
+           "lockstep_secure": lambda: bench_lockstep(False, secure=True), "latency": bench_latency, "recorder": bench_recorder,
            "recorder_noviews": lambda: bench_recorder(views=False), "jitter10": lambda: bench_jitter(10.0), "jitter50": lambda: bench_jitter(50.0),
            "jitter50_rt": lambda: bench_jitter(50.0, rt_priority=10)}
     for name, fn in fns.items():

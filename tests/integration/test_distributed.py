@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import struct
 import threading
@@ -243,3 +244,58 @@ def test_channel_and_tdma_in_lockstep_equal_simulate(tmp_path, launch):
     sim = _simulate(sc, tmp_path)
     _assert_close(sim, run_.metrics())
     assert "dropped_outside_slot" in run_.log() and "dropped_link" in run_.log()
+
+
+ZENOH_THREAD = re.compile(r"(rx|tx|net|app|acc)-\d+$")      # Zenoh's runtimes' worker threads
+
+
+def _threads(pid: int) -> list[tuple[int, str, int, int]]:
+    """(tid, name, policy, rt_priority) of every thread of pid (/proc/PID/task/*/stat)."""
+    found = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{task}/stat") as f:
+                stat = f.read()
+        except OSError:                     # a thread that ended meanwhile
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        found.append((int(task), stat[stat.index("(") + 1:stat.rindex(")")], int(fields[38]),
+                      int(fields[37])))
+    return found
+
+
+def test_lockstep_with_the_tick_chain_under_sched_fifo_equals_simulate(tmp_path, launch):
+    """``--rt-priority`` in lockstep: router, netem, plants and agents run under SCHED_FIFO,
+    their loops and every thread started after (Zenoh's, the callbacks'), the recorder under
+    the default scheduler; the numbers are cpf simulate's to 1e-9. Without the permission
+    each process says so and the run is still exact."""
+    sc = write_scenario(tmp_path, "paper", "fifo", duration_s=150)
+    run_ = launch(sc, "fifo", "--no-views", "--rt-priority", "10")
+    run_.wait_for_line(r"all 9 services up", 60)
+    threads = {}
+    for name, pid in run_.child_pids().items():
+        try:
+            threads[name] = (pid, _threads(pid))
+        except FileNotFoundError:
+            pytest.fail(f"{name} (pid {pid}) already gone; log:\n{run_.log()[-3000:]}")
+    assert run_.wait(120) == 0, run_.log()[-3000:]
+    if "not permitted" in run_.log():
+        assert "--rt-priority 10: not permitted" in run_.log()
+    else:
+        fifo = (os.SCHED_FIFO, 10)
+        assert set(threads) == {"router", "netem", "recorder", "plant-1", "plant-2", "plant-3",
+                                "agent-1", "agent-2", "agent-3"}
+        for name, (pid, ts) in threads.items():
+            policy = {tid: (pol, prio) for tid, _, pol, prio in ts}
+            if name == "recorder":
+                assert set(policy.values()) == {(os.SCHED_OTHER, 0)}, ts
+                continue
+            zenoh_threads = [tid for tid, comm, _, _ in ts if ZENOH_THREAD.match(comm)]
+            assert len(zenoh_threads) >= 3 and policy[pid] == fifo, (name, ts)
+            assert all(policy[tid] == fifo for tid in zenoh_threads), (name, ts)
+            # only what numpy's import started before the CLI set the priority (its BLAS
+            # thread pool, idle here) runs under the default scheduler
+            others = [t for t in ts if t[2:] != fifo]
+            assert all(comm == "python" for _, comm, _, _ in others), (name, ts)
+            assert len(others) <= max(0, (os.cpu_count() or 1) - 1), (name, ts)
+    _assert_close(_simulate(sc, tmp_path), run_.metrics())

@@ -62,17 +62,50 @@ def test_the_loop_and_the_threads_it_starts_run_under_sched_fifo():
         assert out[-1] == "True True True 7"
 
 
-def test_the_launcher_gives_it_to_the_agents_only():
+def _rt(service) -> str | None:
+    argv = service.argv
+    return argv[argv.index("--rt-priority") + 1] if "--rt-priority" in argv else None
+
+
+def test_realtime_the_launcher_gives_it_to_the_agents_only():
     sc = load_scenario(SCENARIOS / "paper.yaml")
     services = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out", clock="realtime",
                                 rt_priority=10)
-    for s in services:
-        has = "--rt-priority" in s.argv
-        assert has == (s.role == "agent"), s
-        if has:
-            assert s.argv[s.argv.index("--rt-priority") + 1] == "10"
-    plain = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out")
+    assert {s.name: _rt(s) for s in services} == {
+        "router": None, "netem": None, "recorder": None, **{f"plant-{v}": None for v in (1, 2, 3)},
+        **{f"agent-{v}": "10" for v in (1, 2, 3)}}
+    plain = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out", clock="realtime")
     assert not any("--rt-priority" in s.argv for s in plain)
+
+
+@pytest.mark.parametrize("plant", ["zenoh", "mavlink"])
+def test_lockstep_the_whole_tick_chain_gets_it_and_the_recorder_not(plant):
+    """In lockstep every tick waits on router, netem, plant and agent: all at the priority."""
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    services = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out", rt_priority=12,
+                                plant=plant)
+    assert {s.name: _rt(s) for s in services} == {
+        "router": "12", "netem": "12", "recorder": None, **{f"plant-{v}": "12" for v in (1, 2, 3)},
+        **{f"agent-{v}": "12" for v in (1, 2, 3)}}
+    assert not any("--rt-priority" in s.argv for s in mission_services(
+        SCENARIOS / "paper.yaml", sc, out_dir="out", plant=plant))
+
+
+def test_every_router_of_a_multi_host_fleet_gets_it_in_lockstep(tmp_path):
+    from deploy.hosts import host_services, load_hosts
+
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    hosts_file = tmp_path / "hosts.yaml"
+    hosts_file.write_text("""hosts:
+  a: {listen: [tcp/127.0.0.1:7601], services: [netem, recorder, plant-3, agent-3]}
+  b: {listen: [tcp/127.0.0.1:7602], connect: [tcp/127.0.0.1:7601], services: [plant-1, agent-1]}
+  c: {listen: [tcp/127.0.0.1:7603], connect: [tcp/127.0.0.1:7601], services: [plant-2, agent-2]}
+""")
+    hosts = load_hosts(hosts_file, mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out"))
+    services = mission_services(SCENARIOS / "paper.yaml", sc, out_dir="out", rt_priority=10)
+    for host in "abc":
+        router = host_services(services, hosts, host)[0]
+        assert router.name == f"router-{host}" and _rt(router) == "10", router
 
 
 ARENAS = r"""
