@@ -53,8 +53,8 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     (30-min soaks at x20: more overruns with the plants at the agents' priority than without).
     In lockstep every tick waits on the whole chain (agent -> router -> plant and netem ->
     router -> agent), so the router, netem, the plants and the agents all run at it: under the
-    default scheduler each hop's wake-up waits behind whatever else the cores run (the
-    recorder above all), and the paper mission runs ~1.8x slower here (BENCHMARKS.md). The
+    default scheduler each hop's woken thread waits for a core, and the paper mission runs
+    ~1.8x slower here (BENCHMARKS.md; leaving any one of them out gives almost nothing). The
     recorder never does: nothing waits for it."""
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")

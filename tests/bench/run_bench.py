@@ -239,8 +239,9 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   messages/s with the views on. Every process
   also moves its set-up heap out of the cyclic collector before its loop (`gc.freeze`: a full
   collection of a set-up agent or plant was 20–100 ms with the GIL held).
-- What would reach 50× here: fewer processes and threads on the tick's path (each hop is a
-  wake-up, 30–45 µs of CPU here). Fewer messages a tick alone does not: netem's per-packet link
+- (Superseded by the 18:20 measurement below: what kept the lockstep mission under 50× was
+  the scheduler, not the CPU.) What would reach 50× here: fewer processes and threads on the
+  tick's path (each hop is a wake-up, 30–45 µs of CPU here). Fewer messages a tick alone does not: netem's per-packet link
   events sent as one message a tick (a throw-away change at 14:55, three interleaved pairs)
   gave 29–35× against 31–35×, inside the spread.
 - Measured 2026-12-15 16:00 UTC: the CPU of every thread in the mission window of one lockstep
@@ -254,6 +255,23 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   thread (35x and 31x against 38x and 36x plain, two interleaved pairs); one rx worker thread
   per process (`ZENOH_RUNTIME='(rx: (worker_threads: 1))'`: 30x, 29x, 27x against 26x, 28x,
   27x plain, three pairs, the VM slow that hour).
+- Measured 2026-12-15 18:20–18:50 UTC: where a lockstep tick's 2.5–2.7 ms went, from the
+  router's timestamp of every sample (a passive client subscribed to everything, 72,183
+  samples of one run) and the agents' own clock: netem's clock message of tick k reaches an
+  agent's callback 0.25–0.33 ms (median; mean 0.5 ms) after the router stamped it, the loop
+  runs 0.2 ms later, computes for 0.24 ms and publishes; the last agent's packet is at the
+  router 1.9 ms after the clock (the first 1.1 ms), netem's next clock 0.6 ms after that,
+  though netem's own work is ~0.15 ms of it. The time is in the wake-ups of a chain of
+  threads in seven processes, not in the work. The same run with every thread of router,
+  netem, plants and agents under SCHED_FIFO (the recorder under the default scheduler):
+  72×, 71× (no views), 68×, 73× (views on) against 38–40×; with only agents and plants, or
+  only agents, netem and router, under it: 41–44×; the recorder under SCHED_IDLE and the
+  others under the default scheduler: 36–38× (no gain). A woken thread under the default
+  scheduler waits for the scheduler to give it a core; under SCHED_FIFO it takes one at once,
+  and every hop of the tick needs that. Hence `cpf launch --rt-priority N` in lockstep gives N
+  to the whole chain (router, netem, plants, agents), and the lockstep rows above are measured
+  with it, the default scheduler's beside them. Router endpoints on a Unix socket instead of
+  TCP on loopback: 37× against 38× (no gain).
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
