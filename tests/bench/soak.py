@@ -8,7 +8,10 @@ first 10 minutes of mission time, or the first quarter of a shorter run) and at 
 RSS growth after the warm-up, the mean CPU; the recorder's drops (messages the agents and
 netem say they published that are not in the recording) and each agent's loop overruns (and
 how many of them every agent had at once: the machine, not a loop). The agents run under
-SCHED_FIFO (``--rt-priority``, default 10), as a vehicle's control loop is run.
+SCHED_FIFO (``--rt-priority``, default 10), as a vehicle's control loop is run. A probe process
+per CPU beside the fleet (SCHED_FIFO above it, sleeping 1 ms at a time) notes every stall of the
+machine itself (a wake-up more than 2 ms late): the report tells the overruns that began
+inside one from the others.
 
     python -m tests.bench.soak [--scenario S] [--mission-s 7200] [--time-scale 20]
                                [--sample-s 2] [--out SOAK.md] [--work DIR] [--rt-priority 10]
@@ -145,6 +148,129 @@ def overrun_ticks(rec, fleet: str, ids) -> dict[int, list[int]]:
     return out
 
 
+def overrun_windows(rec, fleet: str, ids, dt_s: float, time_scale: float) -> dict[int, list[tuple[float, float]]]:
+    """Per agent, the wall-time window [s, Unix] in which each overrun tick lost its time: from
+    one period (``dt_s`` of mission time) before its deadline, so that the tick before it,
+    whose work may have run late, is in it, to its start. Deadlines from the mission epoch
+    netem announced (recorded on the clock key) and the tick's number, as the agent's own
+    ``Ticker`` has them; the start is the deadline plus the tick's ``late_ms`` (wall time)."""
+    epochs = [m["epoch_unix_s"] for m in rec.messages.get(f"cpf/{fleet}/clock", [])
+              if isinstance(m.get("epoch_unix_s"), (int, float))]
+    if not epochs:
+        return {vid: [] for vid in ids}
+    epoch, period = float(epochs[0]), dt_s / time_scale
+    out = {}
+    for vid in ids:
+        windows, last = [], 0
+        for m in rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", []):
+            n = int(m.get("overruns", 0))
+            if n > last:
+                deadline = epoch + int(m["k"]) * period
+                windows.append((deadline - period, deadline + float(m.get("late_ms") or 0.0) / 1e3))
+            last = n
+        out[vid] = windows
+    return out
+
+
+STALL_PERIOD_S = 0.001     # the stall probe sleeps this long at a time
+STALL_S = 0.002            # and notes every wake-up later than this
+STALL_PRIORITY = 90        # SCHED_FIFO above the fleet's processes: only the machine delays it
+
+
+def probe_stalls(now, sleep, stop: threading.Event, period_s: float = STALL_PERIOD_S,
+                 stall_s: float = STALL_S) -> list[tuple[float, float]]:
+    """Sleep ``period_s`` at a time until ``stop`` is set; return the intervals [due, woke]
+    [s of ``now``] of the wake-ups later than ``stall_s``: time in which the machine did not run
+    this thread. ``now``/``sleep``: the clock (``time.time``, ``time.sleep`` in the soak)."""
+    stalls = []
+    due = now() + period_s
+    while not stop.is_set():
+        wait = due - now()
+        if wait > 0:
+            sleep(wait)
+        woke = now()
+        if woke - due > stall_s:
+            stalls.append((due, woke))
+        due = max(due + period_s, woke)
+    return stalls
+
+
+class StallProbe:
+    """One process per CPU (each pinned to its CPU; no GIL shared with the sampler), nothing
+    to do with the fleet, that watch the machine itself (``probe_stalls`` on the wall clock)
+    under SCHED_FIFO at STALL_PRIORITY when the OS grants it: a stall one of them sees is the
+    hypervisor's or the kernel's on that CPU, not a cpf loop's. ``stalls`` (every CPU's, in
+    time order) and ``fifo`` are filled in when the block ends."""
+
+    def __init__(self) -> None:
+        self.stalls: list[tuple[float, float]] = []
+        self.fifo = False
+
+    def __enter__(self) -> "StallProbe":
+        cpus = sorted(os.sched_getaffinity(0))
+        self._runs = []
+        for cpu in cpus:
+            out = tempfile.NamedTemporaryFile(prefix=f"cpf-stalls-{cpu}-", suffix=".json", delete=False)
+            out.close()
+            self._runs.append((out.name, subprocess.Popen(
+                [sys.executable, "-m", "tests.bench.soak", "--stall-probe", out.name, "--cpu", str(cpu)],
+                cwd=ROOT)))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        fifo = []
+        for path, proc in self._runs:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(10)
+                got = json.loads(Path(path).read_text() or "{}")
+                self.stalls += [tuple(x) for x in got.get("stalls", [])]
+                fifo.append(bool(got.get("fifo")))
+            except (subprocess.TimeoutExpired, ValueError, OSError):
+                proc.kill()
+                proc.wait()
+            finally:
+                os.unlink(path)
+        self.stalls.sort()
+        self.fifo = bool(fifo) and all(fifo)
+
+
+def _stall_probe_main(path: str, cpu: int | None) -> int:
+    """A probe process: on ``cpu``, until SIGTERM; then write {"fifo", "stalls"} to path."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(STALL_PRIORITY))
+        fifo = True
+    except (PermissionError, AttributeError, OSError):
+        fifo = False
+    stalls = probe_stalls(time.time, time.sleep, stop)
+    Path(path).write_text(json.dumps({"fifo": fifo, "stalls": stalls}))
+    return 0
+
+
+def in_stalls(windows: dict[int, list[tuple[float, float]]], stalls: list[tuple[float, float]],
+              slack_s: float = 0.001) -> dict[int, int]:
+    """Per agent, how many of its overrun windows overlap a stall of the machine (within
+    ``slack_s``: the probe's own period)."""
+    return {vid: sum(1 for d, s in ws if any(a <= s + slack_s and b >= d - slack_s for a, b in stalls))
+            for vid, ws in windows.items()}
+
+
+def stall_cover(stalls: list[tuple[float, float]], period_s: float, slack_s: float = 0.001) -> float:
+    """Wall time [s] in which an overrun window would meet a stall (each stall widened as
+    ``in_stalls`` matches it: a tick's period before, the slack either side), overlaps merged:
+    the share of the run in which an overrun would be put down to the machine by chance."""
+    total, end = 0.0, float("-inf")
+    for a, b in sorted((a - slack_s, b + period_s + slack_s) for a, b in stalls):
+        if b > end:
+            total += b - max(a, end)
+            end = b
+    return total
+
+
 def steal_s() -> float | None:
     """CPU time this (virtual) machine's CPUs waited for the hypervisor so far [s] (/proc/stat)."""
     try:
@@ -228,8 +354,9 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
                                 start_new_session=True)
         done = threading.Event()
         try:
-            series, all_up = sample_children(log_path, proc, sample_s, done)
-            code = proc.wait(mission_s / time_scale + 120)
+            with StallProbe() as probe:
+                series, all_up = sample_children(log_path, proc, sample_s, done)
+                code = proc.wait(mission_s / time_scale + 120)
         finally:
             done.set()
             if proc.poll() is None:
@@ -252,9 +379,11 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
     drops = recorder_drops(rec, fleet, sc.ids)
     overruns = agent_overruns(rec, fleet, sc.ids)
     ticks = overrun_ticks(rec, fleet, sc.ids)
+    windows = overrun_windows(rec, fleet, sc.ids, 1.0 / sc.rates.control_hz, time_scale)
     del rec
     log_text = log_path.read_text()
     rt_granted = rt_priority is not None and f"--rt-priority {rt_priority}: not" not in log_text
+    (work / "stalls.json").write_text(json.dumps({"stalls": probe.stalls, "overrun_windows": windows}))
     metrics = json.loads((work / "run" / "metrics.json").read_text())
     figure = out.with_name("soak.png")
     plot(series, figure, warmup_wall_s)
@@ -264,7 +393,11 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
               "ticks": int(round(sc.duration_s * sc.rates.control_hz)),
               "load": (load_start, load_end), "rt_priority": rt_priority,
               "rt_granted": rt_granted, "overrun_ticks": ticks, "shared_stalls": shared_stalls(ticks),
-              "steal_s": None if steal_start is None or steal_end is None else steal_end - steal_start}
+              "steal_s": None if steal_start is None or steal_end is None else steal_end - steal_start,
+              "stalls": [(a - started, b - a) for a, b in probe.stalls], "probe_fifo": probe.fifo,
+              "overruns_in_stalls": in_stalls(windows, probe.stalls),
+              "stall_cover": stall_cover(probe.stalls, 1.0 / sc.rates.control_hz / time_scale)
+              / max(1e-9, time.time() - started)}
     out.write_text(_markdown(result, scenario, warmup_wall_s))
     return result
 
@@ -303,9 +436,29 @@ def _markdown(r: dict, scenario: Path, warmup_wall_s: float) -> str:
                  if any(r["overrun_ticks"].values()) else "")
               + (f"; the hypervisor took {r['steal_s']:.1f} s of CPU time (steal) during the run"
                  if r.get("steal_s") is not None else "") + ".",
+              _stall_line(r),
               f"coordination_error of the run: {r['coordination_error']:.3g}.", "",
               f"![RSS and CPU over time]({Path(r['figure']).name})", ""]
     return "\n".join(lines)
+
+
+def _stall_line(r: dict) -> str:
+    """What the stall probe saw, and the agents' overruns inside and outside those stalls."""
+    stalls = r["stalls"]
+    long_ = [(t, d) for t, d in stalls if d >= 0.02]
+    inside, total = r["overruns_in_stalls"], r["agent_overruns"]
+    return (f"The machine itself: a probe process on each CPU (nothing to do with the fleet, "
+            f"{'SCHED_FIFO priority ' + str(STALL_PRIORITY) if r['probe_fifo'] else 'default scheduler'}, "
+            f"sleeping {STALL_PERIOD_S * 1e3:g} ms at a time) woke more than {STALL_S * 1e3:g} ms late "
+            f"{len(stalls)} times, longest {max((d for _, d in stalls), default=0.0) * 1e3:.1f} ms"
+            + (f"; {len(long_)} of 20 ms or more, at {', '.join(f'{t:.0f}' for t, _ in long_)} s of wall time"
+               if long_ else "")
+            + f" (those stalls, each widened by a tick, cover {100 * r['stall_cover']:.1f} % of the "
+            f"run's wall time)"
+            + ". Agent overruns that began inside one of those stalls (on either CPU): "
+            + ", ".join(f"agent {v}: {inside.get(v, 0)}" for v in total)
+            + "; outside them: " + ", ".join(f"agent {v}: {n - inside.get(v, 0)}" for v, n in total.items())
+            + ".")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -318,14 +471,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=None, help="run directory (default: a temporary one)")
     ap.add_argument("--rt-priority", type=int, default=RT_PRIORITY,
                     help=f"the agents under SCHED_FIFO at this priority (default {RT_PRIORITY}; 0: the default scheduler)")
+    ap.add_argument("--stall-probe", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--cpu", type=int, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.stall_probe is not None:
+        return _stall_probe_main(str(a.stall_probe), a.cpu)
     with tempfile.TemporaryDirectory(prefix="cpf-soak-") as tmp:
         r = run_soak(a.scenario, mission_s=a.mission_s, time_scale=a.time_scale,
                      sample_s=a.sample_s, out=a.out, work=a.work or Path(tmp),
                      rt_priority=a.rt_priority or None)
     worst = max((row["growth_after_warmup"] for row in r["rows"]), default=0.0)
     print(f"wrote {a.out} and {r['figure']}: worst RSS growth after warm-up {worst * 100:+.2f} %, "
-          f"recorder drops {sum(r['recorder_drops'].values())}, overruns {r['agent_overruns']}")
+          f"recorder drops {sum(r['recorder_drops'].values())}, overruns {r['agent_overruns']} "
+          f"({r['overruns_in_stalls']} of them inside the machine's {len(r['stalls'])} stalls)")
     return 0
 
 
