@@ -134,18 +134,19 @@ def agent_overruns(rec, fleet: str, ids) -> dict[int, int]:
     return out
 
 
+def _overrun_telemetry(rec, fleet: str, vid: int):
+    """The telemetry messages of agent vid that count one more overrun than the tick before."""
+    last = 0
+    for m in rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", []):
+        n = int(m.get("overruns", 0))
+        if n > last:
+            yield m
+        last = n
+
+
 def overrun_ticks(rec, fleet: str, ids) -> dict[int, list[int]]:
     """Per agent, the ticks whose telemetry counts one more overrun than the tick before."""
-    out = {}
-    for vid in ids:
-        ticks, last = [], 0
-        for m in rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", []):
-            n = int(m.get("overruns", 0))
-            if n > last:
-                ticks.append(int(m["k"]))
-            last = n
-        out[vid] = ticks
-    return out
+    return {vid: [int(m["k"]) for m in _overrun_telemetry(rec, fleet, vid)] for vid in ids}
 
 
 def overrun_windows(rec, fleet: str, ids, dt_s: float, time_scale: float) -> dict[int, list[tuple[float, float]]]:
@@ -159,17 +160,9 @@ def overrun_windows(rec, fleet: str, ids, dt_s: float, time_scale: float) -> dic
     if not epochs:
         return {vid: [] for vid in ids}
     epoch, period = float(epochs[0]), dt_s / time_scale
-    out = {}
-    for vid in ids:
-        windows, last = [], 0
-        for m in rec.messages.get(f"cpf/{fleet}/v/{vid}/telemetry", []):
-            n = int(m.get("overruns", 0))
-            if n > last:
-                deadline = epoch + int(m["k"]) * period
-                windows.append((deadline - period, deadline + float(m.get("late_ms") or 0.0) / 1e3))
-            last = n
-        out[vid] = windows
-    return out
+    deadline = lambda m: epoch + int(m["k"]) * period
+    return {vid: [(deadline(m) - period, deadline(m) + float(m.get("late_ms") or 0.0) / 1e3)
+                  for m in _overrun_telemetry(rec, fleet, vid)] for vid in ids}
 
 
 STALL_PERIOD_S = 0.001     # the stall probe sleeps this long at a time
