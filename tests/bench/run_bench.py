@@ -352,7 +352,7 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         "| measure | value | target | |",
         "|---|---|---|---|",
         f"| lockstep paper mission (400 s), recorder views on, the tick's chain (router, netem, plants, "
-        f"agents) under SCHED_FIFO (`cpf launch --rt-priority {rb.RT_PRIORITY}`): mission wall time | "
+        f"agents) under SCHED_FIFO (`cpf launch --rt-priority {ls['rt_priority']}`): mission wall time | "
         f"{ls['mission_wall_s']:.1f} s = {ls['rtf']:.0f}× real time ({ls['wall_total_s']:.1f} s with "
         f"start-up and the report) | ≥ 50× | {met(ls['rtf'] >= 50)} |",
         f"| the same, recorder without views (`--no-views`) | {lsn['mission_wall_s']:.1f} s = "
@@ -363,7 +363,7 @@ def write_report(path: Path, mission: dict, rows: list[dict], runtime: dict,
         f"p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms ({lat['received']}/{lat['sent']} packets) | "
         f"p50 < 1 ms, p99 < 5 ms | {met(lat['p50_ms'] < 1 and lat['p99_ms'] < 5)} |",
         f"| with mutual TLS and access control (`cpf launch --secure`): lockstep paper mission, no views, "
-        f"`--rt-priority {rb.RT_PRIORITY}` | "
+        f"`--rt-priority {lss['rt_priority']}` | "
         f"{lss['mission_wall_s']:.1f} s = {lss['rtf']:.0f}× real time (plain, no views: {lsn['rtf']:.0f}×) | "
         f"≥ 40× | {met(lss['rtf'] >= 40)} |",
         f"| with mutual TLS and access control: packet latency agent → netem → agent | "

@@ -103,7 +103,7 @@ def bench_lockstep(views: bool = True, secure: bool = False, rt_priority: int | 
         spans = [(lt[-1] - lt[0]) / 1e9 for _, lt in tel.values()]
         mission_wall = max(spans) * 4000 / 3999
         return {"wall_total_s": wall_total, "mission_wall_s": mission_wall,
-                "rtf": 400.0 / mission_wall, "rtf_total": 400.0 / wall_total}
+                "rtf": 400.0 / mission_wall, "rtf_total": 400.0 / wall_total, "rt_priority": rt_priority}
 
 
 def bench_jitter(control_hz: float, duration_s: float = 30.0, rt_priority: int | None = None) -> dict:
