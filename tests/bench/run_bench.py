@@ -272,6 +272,11 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   to the whole chain (router, netem, plants, agents), and the lockstep rows above are measured
   with it, the default scheduler's beside them. Router endpoints on a Unix socket instead of
   TCP on loopback: 37× against 38× (no gain).
+- `cpf simulate`, 2026-12-15 20:10 (`-X importtime`): of numba's registry loading at the
+  first cached kernel, 0.14 s is `numba.np.arraymath` importing all of `scipy.linalg` at its
+  import to check that a BLAS exists (`ensure_blas`); the kernels use no BLAS. Skipping it
+  would mean patching numba's module before its registries load (not done: a monkey-patch of a
+  third-party library).
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
