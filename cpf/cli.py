@@ -172,7 +172,7 @@ def gains(
     typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
 
 
-RtOpt = typer.Option(None, "--rt-priority", help="run the process under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE): its ticks start on time, and a lockstep tick is not put behind the recorder")
+RtOpt = typer.Option(None, "--rt-priority", help="run the process under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE): realtime ticks start on time on a busy machine; lockstep ticks do not wait for a core at each hop")
 
 
 def _realtime_priority(priority: int | None, who: str) -> None:

@@ -54,7 +54,7 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     In lockstep every tick waits on the whole chain (agent -> router -> plant and netem ->
     router -> agent), so the router, netem, the plants and the agents all run at it: under the
     default scheduler each hop's woken thread waits for a core, and the paper mission runs
-    ~1.8x slower here (BENCHMARKS.md; leaving any one of them out gives almost nothing). The
+    1.7-1.9x slower here (BENCHMARKS.md; leaving any one of them out gives almost nothing). The
     recorder never does: nothing waits for it."""
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
