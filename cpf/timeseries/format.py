@@ -82,7 +82,9 @@ class MissionSeries:
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
-        np.savez_compressed(path, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
+        # stored, not deflated: the signals are floats that deflate by a quarter only, at
+        # 0.1 s of CPU for the paper mission (2.8 MB instead of 2.1 MB)
+        np.savez(path, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
         return path
 
     @classmethod
