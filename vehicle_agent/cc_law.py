@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -61,17 +62,47 @@ def cc_step(
     on. Law (10) is then linear with a known input for each vehicle, integrated by classical
     RK4. Returns ``(gamma_dot_at_start, gamma_next, z_next)``; gamma_dot_at_start is the rate
     the PF law uses over the period (eta = gamma_dot - v_L).
+
+    The step runs in a compiled kernel (``_cc_rk4``: one scalar loop over vehicles, the
+    formulas of ``cc_rates`` in their algebraic order, so the result is the same to the bit as
+    the same RK4 written with ``cc_rates`` over arrays; ~1.5 us instead of ~22 us for N = 3).
     """
-    nbr = np.asarray(gamma_neighbours_at, dtype=float)
+    f64 = np.float64
+    gamma = np.ascontiguousarray(gamma, dtype=f64)
+    z = np.ascontiguousarray(z, dtype=f64)
+    nbr = np.ascontiguousarray(gamma_neighbours_at, dtype=f64)
+    count = np.ascontiguousarray(n_neighbours, dtype=f64)
+    n = gamma.shape[0] if gamma.ndim == 1 else -1
+    if z.shape != (n,) or nbr.shape != (n, len(RK4_NODES)) or count.shape != (n,):
+        raise ValueError(f"cc_step: expected gamma, z, n_neighbours of shape (N,) and "
+                         f"gamma_neighbours_at (N, {len(RK4_NODES)}), got {gamma.shape}, "
+                         f"{z.shape}, {count.shape} and {nbr.shape}")
+    return _cc_rk4(gamma, z, nbr, count, float(v_L), float(gains.a1), float(gains.a2),
+                   float(dt))
 
-    def rates(node, g, zz):
-        return cc_rates(g, zz, n_neighbours * g - nbr[:, node], v_L, gains)
 
+@njit(cache=True, error_model="numpy")
+def _cc_rk4(gamma, z, nbr, count, v_L, a1, a2, dt):  # pragma: no cover - compiled
+    """RK4 of law (10) over dt for each vehicle; nbr[i, m]: its neighbours' sum at node m."""
+    n = gamma.shape[0]
+    gamma_dot0, gamma_next, z_next = np.empty(n), np.empty(n), np.empty(n)
     h = 0.5 * dt
-    k1g, k1z = rates(0, gamma, z)
-    k2g, k2z = rates(1, gamma + h * k1g, z + h * k1z)
-    k3g, k3z = rates(1, gamma + h * k2g, z + h * k2z)
-    k4g, k4z = rates(2, gamma + dt * k3g, z + dt * k3z)
-    gamma_next = gamma + dt / 6.0 * (k1g + 2 * k2g + 2 * k3g + k4g)
-    z_next = z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z)
-    return k1g, gamma_next, z_next
+    a12 = a1 + a2
+    w = dt / 6.0
+    for i in range(n):
+        g, zz, m = gamma[i], z[i], count[i]
+        d = m * g - nbr[i, 0]                        # disagreement at the start
+        k1g, k1z = v_L + zz - d / a1, -a12 * zz + d   # cc_rates
+        g2, z2 = g + h * k1g, zz + h * k1z
+        d = m * g2 - nbr[i, 1]                       # the middle
+        k2g, k2z = v_L + z2 - d / a1, -a12 * z2 + d
+        g3, z3 = g + h * k2g, zz + h * k2z
+        d = m * g3 - nbr[i, 1]
+        k3g, k3z = v_L + z3 - d / a1, -a12 * z3 + d
+        g4, z4 = g + dt * k3g, zz + dt * k3z
+        d = m * g4 - nbr[i, 2]                       # the end
+        k4g, k4z = v_L + z4 - d / a1, -a12 * z4 + d
+        gamma_dot0[i] = k1g
+        gamma_next[i] = g + w * (k1g + 2 * k2g + 2 * k3g + k4g)
+        z_next[i] = zz + w * (k1z + 2 * k2z + 2 * k3z + k4z)
+    return gamma_dot0, gamma_next, z_next

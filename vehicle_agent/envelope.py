@@ -24,6 +24,7 @@ import numpy as np
 
 GAMMA_TRAVEL_S = 60.0
 E_NORM_MARGIN_M = 50.0
+_add_reduce = np.add.reduce
 
 
 @dataclass(frozen=True)
@@ -62,19 +63,20 @@ class Envelope:
         that must stay finite."""
         named = (("gamma", gamma), ("e_norm", e_norm_m), *values.items())
         total = 0.0
-        for _, arr in named:
-            total += np.asarray(arr).sum()          # NaN and inf survive the sum
+        for _, arr in named:                        # NaN and inf survive the sum
+            total += _add_reduce(np.asarray(arr), None)     # (the ufunc: no wrapper, 1 us)
         if not math.isfinite(total):                # cheap first look
             for name, arr in named:
                 bad = ~np.isfinite(np.asarray(arr, dtype=float).reshape(len(ids), -1)).all(axis=1)
                 if bad.any():
                     return Divergence(t_s, int(ids[int(np.argmax(bad))]), f"{name} is not finite")
-        hi, lo = int(np.argmax(gamma)), int(np.argmin(gamma))
+        gamma, e_norm_m = np.asarray(gamma), np.asarray(e_norm_m)
+        hi, lo = int(gamma.argmax()), int(gamma.argmin())
         spread = float(gamma[hi] - gamma[lo])
         if spread > self.gamma_spread_max:
             return Divergence(t_s, int(ids[hi]), f"|gamma_{ids[hi]} - gamma_{ids[lo]}| = "
                                                  f"{spread:.4g} > {self.gamma_spread_max:.4g}")
-        worst = int(np.argmax(e_norm_m))
+        worst = int(e_norm_m.argmax())
         if e_norm_m[worst] > self.e_norm_max_m:
             return Divergence(t_s, int(ids[worst]), f"|e| = {e_norm_m[worst]:.4g} m > "
                                                     f"{self.e_norm_max_m:.4g} m")

@@ -137,3 +137,37 @@ def test_coordination_error_decays_at_the_slowest_mode():
     spread0 = np.ptp(GAMMA0)
     predicted = spread0 * math.exp(-rate * 20.0)
     assert predicted / 2 < np.ptp(gamma) < 2 * predicted
+
+
+def rk4_with_cc_rates(gamma, z, nbr, count, v_L, gains, dt):
+    """The step written over arrays with ``cc_rates``: what the compiled kernel must equal."""
+    def rates(node, g, zz):
+        return cc_rates(g, zz, count * g - nbr[:, node], v_L, gains)
+
+    h = 0.5 * dt
+    k1g, k1z = rates(0, gamma, z)
+    k2g, k2z = rates(1, gamma + h * k1g, z + h * k1z)
+    k3g, k3z = rates(1, gamma + h * k2g, z + h * k2z)
+    k4g, k4z = rates(2, gamma + dt * k3g, z + dt * k3z)
+    return (k1g, gamma + dt / 6.0 * (k1g + 2 * k2g + 2 * k3g + k4g),
+            z + dt / 6.0 * (k1z + 2 * k2z + 2 * k3z + k4z))
+
+
+@pytest.mark.parametrize("n", [1, 3, 50])
+def test_the_compiled_step_is_law_10_by_rk4_to_the_bit(n):
+    """cc_step's kernel against RK4 of ``cc_rates`` over arrays: the same bits, for random
+    states, gains, neighbour counts and periods (a swapped node or sign would differ at once)."""
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        gains = CCGains(*rng.uniform(0.05, 3.0, 2))
+        gamma, z = rng.normal(size=n), rng.normal(size=n)
+        nbr, count = rng.normal(size=(n, 3)), rng.integers(0, 5, n).astype(float)
+        v_L, dt = rng.uniform(0.1, 1.0), rng.uniform(0.01, 1.0)
+        got = cc_step(gamma, z, nbr, count, v_L, gains, dt)
+        for a, b in zip(got, rk4_with_cc_rates(gamma, z, nbr, count, v_L, gains, dt)):
+            assert np.array_equal(a, b)
+
+
+def test_a_step_with_mismatched_shapes_names_them():
+    with pytest.raises(ValueError, match="gamma_neighbours_at"):
+        cc_step(np.zeros(3), np.zeros(3), np.zeros((3, 2)), np.zeros(3), V_L, GAINS, 0.1)
