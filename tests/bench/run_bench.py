@@ -277,6 +277,22 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   import to check that a BLAS exists (`ensure_blas`); the kernels use no BLAS. Skipping it
   would mean patching numba's module before its registries load (not done: a monkey-patch of a
   third-party library).
+- `cpf simulate`, 2026-12-15 20:30–21:15 (session 9), timed from marks inside the process
+  and sampled with py-spy: the mission started 0.34–0.36 s after the process (imports: numba
+  0.13 s, pydantic and the scenario 0.1 s, numpy 0.04 s, typer 0.03 s), ran 1.0 s, of which
+  the first cached kernel's load 0.31 s (numba's registries 0.26 s), and 0.5 s passed after
+  it: `timeseries.npz` took 0.11 s of zlib (level 6) while both figure children drew on the
+  two cores, then the wait for the errors figure. Kept: `timeseries.npz` stored, not deflated
+  (`np.savez`: the float signals deflate by a quarter only; 2.8 MB instead of 2.1 MB, 3 ms
+  instead of 107 ms); law (10)'s RK4 step in a compiled kernel (`cc_law._cc_rk4`, 22 → 1.5 µs
+  a tick for 3 vehicles, the same bits); the envelope's fleet check without numpy's wrappers
+  (11 → 6 µs a tick). Now: the mission 0.9 s (0.6 s warm, spread thin: the path evaluation
+  12 µs a tick, the relay and the in-memory bus, the neighbour tables, the plant's wrapper),
+  then 0.33–0.36 s that are the errors figure alone (creating its ~144 ticks ~0.1 s, the tick
+  labels' extents, the log labels' mathtext; a second draw in the same process takes as long,
+  so warming the worker up gains nothing; the log axes without minor ticks would save 0.03 s,
+  not done: it changes the figure). Five alternated runs at 21:00: 1.68 s against the bare
+  loop's 1.86 s (0.90).
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
