@@ -293,6 +293,11 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   so warming the worker up gains nothing; the log axes without minor ticks would save 0.03 s,
   not done: it changes the figure). Five alternated runs at 21:00: 1.68 s against the bare
   loop's 1.86 s (0.90).
+- Tried 2026-12-15 22:00 and not kept: a short custom time slice for every thread of the
+  launch's processes under the default scheduler (EEVDF's `sched_attr.sched_runtime` = 0.1 ms
+  through `sched_setattr`, no privilege needed; the recorder with or without it), so that a woken
+  thread of the tick's chain would preempt sooner without SCHED_FIFO: lockstep 37×, 36×, 29×
+  against 36×, 35×, 33× (three interleaved pairs): no gain beyond the spread.
 - Numbers on this 2-core machine move by ±20 % from run to run when the processes compete.
 """
 
