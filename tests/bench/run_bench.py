@@ -277,7 +277,7 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   import to check that a BLAS exists (`ensure_blas`); the kernels use no BLAS. Skipping it
   would mean patching numba's module before its registries load (not done: a monkey-patch of a
   third-party library).
-- `cpf simulate`, 2026-12-15 20:30–21:15 (session 9), timed from marks inside the process
+- `cpf simulate`, 2026-12-15 20:30–21:00 (session 9), timed from marks inside the process
   and sampled with py-spy: the mission started 0.34–0.36 s after the process (imports: numba
   0.13 s, pydantic and the scenario 0.1 s, numpy 0.04 s, typer 0.03 s), ran 1.0 s, of which
   the first cached kernel's load 0.31 s (numba's registries 0.26 s), and 0.5 s passed after
@@ -293,7 +293,7 @@ NOTES = """## Where the time goes (profiled: `CPF_PROFILE_DIR=DIR cpf launch …
   so warming the worker up gains nothing; the log axes without minor ticks would save 0.03 s,
   not done: it changes the figure). Five alternated runs at 21:00: 1.68 s against the bare
   loop's 1.86 s (0.90).
-- Tried 2026-12-15 22:00 and not kept: a short custom time slice for every thread of the
+- Tried 2026-12-15 21:10 and not kept: a short custom time slice for every thread of the
   launch's processes under the default scheduler (EEVDF's `sched_attr.sched_runtime` = 0.1 ms
   through `sched_setattr`, no privilege needed; the recorder with or without it), so that a woken
   thread of the tick's chain would preempt sooner without SCHED_FIFO: lockstep 37×, 36×, 29×
