@@ -202,12 +202,21 @@ class StallProbe:
     def __enter__(self) -> "StallProbe":
         cpus = sorted(os.sched_getaffinity(0))
         self._runs = []
-        for cpu in cpus:
-            out = tempfile.NamedTemporaryFile(prefix=f"cpf-stalls-{cpu}-", suffix=".json", delete=False)
-            out.close()
-            self._runs.append((out.name, subprocess.Popen(
-                [sys.executable, "-m", "tests.bench.soak", "--stall-probe", out.name, "--cpu", str(cpu)],
-                cwd=ROOT)))
+        try:
+            for cpu in cpus:
+                out = tempfile.NamedTemporaryFile(prefix=f"cpf-stalls-{cpu}-", suffix=".json",
+                                                  delete=False)
+                out.close()
+                try:
+                    proc = subprocess.Popen([sys.executable, "-m", "tests.bench.soak",
+                                             "--stall-probe", out.name, "--cpu", str(cpu)], cwd=ROOT)
+                except BaseException:
+                    os.unlink(out.name)
+                    raise
+                self._runs.append((out.name, proc))
+        except BaseException:
+            self.__exit__()            # the probes already started are stopped, their files gone
+            raise
         return self
 
     def __exit__(self, *exc) -> None:

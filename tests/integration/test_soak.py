@@ -4,10 +4,12 @@ realtime run (the 2 h soak itself is run by hand only)."""
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
+from tests.bench import soak
 from tests.bench.soak import (in_stalls, overrun_windows, probe_stalls, run_soak, shared_stalls,
                               stall_cover)
 
@@ -90,3 +92,25 @@ def test_stall_cover_merges_the_widened_stalls():
     assert stall_cover([(10.0, 10.01), (10.012, 10.02), (20.0, 20.003)], 0.005) == \
         pytest.approx((10.026 - 9.999) + (20.009 - 19.999))
     assert stall_cover([], 0.005) == 0.0
+
+
+def test_a_probe_that_cannot_start_stops_those_already_running(monkeypatch):
+    """StallProbe starts one process per CPU; if a later one fails to start, the earlier
+    ones are stopped and their files removed before the error reaches the caller."""
+    import subprocess
+
+    real_popen, started = subprocess.Popen, []
+
+    def popen(*args, **kwargs):
+        if started:
+            raise OSError("no more processes")
+        started.append(real_popen(*args, **kwargs))
+        return started[-1]
+
+    monkeypatch.setattr(soak.os, "sched_getaffinity", lambda _: {0, 1})
+    monkeypatch.setattr(soak.subprocess, "Popen", popen)
+    probe = soak.StallProbe()
+    with pytest.raises(OSError, match="no more processes"):
+        probe.__enter__()
+    assert len(started) == 1 and started[0].poll() is not None       # stopped, reaped
+    assert not any(Path(path).exists() for path, _ in probe._runs)
