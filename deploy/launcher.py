@@ -123,8 +123,8 @@ class Outcome:
 
 
 def default_command(python: str) -> Command:
-    """``[python, "-m", "cpf.cli", *service.argv]``: each service is a ``cpf`` subcommand."""
-    return lambda service: [python, "-m", "cpf.cli", *service.argv]
+    """``[python, "-m", "cli", *service.argv]``: each service is a ``cpf`` subcommand."""
+    return lambda service: [python, "-m", "cli", *service.argv]
 
 
 class Child:
@@ -215,7 +215,7 @@ class Supervisor:
 
     services: start order is list order; names must be unique.
     connect: Zenoh router endpoints of the supervisor's session (and the children's default).
-    python: interpreter of the default command ``[python, "-m", "cpf.cli", *argv]``.
+    python: interpreter of the default command ``[python, "-m", "cli", *argv]``.
     command: ``service -> argv`` of the child process, replacing the default command (tests run
         ``python -c`` stand-ins with it); see :func:`default_command`.
     env: variables set on top of the launcher's environment for every child.

@@ -39,7 +39,7 @@ def _udp_port() -> int:
 def _vehicle_process(port: int, clock: str) -> Iterator[None]:
     """``cpf plant paper.yaml --vehicle 1 --mavlink udpin:127.0.0.1:PORT`` as a child process,
     stopped (SIGTERM, then SIGKILL) on every path."""
-    proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "plant", PAPER, "--vehicle", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "plant", PAPER, "--vehicle", "1",
                              "--clock", clock, "--mavlink", f"udpin:127.0.0.1:{port}"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)

@@ -68,7 +68,7 @@ def bench_simulate_process(repeat: int = 5) -> dict:
         return time.perf_counter() - t0
 
     with tempfile.TemporaryDirectory() as tmp:
-        simulate = [sys.executable, "-m", "cpf.cli", "simulate", "deploy/scenarios/paper.yaml",
+        simulate = [sys.executable, "-m", "cli", "simulate", "deploy/scenarios/paper.yaml",
                     "--out", tmp]
         bare = [sys.executable, "-m", "tests.bench.bare_rk4"]
         timed(simulate)                     # the compiled kernels' cache, the page cache

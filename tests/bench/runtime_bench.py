@@ -39,7 +39,7 @@ def _procs():
     started: list[subprocess.Popen] = []
 
     def start(*argv: str, **kw) -> subprocess.Popen:
-        p = subprocess.Popen([PY, "-m", "cpf.cli", *argv], cwd=ROOT, start_new_session=True,
+        p = subprocess.Popen([PY, "-m", "cli", *argv], cwd=ROOT, start_new_session=True,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, **kw)
         started.append(p)
         return p
@@ -75,7 +75,7 @@ def _launch(scenario: Path, out: Path, *extra: str, secure: bool = False) -> flo
         secure_init(out.parent / "pki", scenario, listen=endpoint)
         extra = (*extra, "--secure", str(out.parent / "pki"))
     t0 = time.perf_counter()
-    done = subprocess.run([PY, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out), "--listen",
+    done = subprocess.run([PY, "-m", "cli", "launch", str(scenario), "--out", str(out), "--listen",
                            endpoint, *extra], cwd=ROOT, stdout=subprocess.DEVNULL,
                           env={**os.environ, "MPLBACKEND": "Agg"})
     if done.returncode not in (0, 4):      # 4: the run degraded (overruns): what a bench measures

@@ -349,7 +349,7 @@ def run_soak(scenario: Path, *, mission_s: float, time_scale: float, sample_s: f
     steal_start = steal_s()
     rt = ("--rt-priority", str(rt_priority)) if rt_priority is not None else ()
     with open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "cpf.cli", "launch", str(sc_path), "--out",
+        proc = subprocess.Popen([sys.executable, "-m", "cli", "launch", str(sc_path), "--out",
                                  str(work / "run"), "--listen", endpoint, "--clock", "realtime",
                                  "--time-scale", repr(float(time_scale)), "--no-views", *rt],
                                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT,

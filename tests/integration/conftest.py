@@ -91,7 +91,7 @@ class Launch(LaunchedGroup):
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
-        self._start([sys.executable, "-m", "cpf.cli", "launch", str(scenario), "--out", str(out),
+        self._start([sys.executable, "-m", "cli", "launch", str(scenario), "--out", str(out),
                      "--listen", self.endpoint, *extra],
                     out, out.parent / f"{out.name}.log", env)
 

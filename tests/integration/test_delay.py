@@ -21,7 +21,7 @@ from .test_distributed import _assert_close
 
 
 def _cli(*args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "cpf.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True,
                           cwd=ROOT, timeout=timeout_s, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
 
 

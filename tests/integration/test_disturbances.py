@@ -51,10 +51,10 @@ def test_disturbances_as_processes_equal_simulate(tmp_path, launch):
 
 
 def test_disturb_command_refuses_bad_input_in_one_line():
-    r = subprocess.run([sys.executable, "-m", "cpf.cli", "gs", "disturb", "2", "current",
+    r = subprocess.run([sys.executable, "-m", "cli", "gs", "disturb", "2", "current",
                         "v_ned_m_s=[0.3,0]"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "v_ned_m_s" in r.stderr, r.stderr
-    r = subprocess.run([sys.executable, "-m", "cpf.cli", "gs", "disturb", "2", "wind"],
+    r = subprocess.run([sys.executable, "-m", "cli", "gs", "disturb", "2", "wind"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 2 and "wind" in r.stderr and "current" in r.stderr, r.stderr
 

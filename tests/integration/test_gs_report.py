@@ -168,7 +168,7 @@ def test_missing_vehicle_file_falls_back_to_the_packaged_one(run_dir):
 def test_cut_recording_is_refused_by_the_cli_in_one_line(run_dir, tmp_path):
     from typer.testing import CliRunner
 
-    from cpf.cli import app
+    from cli import app
 
     data = (run_dir / "run.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"

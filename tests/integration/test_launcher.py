@@ -84,7 +84,7 @@ def stand_in(name: str, mode: str, *, after_s: float = 0.0, code: int = 0, expec
 def command(service: Service) -> list[str]:
     """The real ``cpf`` for the router, ``python -c`` for the stand-ins."""
     if service.role == "router":
-        return [sys.executable, "-m", "cpf.cli", *service.argv]
+        return [sys.executable, "-m", "cli", *service.argv]
     return [sys.executable, *service.argv]
 
 

@@ -385,7 +385,7 @@ def test_cli_plant_mavlink_signed_with_tlog(tmp_path):
     (tmp_path / "short").write_bytes(key[:5])
     tlog = tmp_path / "v2.tlog"
     port = udp_port()
-    cmd = [sys.executable, "-m", "cpf.cli", "plant", PAPER, "--vehicle", "2", "--clock", "realtime",
+    cmd = [sys.executable, "-m", "cli", "plant", PAPER, "--vehicle", "2", "--clock", "realtime",
            "--mavlink", f"udpin:127.0.0.1:{port}", "--signing-key", str(tmp_path / "key"),
            "--tlog", str(tlog)]
     bad = subprocess.run(cmd[:-4] + ["--signing-key", str(tmp_path / "short")], cwd=ROOT,

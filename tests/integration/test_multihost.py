@@ -94,7 +94,7 @@ class HostLaunch(LaunchedGroup):
                  *extra: str) -> None:
         env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
         env.pop("CPF_ZENOH_CONNECT", None)
-        self._start(["ip", "netns", "exec", hosts.ns[host], sys.executable, "-m", "cpf.cli",
+        self._start(["ip", "netns", "exec", hosts.ns[host], sys.executable, "-m", "cli",
                      "launch", str(scenario), "--out", str(out), "--hosts", str(hosts_file),
                      "--host", host, "--no-views", *extra],
                     out, out.parent / f"{host}.log", env)

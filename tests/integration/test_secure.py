@@ -38,7 +38,7 @@ def secure_router(tmp_path_factory):
     d = tmp_path_factory.mktemp("secure-router")
     endpoint = _tls_endpoint()
     secure_init(d / "pki", SCENARIOS / "paper.yaml", listen=endpoint)
-    with router_process([sys.executable, "-m", "cpf.cli", "router", "--config",
+    with router_process([sys.executable, "-m", "cli", "router", "--config",
                          str(d / "pki" / "router" / "zenoh.json5")]) as line:
         assert endpoint in line                      # it listens where its file says
         yield d / "pki", endpoint, d
@@ -75,7 +75,7 @@ def test_a_client_without_a_fleet_certificate_cannot_open_a_session(secure_route
         assert "\n" not in msg and endpoint.split("/", 1)[1] in msg, (name, msg)
     # as a process run by hand: one line naming the endpoint, exit code 1, nothing runs
     for name in ("no-certificate", "other-ca"):
-        res = subprocess.run([sys.executable, "-m", "cpf.cli", "plant", str(SCENARIOS / "paper.yaml"),
+        res = subprocess.run([sys.executable, "-m", "cli", "plant", str(SCENARIOS / "paper.yaml"),
                               "--vehicle", "1", "--zenoh-config", str(where / f"{name}.json5")],
                              cwd=ROOT, capture_output=True, text=True, timeout=60,
                              env={**os.environ, "CPF_CONNECT_RETRY_S": "1"})   # refused: no wait
@@ -142,7 +142,7 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
         sub.undeclare()
     # the operator CLI by hand: with gs's identity it answers; with a plant's, netem is mute
     def gs_links(identity: str, *args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "cpf.cli", "gs", "links", *args, "--fleet",
+        return subprocess.run([sys.executable, "-m", "cli", "gs", "links", *args, "--fleet",
                                fleet, "--zenoh-config", str(pki_dir / identity / "zenoh.json5")],
                               cwd=ROOT, capture_output=True, text=True, timeout=60)
 
@@ -190,7 +190,7 @@ def test_secure_realtime_mission_runs_and_gs_sees_it(tmp_path, launch):
         sub = gs.declare_subscriber(keys.telemetry(fleet, 3), lambda _s: tel.set())
         assert tel.wait(30), "no telemetry: the secure realtime mission did not start"
         sub.undeclare()
-    res = subprocess.run([sys.executable, "-m", "cpf.cli", "gs", "status", "--once", "--json",
+    res = subprocess.run([sys.executable, "-m", "cli", "gs", "status", "--once", "--json",
                           "--zenoh-config", str(pki_dir / "gs" / "zenoh.json5")],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr

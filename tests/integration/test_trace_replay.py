@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 import mission.simulate as simulate
 from cpf import keys
-from cpf.cli import app
+from cli import app
 from cpf.scenario import load_scenario
 from ground_station.recording import read_recording
 from mission.outputs import write_outputs

@@ -8,7 +8,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cpf.cli import app
+from cli import app
 from cpf import acoustics as ch
 from ground_station.budget import channel_main
 

@@ -7,7 +7,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cpf.cli import app
+from cli import app
 
 runner = CliRunner()
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cpf.cli import app
+from cli import app
 from cpf.errors import RouterUnreachable, ScenarioError
 from cpf.scenario import load_scenario
 from cpf.zbus import open_client

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cpf.cli import main
+from cli import main
 
 PAPER = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "paper.yaml"
 

@@ -30,7 +30,7 @@ def test_a_priority_outside_sched_fifo_is_refused(bad):
 
 
 def test_the_cli_refuses_it_in_one_line_with_exit_2():
-    done = subprocess.run([sys.executable, "-m", "cpf.cli", "agent", str(SCENARIOS / "paper.yaml"),
+    done = subprocess.run([sys.executable, "-m", "cli", "agent", str(SCENARIOS / "paper.yaml"),
                            "--vehicle", "1", "--rt-priority", "0"], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 2, done

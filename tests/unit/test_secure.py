@@ -16,7 +16,7 @@ from cryptography import x509
 from typer.testing import CliRunner
 
 from cpf import keys, pki
-from cpf.cli import app
+from cli import app
 from cpf.scenario import load_scenario
 from deploy.secure_configs import SecureDirError, secure_init, secure_services
 from deploy.services import mission_services

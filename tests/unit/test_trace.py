@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 import mission.simulate as simulate
 from cpf import keys
 from cpf.bus import InMemoryBus
-from cpf.cli import app
+from cli import app
 from cpf.errors import ConfigError, ScenarioError
 from cpf.linktrace import read_trace, write_trace
 from cpf.scenario import DelaySpec, load_scenario

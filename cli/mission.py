@@ -1,0 +1,220 @@
+"""Missions as a whole: ``cpf simulate`` (in one process), ``cpf launch`` (as processes),
+``cpf gains`` (certify gains), ``cpf channel`` (a link budget), ``cpf sweep`` (parameter
+sweeps)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from cli.app import ClockOpt, QuietOpt, ScaleOpt, ScenarioArg, command, done, serve, subgroup
+from cpf.errors import ConfigError
+
+SeedOpt = typer.Option(None, "--seed", help="override the scenario's seed (link models, [int >= 0])")
+DurationOpt = typer.Option(None, "--duration", help="override the scenario's duration_s [s]")
+NameOpt = typer.Option(None, "--fleet", help="override the scenario's name (the fleet's name in the keys)")
+EXIT_DIVERGED = 3
+
+
+def with_overrides(scenario: Path, out: Path, *, seed: int | None, duration_s: float | None,
+                   name: str | None) -> Path:
+    """The scenario file a run uses: ``scenario`` itself, or with --seed/--duration/--fleet a
+    file ``OUT/<stem>.override.yaml`` that extends it (every process of a launch reads it, and
+    the recording embeds it); validated here, before anything runs."""
+    import yaml
+
+    from cpf.scenario import load_scenario
+
+    keys_ = {k: v for k, v in (("seed", seed), ("duration_s", duration_s), ("name", name)) if v is not None}
+    if not keys_:
+        return scenario
+    derived = Path(out) / f"{Path(scenario).stem}.override.yaml"
+    try:
+        derived.parent.mkdir(parents=True, exist_ok=True)
+        derived.write_text(yaml.safe_dump({"extends": str(Path(scenario).resolve()), **keys_}))
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot write the overridden scenario ({exc.strerror})") from None
+    load_scenario(derived)             # refuse a bad override now, naming its key
+    return derived
+
+
+def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple[str, float]:
+    """The clock of a run: the command line's, else the scenario file's ``clock:`` block;
+    ConfigError naming the option if it is not usable."""
+    clock = scenario.clock.mode if clock is None else clock
+    time_scale = scenario.clock.time_scale if time_scale is None else time_scale
+    if clock not in ("lockstep", "realtime"):
+        raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
+    if not (math.isfinite(time_scale) and time_scale > 0):
+        raise ConfigError(f"--time-scale {time_scale}: must be a finite number > 0")
+    return clock, float(time_scale)
+
+
+def _g(x, fmt: str = ".3g") -> str:
+    """A metric for a one-line summary (None: not finite, e.g. after a divergence)."""
+    return "n/a" if x is None else format(x, fmt)
+
+
+def _exit_if_diverged(metrics: dict) -> None:
+    """A mission that left its envelope: one line on stderr naming vehicle, time and
+    quantity, exit code 3 (its outputs are written)."""
+    d = metrics.get("diverged")
+    if d:
+        typer.echo(f"cpf: diverged at t = {d['t_s']:.2f} s: vehicle {d['vehicle']}: {d['what']}",
+                   err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
+
+
+@command()
+def simulate(
+    scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file"),
+    out: Path = typer.Option(Path("out/run"), "--out", help="output directory"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
+    fleet: Optional[str] = NameOpt,
+) -> None:
+    """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
+    from mission.simulate import simulate as run_simulation
+
+    scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
+    if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
+        metrics = run_simulation(scenario, out)
+    else:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} ticks"), TimeRemainingColumn(),
+                      transient=True) as bar:
+            task = bar.add_task(scenario.name, total=None)
+            metrics = run_simulation(
+                scenario, out, lambda k, K: bar.update(task, completed=k, total=K))
+    typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
+               f"speed_error = {_g(metrics['speed_error'])}, "
+               f"packets saved = {_g(metrics['packets_saved_fraction'])}")
+    for vid, m in metrics["vehicles"].items():
+        typer.echo(f"vehicle {vid}: e_norm = {_g(m['e_norm'], '.4f')} m, "
+                   f"path_distance = {_g(m['path_distance'], '.4f')} m, "
+                   f"packets sent = {m['packets_sent']}")
+    typer.echo(f"wrote {out}/metrics.json, {out}/timeseries.npz, "
+               f"{out}/trajectories.png, {out}/errors.png")
+    done.set()                       # every output written and closed
+    _exit_if_diverged(metrics)
+
+
+@command()
+def gains(
+    edges: str = typer.Option(..., "--edges", help="communication graph, e.g. 1-2,2-3"),
+    a1: float = typer.Option(..., "--a1", help="gain a1 of law (10)"),
+    a2: float = typer.Option(..., "--a2", help="gain a2 of law (10)"),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="connectivity loss rate to check"),
+    lmi: bool = typer.Option(False, "--lmi", help="also solve the LMIs (13) (Remark 1)"),
+    as_json: bool = typer.Option(False, "--json", help="print JSON"),
+) -> None:
+    """Certify coordination gains: spectra of Lemma 3, eq. (14), the Lemma 4 bound."""
+    from analysis.certify import certify
+    from cpf.graph import parse_edges
+    from ground_station.gains import certificate_dict, certificate_text
+
+    cert = certify(parse_edges(edges), a1, a2, alpha=alpha, lmi=lmi)
+    typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
+
+
+sweep_app = subgroup("sweep", "Parameter sweeps of in-process missions.")
+
+
+@command(sweep_app, "delay")
+def sweep_delay(
+    scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file (links always up to see the delay alone)"),
+    out: Path = typer.Option(Path("out/delay_sweep"), "--out", help="output directory"),
+    delays: str = typer.Option("0:8:0.5", "--delays", help="START:STOP:STEP or a comma list [s]"),
+    estimators: str = typer.Option("symmetric,reference_rate,reported_rate,hold", "--estimators",
+                                   help="comma list of coordination.estimator values"),
+) -> None:
+    """Coordination error against a fixed acoustic delay, one curve per estimator:
+    DIR/delay_sweep.png and DIR/delay_sweep.json."""
+    from mission.sweep import delay_sweep
+
+    values = _parse_delays(delays)
+    rows = delay_sweep(scenario, out, delays_s=values,
+                       estimators=tuple(e.strip() for e in estimators.split(",") if e.strip()))
+    for r in rows:
+        verdict = (f"diverged at {r['diverged']['t_s']:.1f} s" if r["diverged"]
+                   else f"coordination_error = {_g(r['coordination_error'])}")
+        typer.echo(f"{r['estimator']:>15}  delay {r['delay_s']:5.2f} s: {verdict}")
+    typer.echo(f"wrote {out}/delay_sweep.png, {out}/delay_sweep.json")
+
+
+def _parse_delays(text: str) -> tuple[float, ...]:
+    """``0:8:0.5`` (inclusive of STOP) or ``0,1,3``; ValueError naming --delays otherwise."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if not step > 0 or stop < start or (stop - start) / step > 1000:
+                raise ValueError
+            import numpy as np
+            return tuple(float(v) for v in np.arange(start, stop + step / 2, step))
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--delays {text!r}: expected START:STOP:STEP (at most 1000 steps) "
+                         f"or a comma list of seconds") from None
+
+
+@command()
+def channel(scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file"),
+            out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
+    """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
+    (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
+    from ground_station.budget import channel_main
+
+    b, paths, has = channel_main(scenario, out)
+    if not has:
+        typer.echo("the scenario has no link.channel: the budget of the default channel")
+    fmt = lambda r: "not reached" if r is None else f"{r:.0f} m"  # noqa: E731
+    typer.echo(f"PER 10 % at {fmt(b.per10_range_m)}, PER 90 % at {fmt(b.per90_range_m)} "
+               f"({b.bits}-bit packet, {b.air_time_s:.3g} s of air time)")
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+
+
+@command()
+def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: float = ScaleOpt,
+           out: Path = typer.Option(Path("out/launch"), "--out", help="output directory"),
+           listen: Optional[str] = typer.Option(
+               None, "--listen", help="router endpoint (default tcp/127.0.0.1:7447; with --secure "
+                                      "the one `cpf secure init` wrote)"),
+           views: bool = typer.Option(True, "--views/--no-views",
+                                      help="recorder views: Foxglove channels in run.mcap, run.rrd"),
+           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           secure: Optional[Path] = typer.Option(
+               None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
+                                      "control, each service with its own certificate"),
+           hosts: Optional[Path] = typer.Option(
+               None, "--hosts", help="hosts file: a router per host and which services run where"),
+           host: Optional[str] = typer.Option(
+               None, "--host", help="with --hosts: start this host's router and services only"),
+           seed: Optional[int] = SeedOpt, duration: Optional[float] = DurationOpt,
+           fleet: Optional[str] = NameOpt,
+           rt_priority: Optional[int] = typer.Option(
+               None, "--rt-priority", help="SCHED_FIFO at this priority (1-99; needs root or "
+                                           "CAP_SYS_NICE) for the agents, and in lockstep for the "
+                                           "whole tick chain: router, netem, plants, agents"),
+           quiet: bool = QuietOpt) -> None:
+    """Start router, netem, recorder, plants and agents as supervised processes; write the
+    recording, metrics.json and the figures."""
+    from cpf.checks import check_rt_priority
+    from cpf.scenario import load_scenario
+    from deploy.launch import launch_mission
+
+    check_rt_priority(rt_priority)              # checked before anything starts
+    scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
+    clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
+    if plant not in ("zenoh", "mavlink"):
+        raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
+    serve(lambda stop: launch_mission(
+        scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
+        listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
+        hosts_file=hosts, host=host, rt_priority=rt_priority), quiet, fast_exit=True)

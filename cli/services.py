@@ -1,0 +1,132 @@
+"""The processes of a mission, each a ``cpf`` subcommand the launcher (and the compose file)
+starts: ``router``, ``netem``, ``plant``, ``agent``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from cli.app import (ClockOpt, ConnectOpt, FleetOpt, QuietOpt, ScaleOpt, ScenarioArg, ZConfigOpt,
+                     command, quiet_stdout, serve)
+from cli.mission import clock_choice
+
+RtOpt = typer.Option(None, "--rt-priority", help="run the process under SCHED_FIFO at this priority (1-99; needs root or CAP_SYS_NICE): realtime ticks start on time on a busy machine; lockstep ticks do not wait for a core at each hop")
+VehicleOpt = typer.Option(..., "--vehicle", help="vehicle id (in the scenario)")
+SigningKeyOpt = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file")
+TlogOpt = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE")
+
+
+def realtime_priority(priority: int | None, who: str) -> None:
+    """--rt-priority, checked (exit 2) and applied before the process opens its session."""
+    from cpf.checks import check_rt_priority
+    from cpf.proc import set_rt_priority
+
+    check_rt_priority(priority)
+    set_rt_priority(priority, who)
+
+
+def runtime(scenario: Path | None, clock: str | None, time_scale: float | None, connect,
+            zenoh_config, fleet):
+    """The ``cpf.proc.Runtime`` of a process, every option checked (ConfigError naming it)."""
+    from cpf import keys
+    from cpf.checks import check_endpoints, check_runtime
+    from cpf.proc import Runtime
+    from cpf.scenario import load_scenario
+    from cpf.zbus import default_endpoints
+
+    sc = load_scenario(scenario) if scenario else None
+    if sc is not None:
+        clock, time_scale = clock_choice(sc, clock, time_scale)
+    elif clock is None or time_scale is None:
+        clock, time_scale = clock or "lockstep", time_scale or 1.0
+    check_runtime(clock, time_scale)
+    if connect:
+        check_endpoints(connect, "--connect")
+    else:
+        check_endpoints(default_endpoints(), "CPF_ZENOH_CONNECT")
+    name = fleet or (sc.name if sc else "fleet")
+    return Runtime(keys.fleet_name(name), clock, float(time_scale),
+                   tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
+
+
+@command()
+def router(
+    listen: Optional[list[str]] = typer.Option(None, "--listen", help="endpoint(s) to listen on (default: the --config file's, else tcp/127.0.0.1:7447)"),
+    config: Optional[Path] = typer.Option(None, "--zenoh-config", "--config", help="Zenoh JSON5 configuration file"),
+    connect: Optional[list[str]] = typer.Option(None, "--connect", help="other routers to link to (a router per host)"),
+    rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt,
+) -> None:
+    """Run the Zenoh router every other process connects to."""
+    from cpf.checks import check_endpoints
+    from cpf.proc import stop_on_signals
+    from cpf.router import serve as serve_router
+
+    realtime_priority(rt_priority, "router")
+    check_endpoints(listen, "--listen", listen=True)
+    check_endpoints(connect, "--connect")
+    try:
+        with quiet_stdout(quiet):
+            serve_router(list(listen) if listen else None, str(config) if config else None,
+                         stop_on_signals(), connect=list(connect) if connect else None)
+    except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
+        raise ValueError(f"router: {exc}") from None
+
+
+@command()
+def plant(scenario: Path = ScenarioArg, vehicle: int = VehicleOpt, clock: str = ClockOpt,
+          time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
+          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
+          mavlink: Optional[str] = typer.Option(None, "--mavlink", help="serve it as a MAVLink 2 vehicle on ENDPOINT (udpin:HOST:PORT, udpout:HOST:PORT, tcp:..., serial) instead of Zenoh"),
+          signing_key: Optional[Path] = SigningKeyOpt,
+          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
+          origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
+          tlog: Optional[Path] = TlogOpt,
+          rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
+    """Serve one vehicle's Sirene plant over Zenoh (or, with --mavlink, over MAVLink 2)."""
+    from sim_backend.process import run_plant
+
+    realtime_priority(rt_priority, f"plant {vehicle}")
+    if mavlink:
+        from cpf.scenario import load_scenario
+        from sim_backend.mavlink_process import run_mavlink_plant
+
+        clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
+        return serve(lambda stop: run_mavlink_plant(
+            str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
+            signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
+            origin=origin, tlog=str(tlog) if tlog else None), quiet)
+    rt = runtime(scenario, clock, time_scale, connect, zenoh_config, fleet)
+    serve(lambda stop: run_plant(str(scenario), vehicle, rt, stop), quiet)
+
+
+@command()
+def agent(scenario: Path = ScenarioArg, vehicle: int = VehicleOpt, clock: str = ClockOpt,
+          time_scale: float = ScaleOpt, connect: Optional[list[str]] = ConnectOpt,
+          zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
+          mavlink: Optional[str] = typer.Option(None, "--mavlink", help="fly a MAVLink 2 vehicle on ENDPOINT (udpout:HOST:PORT, udpin:..., tcp:..., serial) instead of the Zenoh plant"),
+          signing_key: Optional[Path] = SigningKeyOpt,
+          tlog: Optional[Path] = TlogOpt,
+          rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
+    """Run one vehicle's PF and CC loop against its plant (Zenoh, or a MAVLink vehicle)."""
+    from vehicle_agent.process import run_agent
+
+    realtime_priority(rt_priority, f"agent {vehicle}")
+    link = None if not mavlink else {"endpoint": mavlink, "signing_key": str(signing_key) if signing_key else None,
+                                     "tlog": str(tlog) if tlog else None}
+    rt = runtime(scenario, clock, time_scale, connect, zenoh_config, fleet)
+    serve(lambda stop: run_agent(str(scenario), vehicle, rt, stop, mavlink=link), quiet)
+
+
+@command()
+def netem(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: float = ScaleOpt,
+          connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
+          fleet: Optional[str] = FleetOpt, rt_priority: Optional[int] = RtOpt,
+          quiet: bool = QuietOpt) -> None:
+    """Run the acoustic-link emulator (and, in lockstep, the mission clock)."""
+    from netem.process import run_netem
+
+    realtime_priority(rt_priority, "netem")
+    rt = runtime(scenario, clock, time_scale, connect, zenoh_config, fleet)
+    serve(lambda stop: run_netem(str(scenario), rt, stop), quiet)
