@@ -208,12 +208,13 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     from cpf.checks import check_rt_priority
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
+    from vehicle_agent.backend import backend_kind
 
     check_rt_priority(rt_priority)              # checked before anything starts
     scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
     clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
-    if plant not in ("zenoh", "mavlink"):
-        raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
+    if not backend_kind(plant).launchable:
+        raise ValueError(f"--plant {plant!r}: runs in-process only (cpf simulate)")
     serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,

@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
+from cpf.clock import MONOTONIC
 
 Handler = Callable[[str, bytes], None]
 Answer = Callable[[str, bytes], bytes]
@@ -65,11 +66,11 @@ def drain_until(drain: Callable[[float], int], predicate: Callable[[], bool], ti
                 stop: threading.Event | None = None) -> bool:
     """A bus's ``wait_until``: ``drain`` (waiting up to its argument [s] for data) until
     predicate() holds; False after timeout_s or once ``stop`` is set."""
-    deadline = time.monotonic() + timeout_s
+    deadline = MONOTONIC.now() + timeout_s
     while not predicate():
         if stop is not None and stop.is_set():
             return False
-        left = deadline - time.monotonic()
+        left = deadline - MONOTONIC.now()
         if left <= 0:
             return False
         drain(min(left, WAIT_SLICE_S))

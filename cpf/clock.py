@@ -1,7 +1,8 @@
 """Injected clocks. Loops ask a clock for the time and wait on it; physics never reads time.
 
 - ``WallClock``: this host's Unix time [s]; ``sleep_until`` really waits. ``WALL`` is the one
-  every process gets unless it is given another (a test gives a ``SimClock``).
+  every process gets unless it is given another (a test gives a ``SimClock``); ``MONOTONIC``
+  the one their timeouts and graces run on.
 - ``SimClock``: time advanced by its owner; ``sleep_until`` returns at once, having moved the
   time forward (trio's ``MockClock`` with autojump). The in-process run's mission time, and
   the wall clock a test gives a realtime loop so that it runs instantly.
@@ -29,15 +30,18 @@ class Clock(Protocol):
     def sleep_until(self, t_s: float, stop: threading.Event | None = None) -> None: ...
 
 
-class WallClock:
-    """This host's Unix time [s] (``time.time``); ``sleep_until`` waits for it."""
+class SystemClock:
+    """One of this host's clocks [s]; ``sleep_until`` really waits for it."""
+
+    def __init__(self, read=time.time) -> None:
+        self._read = read
 
     def now(self) -> float:
-        return time.time()
+        return self._read()
 
     def sleep_until(self, t_s: float, stop: threading.Event | None = None) -> None:
-        """Wait until Unix time t_s, or until ``stop`` is set."""
-        delay = t_s - time.time()
+        """Wait until this clock reads t_s, or until ``stop`` is set."""
+        delay = t_s - self._read()
         if delay > 0:
             if stop is None:
                 time.sleep(delay)
@@ -45,7 +49,21 @@ class WallClock:
                 stop.wait(delay)
 
 
+class WallClock(SystemClock):
+    """This host's Unix time [s] (``time.time``)."""
+
+    def __init__(self) -> None:
+        super().__init__(time.time)
+
+
 WALL = WallClock()
+MONOTONIC = SystemClock(time.monotonic)
+"""This host's monotonic time [s]: the loops' timeouts and graces, which must not jump with the
+wall clock."""
+perf_s = time.perf_counter
+unix_ns = time.time_ns
+"""This host's Unix time [ns] (recording stamps)."""
+"""A stopwatch [s] for measuring how long a computation took (telemetry's compute_ms)."""
 
 
 @dataclass

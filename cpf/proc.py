@@ -13,7 +13,7 @@ import faulthandler
 import math
 import signal
 import threading
-import time
+
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -22,6 +22,7 @@ from typing import TypeVar
 
 from cpf import keys
 from cpf.bus import Bus, InMemoryBus
+from cpf.clock import WALL
 from cpf.wire import decode_json
 from cpf.zbus import CONNECT_RETRY_S, ZenohBus, open_client
 
@@ -186,7 +187,7 @@ class EpochListener:
     a later different one counted (``rejected["epoch_conflict"]``)."""
 
     def __init__(self, bus: Bus, fleet: str, skew_s: float = EPOCH_SKEW_S,
-                 wall_clock=time.time) -> None:
+                 wall_clock=WALL.now) -> None:
         self.epoch_unix_s: float | None = None
         self.skew_s, self._wall = skew_s, wall_clock
         self.rejected: Counter = Counter()

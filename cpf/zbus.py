@@ -21,13 +21,13 @@ import os
 import queue
 import sys
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import zenoh
 
+from cpf.clock import MONOTONIC
 from cpf.bus import Handler, drain_until, key_matches
 from cpf.wire import max_payload_bytes
 
@@ -138,7 +138,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
         where = f"--zenoh-config {config_file}" if config_file else \
             f"endpoints {', '.join(connect or default_endpoints())}"
         raise ConfigError(f"{where}: refused by Zenoh ({' '.join(str(exc).split())[:200]})") from None
-    deadline = time.monotonic() + retry_s
+    deadline = MONOTONIC.now() + retry_s
     waiter = stop or threading.Event()
     while True:
         try:
@@ -146,7 +146,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
         except SessionError as exc:
             if waiter.is_set():
                 raise KeyboardInterrupt from None        # stopped while waiting: not an error
-            if time.monotonic() >= deadline:
+            if MONOTONIC.now() >= deadline:
                 raise RouterUnreachable(f"{exc} (tried for {retry_s:g} s; start a router with "
                                         f"`cpf router` or give --connect)") from None
             waiter.wait(0.2)

@@ -37,6 +37,7 @@ import yaml
 
 from cpf import keys
 from cpf.scenario import Scenario, load_scenario
+from vehicle_agent.backend import backend_kind, launchable
 from deploy.secure_configs import (SIGNING_KEY, SecureDirError, check_manifest, config_flag,
                                    takes_signing_key)
 from deploy.services import mission_services
@@ -108,7 +109,7 @@ def compose_dict(scenario_path: str | Path, scenario: Scenario, *, out_dir: str 
         deps = _depends_on(svc.role, svc.vehicle, names)
         if deps:
             entry["depends_on"] = deps
-        if svc.role == "recorder" or (svc.role == "plant" and plant == "mavlink"):
+        if svc.role == "recorder" or (svc.role == "plant" and backend_kind(plant).agent_relays):
             volumes.append(f"{OUT_VOLUME}:{out_dir}")
         if volumes:
             entry["volumes"] = volumes
@@ -167,14 +168,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO)
     parser.add_argument("--out", default=None, help="compose file to write (default: "
                         "deploy/docker-compose.yml, or .mavlink.yml with --plant mavlink)")
-    parser.add_argument("--plant", default="zenoh", choices=("zenoh", "mavlink"))
+    parser.add_argument("--plant", default="zenoh", choices=launchable())
     parser.add_argument("--check", action="store_true",
                         help="exit 1 if the file differs from a fresh generation; write nothing")
     parser.add_argument("--secure", default=None, metavar="DIR",
                         help="mutual TLS and access control from a `cpf secure init` DIR "
                              "(as the compose file names it, relative to its folder)")
     args = parser.parse_args(argv)
-    args.out = args.out or (DEFAULT_OUT_MAVLINK if args.plant == "mavlink" else DEFAULT_OUT)
+    args.out = args.out or (DEFAULT_OUT if args.plant == "zenoh" else DEFAULT_OUT_MAVLINK)
     if args.secure is not None:
         try:
             written = write_compose(args.scenario, args.out, secure_dir=args.secure, plant=args.plant)

@@ -14,17 +14,18 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 
+from cpf.clock import MONOTONIC
 from cpf import keys
 from cpf.checks import check_endpoint, check_rt_priority, check_runtime, make_out_dir
 from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
+from vehicle_agent.backend import backend_kind
 from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
 
 RECORDED_TIMEOUT_S = 10.0   # how long the recorder may take to have the finished agents' last messages
@@ -64,8 +65,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
     out_dir = make_out_dir(Path(out_dir).resolve())
+    kind = backend_kind(plant)
     links = None
-    if plant == "mavlink":        # one UDP port per vehicle on this host
+    if kind.udp_link:             # one UDP port per vehicle on this host
         ports = {vid: _free_udp_port() for vid in scenario.ids}
         links = {vid: (f"udpin:127.0.0.1:{p}", f"udpout:127.0.0.1:{p}") for vid, p in ports.items()}
     supervisor_config = None
@@ -96,7 +98,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     agents = [s.name for s in services if s.role == "agent"]
     # a realtime MAVLink vehicle runs until it is stopped, as a real one does
     vehicles = agents + [s.name for s in services if s.role == "plant"
-                         and not (plant == "mavlink" and clock == "realtime")]
+                         and not (kind.runs_until_stopped and clock == "realtime")]
     with Supervisor(services, connect=connect, log=log, zenoh_config=supervisor_config) as sup:
         try:
             if not sup.start(stop):
@@ -192,13 +194,13 @@ def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
     wanted = {keys.events(fleet, v): 1 for v in finished}
     if ticks is not None and all(outcome.exited.get(name) == 0 for name in agents):
         wanted[keys.clock(fleet)] = ticks + 1
-    deadline = time.monotonic() + timeout_s
+    deadline = MONOTONIC.now() + timeout_s
     while not stop.is_set():
         replies = sup.query(keys.ctl(fleet, "recorder"), timeout_s=min(2.0, timeout_s))
         counts = json.loads(replies[0]).get("messages_by_channel", {}) if replies else None
         if counts is not None and all(counts.get(key, 0) >= n for key, n in wanted.items()):
             return
-        if time.monotonic() > deadline:
+        if MONOTONIC.now() > deadline:
             missing = "no answer" if counts is None else \
                 ", ".join(k for k, n in wanted.items() if counts.get(k, 0) < n)
             sup.note(f"the recorder lacks the last messages after {timeout_s:g} s ({missing})")
@@ -214,19 +216,19 @@ def _wait_fleet_gone(connect, zenoh_config, fleet: str, stop: threading.Event, s
 
     sup.note("waiting for the vehicles on the other hosts to finish")
     patterns = [keys.alive(fleet, "agent", "*"), keys.alive(fleet, "plant", "*")]
-    deadline = time.monotonic() + timeout_s
+    deadline = MONOTONIC.now() + timeout_s
     with open_session(client_config(connect, zenoh_config)) as session:
         bus = ZenohBus(session)
         try:
             for pattern in patterns:
                 bus.watch_alive(pattern)
             watched = lambda: any(bus.alive(p) for p in patterns)     # noqa: E731
-            while bus.wait_until(lambda: not watched(), deadline - time.monotonic(), stop):
+            while bus.wait_until(lambda: not watched(), deadline - MONOTONIC.now(), stop):
                 if not any(r.ok is not None for p in patterns          # confirmed by a query:
                            for r in session.liveliness().get(p, timeout=1.0)):
                     return
                 # the tokens' history had not come in yet: wait for it, then for them to go
-                bus.wait_until(watched, deadline - time.monotonic(), stop)
+                bus.wait_until(watched, deadline - MONOTONIC.now(), stop)
         finally:
             bus.close()
 

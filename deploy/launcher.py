@@ -57,6 +57,7 @@ from typing import Literal, TextIO
 
 import zenoh
 
+from cpf.clock import MONOTONIC
 from cpf.proc import STACKS_SIGNAL
 from cpf.zbus import ZenohBus, client_config
 from deploy.services import Service
@@ -130,7 +131,7 @@ def default_command(python: str) -> Command:
 class Child:
     """One supervised process: its Popen, its log reader thread, the tail of its output.
 
-    Timestamps are ``time.monotonic()`` (system-wide on Linux, comparable across processes).
+    Timestamps are ``MONOTONIC.now()`` (system-wide on Linux, comparable across processes).
     """
 
     def __init__(self, service: Service, argv: Sequence[str], env: dict[str, str],
@@ -139,7 +140,7 @@ class Child:
         self.service = service
         self.argv = list(argv)
         self.tail: collections.deque[str] = collections.deque(maxlen=TAIL_LINES)
-        self.started_at = time.monotonic()
+        self.started_at = MONOTONIC.now()
         self.ready_at: float | None = None
         self.popen = subprocess.Popen(
             self.argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -306,7 +307,7 @@ class Supervisor:
             for child in started:
                 if not self._await_ready(child, stop):
                     return False
-                child.ready_at = time.monotonic()
+                child.ready_at = MONOTONIC.now()
                 self.note(f"{child.name} ready after {child.ready_at - child.started_at:.2f} s")
         return True
 
@@ -343,7 +344,7 @@ class Supervisor:
                                   f"{describe_returncode(rc)} before {what} was ready")
             if ready() and child.returncode is None:  # ready, and still running
                 return True
-            left = deadline - time.monotonic()
+            left = deadline - MONOTONIC.now()
             if left < 0:
                 raise LaunchError(child.name, None, child.tail,
                                   f"{what} not ready within {self.start_timeout_s:g} s")
@@ -421,7 +422,7 @@ class Supervisor:
                 outcome.stopped_by_signal = True
                 self.note("stop requested")
                 return outcome
-            now = time.monotonic()
+            now = MONOTONIC.now()
             for name, child in self.children.items():
                 if name in outcome.exited:
                     continue
@@ -465,7 +466,7 @@ class Supervisor:
         self._stopped = True
         self._close_session()
         children = list(self.children.values())
-        start = time.monotonic()
+        start = MONOTONIC.now()
         grace = {c.name: float(timeout_s if timeout_s is not None else c.service.stop_grace_s)
                  for c in children}
         deadline = start + max(grace.values(), default=0.0)
@@ -473,7 +474,7 @@ class Supervisor:
             if child.returncode is None:
                 self.note(f"stopping {child.name} (SIGTERM)")
                 child.signal_group(signal.SIGTERM)
-                self._reap(child, min(start + grace[child.name], time.monotonic() + self.ordered_grace_s))
+                self._reap(child, min(start + grace[child.name], MONOTONIC.now() + self.ordered_grace_s))
         for child in reversed(children):
             self._reap(child, start + grace[child.name])
             if child.returncode is None:
@@ -481,7 +482,7 @@ class Supervisor:
                     self.note(f"{child.name} ignored SIGTERM for {grace[child.name]:g} s: "
                               f"its thread stacks follow, then SIGKILL")
                     child.signal(STACKS_SIGNAL)
-                    self._reap(child, time.monotonic() + STACKS_WAIT_S)
+                    self._reap(child, MONOTONIC.now() + STACKS_WAIT_S)
                 else:
                     self.note(f"{child.name} ignored SIGTERM for {grace[child.name]:g} s: SIGKILL")
                 child.signal_group(signal.SIGKILL)
@@ -491,14 +492,14 @@ class Supervisor:
             except subprocess.TimeoutExpired:  # unkillable (D state): nothing more to do
                 self.note(f"{child.name} (pid {child.pid}) did not die after SIGKILL")
         for child in children:
-            child.reader.join(timeout=max(0.5, deadline + 1.0 - time.monotonic()))
+            child.reader.join(timeout=max(0.5, deadline + 1.0 - MONOTONIC.now()))
         if children:
             codes = ", ".join(f"{c.name}: {describe_returncode(c.returncode)}" for c in children)
-            self.note(f"all stopped in {time.monotonic() - start:.2f} s ({codes})")
+            self.note(f"all stopped in {MONOTONIC.now() - start:.2f} s ({codes})")
 
     @staticmethod
     def _reap(child: Child, until: float) -> None:
-        left = until - time.monotonic()
+        left = until - MONOTONIC.now()
         if child.returncode is None and left > 0:
             try:
                 child.popen.wait(timeout=left)

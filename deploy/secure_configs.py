@@ -56,7 +56,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from cpf import keys, pki
+from cpf import keys
+from cpf import pki
+from vehicle_agent.backend import backend_kind
 from cpf.errors import ConfigError
 from cpf.scenario import Scenario, load_scenario
 from deploy.services import Service, mission_services
@@ -120,7 +122,6 @@ def _rule(rule_id: str, messages: list[str], flows: list[str], key_exprs: Iterab
             "permission": "allow", "key_exprs": list(key_exprs)}
 
 
-PLANTS = ("zenoh", "mavlink")
 
 
 def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None,
@@ -129,17 +130,18 @@ def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None,
     ``plant``: zenoh (plant processes on the bus) or mavlink (MAVLink vehicles the agents fly,
     which relay their state)."""
     f = fleet
+    kind = backend_kind(plant)
     alive_all = (keys.alive(f, "**"),)
     if role == "agent":
         v = vehicle
-        relayed = (keys.state(f, v), keys.mavlink(f, v, "**")) if plant == "mavlink" else ()
+        relayed = (keys.state(f, v), keys.mavlink(f, v, "**")) if kind.agent_relays else ()
         return Grants(
             publish=(keys.cmd(f, v), keys.acoustic_tx(f, v), keys.acoustic_idle(f, v),
                      keys.telemetry(f, v), keys.events(f, v), *relayed),
             subscribe=(keys.state(f, v), keys.acoustic_rx(f, v, "*"), keys.clock(f)),
             token=(keys.alive(f, "agent", v),), watch=alive_all)
-    if role == "plant" and plant == "mavlink":
-        return Grants()              # a MAVLink vehicle: not on the bus at all
+    if role == "plant" and not kind.plant_on_bus:
+        return Grants()              # e.g. a MAVLink vehicle: not on the bus at all
     if role == "plant":
         v = vehicle
         # the clock: in realtime the plant takes the mission epoch from netem's clock message
@@ -260,8 +262,7 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
     scenario = load_scenario(scenario_path)
     out = Path(out_dir).resolve()
     _check_endpoint(listen)
-    if plant not in PLANTS:
-        raise ConfigError(f"--plant {plant!r}: expected zenoh or mavlink")
+    backend_kind(plant)                    # ValueError naming the known kinds
     if (out / CA_CERT).exists() and not force:
         raise SecureDirError(f"{out} already holds a CA ({CA_CERT}); pass --force to replace "
                              "every certificate and key in it")
@@ -285,7 +286,7 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
     ca.write(out / CA_CERT, out / CA_KEY)
     acl = access_control(identities, fleet, plant)
     signing = {}
-    if plant == "mavlink":
+    if backend_kind(plant).signing_keys:
         from cpf.mavlink import SIGNING_KEY_BYTES
 
         signing = {vid: os.urandom(SIGNING_KEY_BYTES) for vid in scenario.ids}
@@ -351,7 +352,7 @@ def config_flag(role: str) -> str:
 
 def takes_signing_key(role: str, plant: str) -> bool:
     """Whether a service signs a MAVLink link: the plants and agents of a MAVLink fleet."""
-    return plant == "mavlink" and role in ("plant", "agent")
+    return backend_kind(plant).signing_keys and role in ("plant", "agent")
 
 
 def secure_services(services: Sequence[Service], secure_dir: str | Path, fleet: str,

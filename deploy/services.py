@@ -14,6 +14,7 @@ from pathlib import Path
 
 from cpf import keys
 from cpf.scenario import Scenario
+from vehicle_agent.backend import backend_kind
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,7 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     default scheduler each hop's woken thread waits for a core, and the paper mission runs
     1.7-1.9x slower here (BENCHMARKS.md; leaving any one of them out gives almost nothing). The
     recorder never does: nothing waits for it."""
-    if plant not in ("zenoh", "mavlink"):
-        raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
+    kind = backend_kind(plant)
     fleet = keys.fleet_name(scenario.name)
     scen = str(scenario_path)
     common = ("--clock", clock, "--time-scale", repr(float(time_scale)))
@@ -79,7 +79,7 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
                                     f"udpout:plant-{vid}:{MAVLINK_BASE_PORT + vid}")
                               for vid in scenario.ids}
     for vid in scenario.ids:
-        if plant == "mavlink":
+        if kind.udp_link:
             tlog = str(Path(out_dir) / f"vehicle-{vid}.tlog")
             services.append(Service(f"plant-{vid}", "plant",
                                     ("plant", scen, "--vehicle", str(vid), *common, *chain,
@@ -89,7 +89,7 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
             services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common, *chain),
                                     keys.alive(fleet, "plant", vid), vid, stage=SERVICE_STAGE))
     for vid in scenario.ids:
-        extra = ("--mavlink", links[vid][1]) if plant == "mavlink" else ()
+        extra = ("--mavlink", links[vid][1]) if kind.udp_link else ()
         services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *control, *extra),
                                 keys.alive(fleet, "agent", vid), vid, stage=AGENT_STAGE))
     return services

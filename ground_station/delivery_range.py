@@ -16,7 +16,7 @@ import numpy as np
 
 from cpf import acoustics
 from cpf import keys
-from cpf.wire import PACKET_SIZE
+from cpf.wire import PACKET_SIZE, LinkEvent
 
 SKIPPED = ("outside_slot", "cut")
 
@@ -29,15 +29,14 @@ def delivery_by_range(rec, fleet: str, ts, params: acoustics.ChannelParams, cont
     col = {vid: i for i, vid in enumerate(ids)}
     p = np.asarray(ts.p_ned_m)
     samples = defaultdict(list)
-    for m in rec.messages.get(keys.links(fleet), []):
-        if m.get("event") not in ("delivered", "dropped") or m.get("reason") in SKIPPED:
+    for m in rec.typed(keys.links(fleet), LinkEvent):
+        if m.event not in ("delivered", "dropped") or m.reason in SKIPPED:
             continue
-        src, dst = m.get("src"), m.get("dst")
-        if src not in col or dst not in col or not p.shape[0]:
+        if m.src not in col or m.dst not in col or not p.shape[0]:
             continue
-        k = min(max(int(round(float(m["t_s"]) * control_hz)) - 1, 0), p.shape[0] - 1)
-        d = float(np.linalg.norm(p[k, col[src]] - p[k, col[dst]]))
-        samples[f"{src}->{dst}"].append((d, m["event"] == "delivered"))
+        k = min(max(int(round(m.t_s * control_hz)) - 1, 0), p.shape[0] - 1)
+        d = float(np.linalg.norm(p[k, col[m.src]] - p[k, col[m.dst]]))
+        samples[f"{m.src}->{m.dst}"].append((d, m.event == "delivered"))
     every = [d for s in samples.values() for d, _ in s]
     if not every:
         return {"bins_m": [], "centres_m": [], "edges": {}, "model_ratio": []}

@@ -16,20 +16,14 @@ process failed or was lost.
 
 from __future__ import annotations
 
-import math
-
 from cpf import keys
 from cpf.scenario import Scenario
+from cpf.wire import Telemetry
 from ground_station.recording import Recording
 
 MIN_COVERAGE = 0.99
 MAX_OVERRUN_FRACTION = 0.25
 DEGRADED_EXIT_CODE = 4           # 3 is a divergence (deploy.launch.EXIT_DIVERGED)
-
-
-def _num(value) -> float | None:
-    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value) else None
 
 
 def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: int, *,
@@ -38,16 +32,16 @@ def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: in
     planned = int(round(scenario.duration_s * scenario.rates.control_hz))
     vehicles, degraded = {}, []
     for vid in scenario.ids:
-        msgs = [m for m in rec.messages.get(keys.telemetry(fleet, vid), []) if m.get("valid") is not False]
-        overruns = max((int(m["overruns"]) for m in msgs if isinstance(m.get("overruns"), int)), default=0)
-        late = [x for m in msgs if (x := _num(m.get("late_ms"))) is not None]
-        rejected = msgs[-1].get("rejected") if msgs and isinstance(msgs[-1].get("rejected"), dict) else {}
-        ticks = len({m["k"] for m in msgs if isinstance(m.get("k"), int)})
+        msgs = rec.typed(keys.telemetry(fleet, vid), Telemetry)
+        overruns = max((m.overruns for m in msgs if m.overruns is not None), default=0)
+        late = [m.late_ms for m in msgs if m.late_ms is not None]
+        rejected = (msgs[-1].rejected or {}) if msgs else {}
+        ticks = len({m.k for m in msgs})
         fraction = overruns / ticks if ticks else 0.0
         vehicles[str(vid)] = {"ticks_reported": ticks, "overruns": overruns,
                               "overrun_fraction": fraction,
                               "late_ms_max": max(late) if late else None,
-                              "rejected": {str(k): v for k, v in rejected.items() if isinstance(v, int)}}
+                              "rejected": {str(k): v for k, v in rejected.items()}}
         if fraction > MAX_OVERRUN_FRACTION:
             degraded.append(f"vehicle {vid} overran {overruns} of {ticks} ticks "
                             f"({100 * fraction:.0f} % > {100 * MAX_OVERRUN_FRACTION:.0f} %)")

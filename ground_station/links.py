@@ -1,7 +1,7 @@
 """``cpf gs links show|down I-J|up I-J|set MODEL [KEY=VALUE ...]|partition 1,2/3|heal``.
 
 Builds the JSON request of netem's link-control queryable ``cpf/<fleet>/ctl/links``
-(netem.process.LinkControl), sends it with a Zenoh get and prints the reply: the link model,
+(netem.control.LinkControl), sends it with a Zenoh get and prints the reply: the link model,
 the edges cut by control and netem's packet counts. netem records every change it applies as a
 ``control`` event on ``cpf/<fleet>/net/links`` (so the recording has it).
 

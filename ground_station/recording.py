@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import yaml
@@ -23,17 +24,17 @@ from mcap.stream_reader import StreamReader
 
 from cpf import jsonmsg, keys
 from cpf.errors import ConfigError
-from cpf.graph import normalize_edges
 from cpf.paths import build_paths
 from cpf.scenario import Scenario, load_scenario, parse_scenario
-from cpf.timeseries.assembly import assemble
 from cpf.timeseries import MissionSeries
-from cpf.wire import decode_json
+from cpf.timeseries.rows import SeriesBuilder, SeriesMeta, TickRows
+from cpf.wire import Telemetry, VehicleEvent, decode_json
 from ground_station.recorder.mcap_file import (DROPPED_METADATA, METADATA_NAME, RESOLVED_ATTACHMENT,
                                                SCENARIO_ATTACHMENT)
 from ground_station.recorder.schemas import CLASS_BY_TITLE
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +64,12 @@ class Recording:
     def total(self) -> int:
         """Messages recovered."""
         return sum(len(m) for m in self.messages.values())
+
+    def typed(self, topic: str, cls: type[T]) -> list[T]:
+        """The messages of ``topic`` that are ``cls`` messages (``cpf.jsonmsg``), typed, in
+        file order; the others (malformed, or of another type) are left out."""
+        return [jsonmsg.from_obj(cls, m) for m in self.messages.get(topic, ())
+                if jsonmsg.problem(cls, m) is None]
 
 
 def _decode(data: bytes, cls: type | None) -> dict:
@@ -223,26 +230,6 @@ def _valid_by_tick(msgs: list[dict]) -> tuple[dict[int, dict], int]:
     return out, dup
 
 
-def _column(rows: list[dict], key: str, width: int | None) -> tuple[np.ndarray, int]:
-    """rows[key] as floats, NaN where absent or malformed; and how many were."""
-    shape = () if width is None else (width,)
-    out = np.full((len(rows),) + shape, math.nan)
-    bad = 0
-    for r, row in enumerate(rows):
-        try:
-            value = np.asarray(row[key], dtype=float)
-            if value.shape != shape:
-                raise ValueError
-            out[r] = value
-        except (KeyError, TypeError, ValueError):
-            bad += 1
-    return out, bad
-
-
-_SCALARS = ("gamma", "gamma_dot", "z", "V")
-_VECTORS = ("p_ned_m", "rpy_rad", "v_body_m_s", "omega_body_rad_s", "e_body_m", "u_cmd")
-
-
 def _states_by_control_tick(states: dict[int, dict], dt_s: float) -> bool:
     """True when the plant's state k is the state at t_k = k dt (lockstep), False when states
     are numbered by plant sub-steps (realtime)."""
@@ -264,11 +251,13 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
     sc = scenario or recording_scenario(rec)
     fleet = rec.fleet or keys.fleet_name(sc.name)
     ids = sc.ids
-    n = len(ids)
     K_planned = int(round(sc.duration_s * sc.rates.control_hz))
     ticks = []
     for vid in ids:
-        by_k, dup = _valid_by_tick(rec.messages.get(keys.telemetry(fleet, vid), []))
+        by_k: dict[int, Telemetry] = {}
+        for m in rec.typed(keys.telemetry(fleet, vid), Telemetry):
+            by_k.setdefault(m.k, m)                    # the first of each tick
+        dup = len(rec.typed(keys.telemetry(fleet, vid), Telemetry)) - len(by_k)
         if dup:
             notes.append(f"vehicle {vid}: {dup} duplicate telemetry ticks ignored")
         ticks.append(by_k)
@@ -281,38 +270,38 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
         raise ConfigError(f"recording {rec.path}: no tick has the telemetry of every vehicle "
                           f"(fleet {fleet!r}, vehicles {list(ids)})")
 
-    arrays: dict[str, np.ndarray] = {}
-    for key, width in [(s, None) for s in _SCALARS] + [(v, 3) for v in _VECTORS]:
-        cols = []
-        for vid, t in zip(ids, ticks):
-            col, bad = _column([t[k] for k in range(K)], key, width)
+    _note_absent(ticks, ids, K, notes)
+    builder = SeriesBuilder(SeriesMeta.of(sc, build_paths(sc)), K)
+    for k in range(K):
+        builder.add(TickRows.from_telemetry([t[k] for t in ticks]))
+    builder.u_applied[:K] = _applied(rec, sc, fleet, builder.u_cmd[:K], u_max, notes)
+    return builder.finish()
+
+
+def _note_absent(telemetry: list[dict[int, Telemetry]], ids, K: int, notes: list[str]) -> None:
+    """A note per vehicle and signal its telemetry lacked at some ticks (NaN there)."""
+    for vid, t in zip(ids, telemetry):
+        for name in ("rpy_rad", "v_body_m_s", "omega_body_rad_s", "e_body_m", "V", "u_cmd"):
+            bad = sum(getattr(t[k], name) is None for k in range(K))
             if bad:
-                notes.append(f"vehicle {vid}: {key} absent or malformed at {bad} ticks (NaN)")
-            cols.append(col)
-        arrays[key] = np.stack(cols, axis=1)
-    t_s, _ = _column([ticks[0][k] for k in range(K)], "t_s", None)
+                notes.append(f"vehicle {vid}: {name} absent or malformed at {bad} ticks (NaN)")
 
-    index = {vid: j for j, vid in enumerate(ids)}
-    hears = np.zeros((K, n, n), dtype=bool)
-    for i, t in enumerate(ticks):
-        for k in range(K):
-            for j in t[k].get("heard") or ():
-                if j in index:
-                    hears[k, i, index[j]] = True
 
-    sent = np.array([[t[k].get("sent", True) is True for t in ticks] for k in range(K)],
-                    dtype=bool).reshape(K, n)
-
-    u_applied = arrays["u_cmd"].copy()
+def _applied(rec: Recording, sc: Scenario, fleet: str, u_cmd: np.ndarray,
+             u_max: np.ndarray | None, notes: list[str]) -> np.ndarray:
+    """u_applied (K, N, 3): lockstep, the plants' states of tick k + 1; realtime, the command
+    clipped to the vehicle's limits; u_cmd where neither is known (noted)."""
+    K = len(u_cmd)
+    u_applied = u_cmd.copy()
     dt = 1.0 / sc.rates.control_hz
-    for i, vid in enumerate(ids):
+    for i, vid in enumerate(sc.ids):
         states, _ = _valid_by_tick(rec.messages.get(keys.state(fleet, vid), []))
         if not _states_by_control_tick(states, dt):
             # realtime: states come at the plant rate, each with what acted over its own
             # sub-step, under whichever command the plant held then; saturation of tick k is
             # the vehicle's limits applied to the command of tick k.
             if u_max is not None:
-                u_applied[:, i] = np.clip(arrays["u_cmd"][:, i], -u_max, u_max)
+                u_applied[:, i] = np.clip(u_cmd[:, i], -u_max, u_max)
             else:
                 notes.append(f"vehicle {vid}: realtime states and no vehicle limits: "
                              f"saturation not known (u_cmd used)")
@@ -326,12 +315,7 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
                 missing += 1
         if missing:
             notes.append(f"vehicle {vid}: u_applied missing at {missing} ticks (u_cmd used)")
-
-    return assemble(
-        scenario_name=sc.name, ids=ids, edges=normalize_edges(sc.graph.edges),
-        paths=build_paths(sc), control_hz=sc.rates.control_hz, v_L=sc.coordination.v_L,
-        a1=sc.coordination.a1, a2=sc.coordination.a2, t_s=t_s, hears=hears,
-        u_applied=u_applied, sent=sent, **arrays)
+    return u_applied
 
 
 def divergence_from_recording(rec: Recording, *, scenario: Scenario | None = None) -> dict | None:
@@ -340,8 +324,7 @@ def divergence_from_recording(rec: Recording, *, scenario: Scenario | None = Non
     fleet = rec.fleet or keys.fleet_name(sc.name)
     found = []
     for vid in sc.ids:
-        for m in rec.messages.get(keys.events(fleet, vid), []):
-            if (m.get("event") == "diverged" and isinstance(m.get("t_s"), (int, float))
-                    and isinstance(m.get("what"), str)):
-                found.append({"t_s": float(m["t_s"]), "vehicle": vid, "what": m["what"]})
+        for m in rec.typed(keys.events(fleet, vid), VehicleEvent):
+            if m.event == "diverged":
+                found.append({"t_s": float(m.t_s), "vehicle": vid, "what": m.what})
     return min(found, key=lambda d: d["t_s"]) if found else None

@@ -28,7 +28,6 @@ flushes and writes the footer (then ``rerun rrd verify`` passes).
 from __future__ import annotations
 
 import socket
-import time
 import uuid
 from pathlib import Path
 
@@ -36,6 +35,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from cpf.clock import MONOTONIC
 from cpf.errors import ConfigError
 from ground_station.foxglove_out import (HULL_SIZE_M, EdgeTracker, PoseDecimator, path_polylines,
                                          state_pose, vehicle_rgb)
@@ -119,7 +119,7 @@ class RerunLog:
         self.flush_tick_s = flush_tick_s
         self._series: dict[str, tuple[list[float], list[float]]] = {}   # entity -> (t_s, value)
         self._poses: dict[int, tuple[list, list, list]] = {}    # vehicle -> (t_s, p, q_xyzw)
-        self._buffered, self._sent_at = 0, time.monotonic()
+        self._buffered, self._sent_at = 0, MONOTONIC.now()
         self._static()
 
     def _static(self) -> None:
@@ -188,7 +188,7 @@ class RerunLog:
         """Send what is buffered once SERIES_BATCH_ROWS rows wait or flush_tick_s of wall time
         has passed since the last send (the recorder calls this also when no message comes)."""
         if self._buffered and (self._buffered >= SERIES_BATCH_ROWS
-                               or time.monotonic() - self._sent_at >= self.flush_tick_s):
+                               or MONOTONIC.now() - self._sent_at >= self.flush_tick_s):
             self.flush_series()
 
     def _scalar(self, entity: str, t_s: float, value: float) -> None:
@@ -219,7 +219,7 @@ class RerunLog:
                                       colors=np.tile(np.array(self._color(vehicle), dtype=np.uint8), (n, 1))))
         self._series.clear()
         self._poses.clear()
-        self._buffered, self._sent_at = 0, time.monotonic()
+        self._buffered, self._sent_at = 0, MONOTONIC.now()
 
     def finalize_file(self) -> None:
         """Flush and write the .rrd footer now; a gRPC server, if any, keeps serving."""

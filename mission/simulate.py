@@ -22,6 +22,7 @@ outputs written by ``mission.outputs.write_outputs``).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,23 +33,22 @@ import numpy as np
 from cpf import keys
 from cpf.bus import InMemoryBus
 from cpf.checks import make_out_dir
-from cpf.clock import SimClock, Ticker
 from cpf.graph import normalize_edges
-from cpf.model import rot_to_rpy
 from cpf.paths import build_paths
 from cpf.scenario import Scenario, load_scenario
-from cpf.timeseries.assembly import assemble
+from cpf.schedule import Pipeline, run_lockstep
 from cpf.timeseries import MissionSeries
+from cpf.timeseries.rows import SeriesBuilder, SeriesMeta
 from cpf.vehicle import VehicleParams, load_vehicle_file
+from netem.node import NetemNode, PlantPositions
 from netem.plan import plan_from_scenario
 from netem.relay import AcousticRelay
-from cpf.state import unpack
-from sim_backend.disturbance import disturbed_step
 from sim_backend.plant_setup import initial_state
-from vehicle_agent.control import control_tick
-from vehicle_agent.coordinator import VehicleCoordinator
+from vehicle_agent.backend import BackendContext, backend_kind
 from vehicle_agent.envelope import Divergence
-from vehicle_agent.mission_setup import cc_gains, check_mission, initial_gamma, mission_envelope
+from vehicle_agent.fleet import FleetAgents
+from vehicle_agent.mission_setup import check_mission, initial_gamma
+from vehicle_agent.node import AgentsNode, Inboxes
 
 FLEET = "sim"
 
@@ -99,117 +99,57 @@ def simulate(scenario_path: str | Path, out_dir: str | Path,
                              outcome.refused, figures=figures)
 
 
-def run_mission(setup: MissionSetup,
-                progress: Callable[[int, int], None] | None = None) -> MissionOutcome:
-    """Run the mission in this process (the one entry point); ``progress(k, K)`` is called now
-    and then. A mission that leaves its envelope stops there: the series holds the ticks before
-    it."""
-    from vehicle_agent.mission_setup import pf_gains
-
+def run_mission(setup: MissionSetup, progress: Callable[[int, int], None] | None = None,
+                plant: str = "inprocess") -> MissionOutcome:
+    """Run the mission in this process (the one entry point): the lockstep schedule on the
+    in-memory bus over a Pipeline of netem and the fleet's agents, whose plant is the backend
+    kind ``plant`` (``vehicle_agent.backend``; by default the model stepped here).
+    ``progress(k, K)`` is called now and then. A mission that leaves its envelope stops there:
+    the series holds the ticks before it."""
     sc = setup.scenario
-    ids = sc.ids
-    n = len(ids)
     dt = 1.0 / sc.rates.control_hz
     K = int(round(sc.duration_s * sc.rates.control_hz))
-    v_L = sc.coordination.v_L
-    gains_pf = pf_gains(sc, setup.params)
-    gains_cc = cc_gains(sc)
-    envelope = mission_envelope(sc, setup.params, setup.paths, setup.gamma0)
-
     bus = InMemoryBus()
-    relay = AcousticRelay(bus, FLEET, setup.edges, plan_from_scenario(sc), dt, delay=sc.link.delay)
-    agents = [VehicleCoordinator.build(sc, vid, setup.edges, g0)
-              for vid, g0 in zip(ids, setup.gamma0)]
-    for agent in agents:
-        bus.subscribe(keys.acoustic_rx(FLEET, agent.vid, "*"),
-                      lambda key, data, t=agent.table: t.receive(data, keys.sender_id(key)))
+    fleet = FleetAgents.build(sc, setup.params, setup.paths, setup.gamma0)
+    builder = SeriesBuilder(SeriesMeta.of(sc, setup.paths), K)
+    ctx = BackendContext(sc, setup.params, tuple(sc.ids), options={"x0": setup.x0},
+                         on_applied=builder.applied)
+    with backend_kind(plant).open(ctx) as plant:
+        relay = AcousticRelay(bus, FLEET, setup.edges, plan_from_scenario(sc), dt,
+                              delay=sc.link.delay)
+        positions = PlantPositions(plant.positions_at) if relay.needs_positions else None  # noqa
+        outputs = SeriesOutputs(bus, fleet, builder, progress, K)
+        agents = AgentsNode(fleet, plant, bus, Inboxes(bus, FLEET, fleet), outputs)
+        outputs.packets(-1, fleet.opening_packets())          # before tick 0: gamma_i(0)
+        ended = run_lockstep(Pipeline([NetemNode(relay, bus, sc.ids, positions), agents]),
+                             range(K), dt, threading.Event())
+    diverged = outputs.diverged
+    series = builder.finish(max(ended.k, 1) if diverged is not None else None)
+    return MissionOutcome(series, diverged, fleet.refused)
 
-    x = setup.x0.copy()
-    rec = _Recorder(K, n)
 
-    def broadcast(k: int, packets: list[bytes | None], p_ned_m: np.ndarray) -> None:
-        """The agents' packets of gamma(t_k) (None: not sent); the relay routes with the links
-        at t_k and, for the propagation delay, the positions the senders had when they sent
-        (tick k - 1)."""
-        for agent, packet in zip(agents, packets):
+class SeriesOutputs:
+    """The in-process fleet's outputs: packets on the in-memory bus (to the relay), rows into
+    the series, the divergence kept."""
+
+    detail = False          # the series needs the rows only
+
+    def __init__(self, bus: InMemoryBus, fleet: FleetAgents, builder: SeriesBuilder,
+                 progress: Callable[[int, int], None] | None, K: int) -> None:
+        self.bus, self.builder, self.progress, self.K = bus, builder, progress, K
+        self.tx = [keys.acoustic_tx(FLEET, v) for v in fleet.ids]
+        self.diverged: Divergence | None = None
+
+    def packets(self, k: int, packets) -> None:
+        for key, packet in zip(self.tx, packets):
             if packet is not None:
-                bus.publish(keys.acoustic_tx(FLEET, agent.vid), packet)
-        relay.route(k, dict(zip(ids, p_ned_m)) if relay.needs_positions else None)
+                self.bus.publish(key, packet)
 
-    broadcast(0, [a.opening_packet() for a in agents], x[:, 0:3])
+    def telemetry(self, rows, extras) -> None:
+        self.builder.add(rows)
+        k = rows.k
+        if self.progress is not None and (k % 100 == 0 or k == self.K - 1):
+            self.progress(k + 1, self.K)
 
-    diverged = None
-    ticker = Ticker(SimClock(), dt)
-    for k in range(K):
-        t = ticker.wait_next()                   # k dt
-        relay.deliver(k)
-        heard = [a.table.heard(t) for a in agents]
-        inputs = [a.neighbour_input(t) for a in agents]
-        nbr_at = np.array([s for s, _ in inputs])
-        nbr_count = np.array([c for _, c in inputs], dtype=float)
-        gamma = np.array([a.gamma for a in agents])
-        z = np.array([a.z for a in agents])
-        p, R, v, omega = unpack(x)
-        u_cmd, gamma_dot, gamma_next, z_next, out = control_tick(
-            p, R, v, omega, gamma, z, nbr_at, nbr_count, setup.paths, v_L,
-            setup.params, gains_pf, gains_cc, dt)
-        diverged = envelope.check_fleet(
-            t, ids, gamma, {"gamma_dot": gamma_dot, "z": z, "p_ned_m": p, "u_cmd": u_cmd},
-            np.linalg.norm(out.e, axis=1))
-        if diverged is not None:
-            rec.truncate(max(k, 1))
-            break
-
-        packets = [a.advance(k, gd, gn, zn)
-                   for a, gd, gn, zn in zip(agents, gamma_dot, gamma_next, z_next)]
-        broadcast(k + 1, packets, p)
-
-        hears = np.array([[j in h for j in ids] for h in heard], dtype=bool)
-        sent = np.array([a.sent_last for a in agents])
-        x_next, u_applied = disturbed_step(x, u_cmd, t, dt, sc.rates.substeps, setup.params,
-                                           ids, sc.disturbances)
-        rec.sample(k, t, gamma, gamma_dot, z, p, R, v, omega, out, u_cmd, u_applied, hears, sent)
-        x = x_next
-        if progress is not None and (k % 100 == 0 or k == K - 1):
-            progress(k + 1, K)
-
-    refused = {a.vid: dict(a.refused) for a in agents if a.refused}
-    return MissionOutcome(rec.finish(sc, setup), diverged, refused)
-
-
-class _Recorder:
-    """Preallocated per-tick arrays, assembled into a MissionSeries at the end."""
-
-    def __init__(self, K: int, n: int) -> None:
-        self.t = np.zeros(K)
-        self.gamma, self.gamma_dot, self.z, self.V = (np.zeros((K, n)) for _ in range(4))
-        self.p, self.v, self.omega, self.e = (np.zeros((K, n, 3)) for _ in range(4))
-        self.R = np.zeros((K, n, 3, 3))          # attitudes; roll, pitch, yaw at the end
-        self.u_cmd, self.u_applied = np.zeros((K, n, 3)), np.zeros((K, n, 3))
-        self.hears = np.zeros((K, n, n), dtype=bool)
-        self.sent = np.zeros((K, n), dtype=bool)
-
-    def truncate(self, K: int) -> None:
-        """Keep ticks 0..K-1 only (a mission that stopped early)."""
-        for name, arr in vars(self).items():
-            setattr(self, name, arr[:K])
-
-    def sample(self, k, t, gamma, gamma_dot, z, p, R, v, omega, out, u_cmd, u_applied,
-               hears, sent) -> None:
-        self.t[k] = t
-        self.gamma[k], self.gamma_dot[k], self.z[k] = gamma, gamma_dot, z
-        self.p[k], self.R[k], self.v[k], self.omega[k] = p, R, v, omega
-        self.e[k], self.V[k] = out.e, out.V
-        self.u_cmd[k], self.u_applied[k], self.hears[k] = u_cmd, u_applied, hears
-        self.sent[k] = sent
-
-    def finish(self, sc: Scenario, setup: MissionSetup) -> MissionSeries:
-        K, n = self.R.shape[:2]
-        rpy = rot_to_rpy(self.R.reshape(K * n, 3, 3)).reshape(K, n, 3)     # one pass, not K
-        return assemble(
-            scenario_name=sc.name, ids=sc.ids, edges=setup.edges, paths=setup.paths,
-            control_hz=sc.rates.control_hz, v_L=sc.coordination.v_L, a1=sc.coordination.a1,
-            a2=sc.coordination.a2, t_s=self.t, gamma=self.gamma, gamma_dot=self.gamma_dot,
-            z=self.z, p_ned_m=self.p, rpy_rad=rpy, v_body_m_s=self.v,
-            omega_body_rad_s=self.omega, e_body_m=self.e, V=self.V, u_cmd=self.u_cmd,
-            u_applied=self.u_applied, hears=self.hears, sent=self.sent)
+    def diverged_at(self, d: Divergence) -> None:
+        self.diverged = d

@@ -1,19 +1,30 @@
-"""The plant-backend seam: what a vehicle agent needs of the vehicle it flies.
+"""The plant-backend seam: what the agents' loop needs of the vehicles it flies, and the one
+registry of backends.
 
-The agent runs the same PF and CC code whatever answers on the other side: the simulated
-Sirene over Zenoh (``cpf plant``) or a MAVLink-speaking vehicle (``cpf plant --mavlink`` or a
-real autopilot). A backend gives the agent the vehicle's state with its time and takes the
-force/torque command; it says whether the vehicle link is alive, and it closes cleanly.
+The agents run the same fleet step whatever answers on the other side: the simulated Sirene
+over Zenoh (``cpf plant``), a MAVLink-speaking vehicle (``cpf plant --mavlink`` or a real
+autopilot), or the plant model stepped in this very process (``cpf simulate``). A backend serves
+N vehicles (N = 1 behind an agent process): it gives their states with the tick they start and
+takes their force/torque commands; it says whether the vehicle link is alive, counts what it
+refused, and closes cleanly.
 
-State layout (``x``, 13 numbers): p_ned_m (3, NED [m]), q_wxyz (4, body -> NED), v_body_m_s
-(3, body FRD [m/s]), omega_body_rad_s (3, body [rad/s]); the layout of ``cpf.state``.
-Command ``u`` (3 numbers): tau_u [N], tau_q [N m], tau_r [N m].
+State layout (``x``, 13 numbers a vehicle): p_ned_m (3, NED [m]), q_wxyz (4, body -> NED),
+v_body_m_s (3, body FRD [m/s]), omega_body_rad_s (3, body [rad/s]); the layout of ``cpf.state``.
+Command ``u`` (3 numbers a vehicle): tau_u [N], tau_q [N m], tau_r [N m].
+
+Backends are named once (the scenario's ``plant`` or ``--plant``) and looked up here
+(``backend_kind``): the agent opens its backend through the kind, and the launcher, the
+services, the secure configurations and the compose generator read the kind's facts instead of
+comparing names. Adding a backend: a module with its class and an ``open_backend(ctx)``, and a
+``register(BackendKind(...))`` (here for the shipped ones; a test registers its own).
 """
 
 from __future__ import annotations
 
+import importlib
 import threading
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -21,28 +32,120 @@ import numpy as np
 
 @dataclass(frozen=True)
 class PlantState:
-    """One state of the vehicle as the backend received it."""
+    """The states of the backend's N vehicles at one time."""
 
     k: int                  # control tick this state starts (lockstep) or the sample count
     t_s: float              # mission time of the state [s]
-    x: np.ndarray           # (13,) see the module docstring
-    u_applied: np.ndarray   # (3,) what acted since the previous state, after saturation
+    x: np.ndarray           # (N, 13) see the module docstring
+    u_applied: np.ndarray   # (N, 3) what acted since the previous state, after saturation
 
 
 class PlantBackend(Protocol):
-    """What the agent calls; implementations: Zenoh plant, MAVLink vehicle."""
+    """What the agents' loop calls (``vehicle_agent.node.AgentsNode``)."""
+
+    def first_state(self, timeout_s: float, stop: threading.Event) -> PlantState | None:
+        """The state before tick 0 (connecting first where there is a link); None on stop
+        or after timeout_s [s]."""
+
+    def expect(self, k: int | None, now_s: float | None = None) -> None:
+        """Accept from now on only the state of tick k (lockstep), or states up to a little
+        ahead of mission time now_s [s] (realtime, k None)."""
 
     def wait_state(self, k: int, timeout_s: float, stop: threading.Event) -> PlantState | None:
-        """Lockstep: the state of tick k, or None after timeout_s [s] of wall time or on stop."""
+        """Lockstep: the state of tick k, or None after timeout_s [s] or on stop."""
 
     def latest_state(self) -> PlantState | None:
         """Realtime: the newest state received so far (None before the first)."""
 
     def send_command(self, k: int, t_s: float, u: np.ndarray) -> None:
-        """Command of tick k (held by the vehicle over the control period)."""
+        """Commands (N, 3) of tick k, held by the vehicles over the control period."""
 
     def alive(self) -> bool:
         """True while the vehicle link is alive (fresh states / heartbeats)."""
 
+    def refused(self) -> dict[str, int]:
+        """States (or vehicle messages) refused so far, by reason."""
+
+    def link_stats(self) -> dict[str, int] | None:
+        """The vehicle link's own counters (MAVLink), None where there is no such link."""
+
     def close(self) -> None:
         """Stop commanding and release the link."""
+
+
+@dataclass(frozen=True, eq=False)
+class BackendContext:
+    """What opening a backend gets: the checked scenario and vehicle file, the vehicles it
+    serves, the agent's bus and runtime (``cpf.proc.Runtime``; None in-process), and the
+    backend's own options (e.g. MAVLink: endpoint, signing key, tlog)."""
+
+    scenario: object
+    params: object
+    vehicles: tuple[int, ...]
+    bus: object = None
+    runtime: object = None
+    options: dict = field(default_factory=dict)
+    on_applied: Callable[[int, np.ndarray], None] | None = None   # in-process: u_applied of tick k
+
+
+@dataclass(frozen=True)
+class BackendKind:
+    """One kind of plant backend and the facts the launcher and the configurations need.
+
+    ``opener``: ``"module:function"`` (or the function) taking a BackendContext and returning
+    an opened PlantBackend (a context manager). ``launchable``: ``cpf launch --plant NAME``
+    starts a ``cpf plant`` per vehicle for it (False: the backend is the plant, in-process).
+    ``udp_link``: the plant is a MAVLink vehicle (``cpf plant --mavlink``) its agent reaches
+    over a UDP link the launcher gives both. ``plant_on_bus``: the plant declares a
+    liveliness token the agent waits for. ``agent_relays``: the agent puts its vehicle's state
+    (and its raw messages) on the fleet bus for netem and the recorder. ``signing_keys``: a
+    secure fleet gives each vehicle a link key. ``runs_until_stopped``: in realtime the plant
+    runs until it is stopped, as a real vehicle does (the launcher does not wait for it)."""
+
+    name: str
+    describe: str
+    opener: str | Callable
+    launchable: bool = True
+    udp_link: bool = False
+    plant_on_bus: bool = False
+    agent_relays: bool = False
+    signing_keys: bool = False
+    runs_until_stopped: bool = False
+
+    def open(self, ctx: BackendContext):
+        opener = self.opener
+        if isinstance(opener, str):
+            module, _, name = opener.partition(":")
+            opener = getattr(importlib.import_module(module), name)
+        return opener(ctx)
+
+
+_KINDS: dict[str, BackendKind] = {}
+
+
+def register(kind: BackendKind) -> BackendKind:
+    """Add (or replace) a backend kind; returns it."""
+    _KINDS[kind.name] = kind
+    return kind
+
+
+def backend_kind(name: str) -> BackendKind:
+    """The kind named ``name``; ValueError naming the known ones otherwise."""
+    kind = _KINDS.get(name)
+    if kind is None:
+        raise ValueError(f"--plant {name!r}: expected one of {', '.join(launchable())}")
+    return kind
+
+
+def launchable() -> tuple[str, ...]:
+    """The kinds ``cpf launch --plant`` can start (those with a plant process)."""
+    return tuple(n for n, k in _KINDS.items() if k.launchable)
+
+
+register(BackendKind("zenoh", "the Sirene plant served over Zenoh (cpf plant)",
+                     "vehicle_agent.backend_zenoh:open_backend", plant_on_bus=True))
+register(BackendKind("mavlink", "a MAVLink 2 vehicle the agent flies over UDP (cpf plant --mavlink)",
+                     "vehicle_agent.mavlink_plant:open_backend", udp_link=True, agent_relays=True,
+                     signing_keys=True, runs_until_stopped=True))
+register(BackendKind("inprocess", "the plant model stepped in this process (cpf simulate)",
+                     "sim_backend.inprocess:open_backend", launchable=False))

@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from cpf.wire import PacketDecoder
+from cpf.wire import CoordinationPacket, PacketDecoder
 
 Estimator = Literal["symmetric", "reference_rate", "reported_rate", "hold"]
 ESTIMATORS: tuple[str, ...] = ("symmetric", "reference_rate", "reported_rate", "hold")
@@ -100,10 +100,14 @@ class NeighbourTable:
         packet = self.decoder.decode(payload, expected_sender=sender)
         if packet is None:
             return False
+        self.accept(packet)
+        return True
+
+    def accept(self, packet: CoordinationPacket) -> None:
+        """Keep a packet the decoder let through (the neighbour's latest)."""
         self.last_gamma[packet.sender] = packet.gamma
         self.last_t_s[packet.sender] = packet.t_s
         self.last_gamma_dot[packet.sender] = packet.gamma_dot
-        return True
 
     def heard(self, t_s: float) -> tuple[int, ...]:
         """Neighbours in N_i,p at time t_s (fresh packets only)."""

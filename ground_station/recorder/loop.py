@@ -10,12 +10,12 @@ import collections
 import json
 import queue
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import zenoh
 
+from cpf.clock import MONOTONIC, unix_ns
 from cpf import keys
 from cpf.errors import ScenarioError
 from cpf.proc import settle_heap, tame_malloc
@@ -80,7 +80,7 @@ class Intake:
                 self.dropped["oversize"] += 1
                 continue
             stamp = sample.timestamp
-            out.append((stamp.get_time_as_ntp64().as_nanos() if stamp is not None else time.time_ns(),
+            out.append((stamp.get_time_as_ntp64().as_nanos() if stamp is not None else unix_ns(),
                         key, payload.to_bytes()))
         return out
 
@@ -181,7 +181,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
     try:
         sink = McapSink(path, fleet, chunk_size)
         try:
-            started_ns = time.time_ns()
+            started_ns = unix_ns()
             sink.header(fleet, scenario_path, text, resolved, started_ns)
             if lens is not None:
                 lens.start(sink, started_ns)
@@ -202,7 +202,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                     if lens is not None:
                         lens.tick()
                     if sink.dirty:
-                        sink.sync(time.monotonic() - sink.chunk_opened >= flush_interval_s)
+                        sink.sync(MONOTONIC.now() - sink.chunk_opened >= flush_interval_s)
                 for h in reversed(handles[1:]):     # the token, the queryable
                     h.undeclare()
                 while drain(sink, lens) == PASS_SAMPLES:   # what arrived before the stop

@@ -25,6 +25,7 @@ from mcap.records import ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from ground_station.recorder.schemas import channel_schema, classify, schema_of, to_message
+from cpf.clock import MONOTONIC, unix_ns
 
 RECORDING_NAME = "run.mcap"
 RERUN_NAME = "run.rrd"
@@ -141,7 +142,7 @@ class McapSink:
         self.chunk_opened = 0.0     # monotonic time of the first of them [s]
         self.invalid: dict[str, int] = {}     # undecodable payloads recorded, per key
         self.dropped: collections.Counter = collections.Counter()   # not recorded, by reason
-        self.mission_epoch_ns = time.time_ns()   # log time of mission time 0 (set by header)
+        self.mission_epoch_ns = unix_ns()   # log time of mission time 0 (set by header)
         self.mission_ns = 0         # the latest mission time seen [ns since the epoch]
 
     def log_time_ns(self, obj: dict | None) -> int:
@@ -224,7 +225,7 @@ class McapSink:
 
     def _touched(self) -> None:
         if not self.dirty:
-            self.dirty, self.chunk_opened = True, time.monotonic()
+            self.dirty, self.chunk_opened = True, MONOTONIC.now()
 
     def sync(self, close_chunk: bool) -> None:
         """Hand the file's bytes to the OS; with close_chunk, the chunk in progress too (until

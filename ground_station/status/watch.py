@@ -4,11 +4,11 @@ telemetry, vehicle events) and gives snapshots, asking netem for the link model.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Iterable
 
 import zenoh
 
+from cpf.clock import MONOTONIC
 from cpf import keys
 from cpf.zbus import ZenohBus
 from ground_station.status.model import FleetModel, FleetStatus, coordination_point, role_id
@@ -29,7 +29,7 @@ class FleetWatch:
         self._liveliness = session.liveliness().declare_subscriber(
             keys.alive(fleet, "**"), self._on_alive, history=True)
         self.bus.subscribe(keys.telemetry(fleet, "*"),
-                           lambda key, payload: self.model.on_telemetry(key, payload, time.monotonic()))
+                           lambda key, payload: self.model.on_telemetry(key, payload, MONOTONIC.now()))
         self.bus.subscribe(keys.events(fleet, "*"), self.model.on_event)
 
     # zenoh thread: record and return
@@ -39,8 +39,8 @@ class FleetWatch:
 
     def listen(self, duration_s: float) -> None:
         """Take in what arrives for duration_s wall seconds."""
-        deadline = time.monotonic() + duration_s
-        while (left := deadline - time.monotonic()) > 0:
+        deadline = MONOTONIC.now() + duration_s
+        while (left := deadline - MONOTONIC.now()) > 0:
             self.bus.drain(min(left, 0.05))
 
     def tokens(self) -> set[str]:
@@ -51,7 +51,7 @@ class FleetWatch:
         self.bus.drain()
         with self._lock:
             tokens, seen_agents = set(self.model.tokens), set(self.model.seen_agents)
-        vehicles = self.model.vehicles(tokens, seen_agents, time.monotonic())
+        vehicles = self.model.vehicles(tokens, seen_agents, MONOTONIC.now())
         netem = keys.alive(self.fleet, "netem") in tokens
         links: dict = {}
         links_error = None if netem else "netem is not running"

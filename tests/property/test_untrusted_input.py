@@ -26,7 +26,7 @@ from ground_station.recorder.schemas import CLASS_BY_TITLE, MESSAGE_CLASSES
 from ground_station.recording import _decode
 from ground_station.status import FleetModel
 from netem.links import AlwaysUp, LinkPlan
-from netem.process import LinkControl
+from netem.control import LinkControl
 from netem.relay import AcousticRelay
 from vehicle_agent.neighbours import EstimatorSpec, NeighbourTable
 

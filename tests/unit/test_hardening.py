@@ -20,7 +20,7 @@ from cpf.wire import (CommandMsg, CoordinationPacket, PacketDecoder, SealedDecod
                       encode_json, realtime_limit)
 from cpf.zbus import ZenohBus
 from netem.links import AlwaysUp, LinkPlan
-from netem.process import LinkControl
+from netem.control import LinkControl
 from netem.relay import AcousticRelay
 
 POISON = 2**32 - 1
