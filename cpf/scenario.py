@@ -18,7 +18,7 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     controller:   {k_e, delta1_m_s, K_phi_scale, K_z_scale, kappa}
     vehicle_file: path, relative to the file that names it (default: the packaged Sirene file)
     graph:        {edges: [[i, j], ...]}
-    link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted|trace, ...,
+    link:         {model: always|periodic|bernoulli|gilbert_elliott|scripted|trace (cpf.links), ...,
                    overrides: [{edge: [i, j], model: ..., ...}],
                    delay: {fixed_s, bit_rate_bps, propagation, sound_speed_m_s},
                    channel: {frequency_khz, bandwidth_hz, source_level_db, spreading, wind_m_s,
@@ -73,6 +73,7 @@ from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, Validati
                       field_validator, model_validator)
 
 from cpf.errors import ScenarioError
+from cpf.links import LINK_MODELS, AlwaysUp, LinkModelSpec
 from cpf.yamlfile import read_yaml_file
 from cpf.wire import PACKET_SIZE
 from cpf.vehicle import format_validation_error
@@ -232,61 +233,7 @@ VehiclePath = Annotated[
 ]
 
 
-# ---- links ------------------------------------------------------------------------------
-
-class AlwaysSpec(_Strict):
-    model: Literal["always"]
-
-
-class PeriodicSpec(_Strict):
-    model: Literal["periodic"]
-    period_s: float = Field(gt=0)
-    down_fraction: float = Field(ge=0, le=1)
-    phase_s: float = 0.0
-
-
-class BernoulliSpec(_Strict):
-    model: Literal["bernoulli"]
-    loss_prob: float = Field(ge=0, le=1)
-
-
-class GilbertElliottSpec(_Strict):
-    model: Literal["gilbert_elliott"]
-    p_good_to_bad: float = Field(ge=0, le=1)
-    p_bad_to_good: float = Field(ge=0, le=1)
-    loss_good: float = Field(default=0.0, ge=0, le=1)
-    loss_bad: float = Field(default=1.0, ge=0, le=1)
-
-
-class WindowSpec(_Strict):
-    start_s: float = Field(ge=0)
-    end_s: float
-    edges: tuple[tuple[int, int], ...] = ()   # empty: every edge
-
-    @model_validator(mode="after")
-    def _ordered(self) -> "WindowSpec":
-        if not self.end_s > self.start_s:
-            raise ValueError(f"end_s ({self.end_s}) must be after start_s ({self.start_s})")
-        return self
-
-
-class ScriptedSpec(_Strict):
-    model: Literal["scripted"]
-    windows: tuple[WindowSpec, ...]
-
-
-class TraceSpec(_Strict):
-    """Replay of a link trace (``cpf.linktrace``: CSV t_s, src, dst, delivered, delay_s)."""
-
-    model: Literal["trace"]
-    file: str          # relative to the scenario file that names it
-
-
-LinkModelSpec = Annotated[
-    Union[AlwaysSpec, PeriodicSpec, BernoulliSpec, GilbertElliottSpec, ScriptedSpec, TraceSpec],
-    Field(discriminator="model"),
-]
-
+# ---- links (the models themselves: cpf.links, one class each) -------------------------
 
 class LinkOverride(_Strict):
     edge: tuple[int, int]
@@ -556,7 +503,7 @@ class Scenario(_Strict):
     controller: ControllerSpec = ControllerSpec()
     vehicle_file: str | None = None      # default: the packaged Sirene file
     graph: GraphSpec
-    link: LinkSpec = LinkSpec(default=AlwaysSpec(model="always"))
+    link: LinkSpec = LinkSpec(default=AlwaysUp())
     path_templates: dict[str, PathSpec] = {}
     vehicles: tuple[VehicleSpec, ...] = Field(min_length=2)
     disturbances: tuple[DisturbanceSpec, ...] = ()
@@ -600,9 +547,7 @@ class Scenario(_Strict):
         specs = [("link", self.link.default)] + [(f"link.overrides[{o.edge[0]}-{o.edge[1]}]", o.spec)
                                                  for o in self.link.overrides]
         for where, spec in specs:
-            if isinstance(spec, TraceSpec):
-                from cpf.linktrace import read_trace
-                read_trace(Path(self.base_dir) / spec.file, self.graph.edges, key=f"{where}.file")
+            spec.check_scenario(self.graph.edges, Path(self.base_dir), where)
         timeout = self.coordination.neighbour_timeout_s
         least_delay = self.link.delay.fixed_s + self.link.air_time_s(PACKET_SIZE)
         if timeout is not None and timeout <= least_delay:
@@ -663,9 +608,8 @@ class Scenario(_Strict):
 
 # Location parts pydantic adds that the file does not have (union tags, synthetic levels).
 _HIDDEN_LOC = frozenset({"default", "spec", "helix", "line", "arc", "lawnmower", "TemplateRef",
-                         "current", "thrust_loss", "push",
-                         "template", "always", "periodic", "bernoulli", "gilbert_elliott", "scripted", "trace",
-                         "function-after[_cross_checks()]"})
+                         "current", "thrust_loss", "push", "template",
+                         "function-after[_cross_checks()]", *LINK_MODELS})
 
 
 def parse_scenario(raw: Any, *, source: str = "scenario", base_dir: str | Path = ".") -> Scenario:

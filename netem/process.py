@@ -32,9 +32,8 @@ from cpf.scenario import LinkSpec, load_scenario
 from cpf.vehicle import format_validation_error
 from cpf.jsonmsg import encode
 from cpf.wire import ClockTick, LinkEvent, SealedDecoder, decode_json
-from netem.plan import plan_from_scenario, spec_from_config
+from netem.plan import link_plan, plan_from_scenario
 from netem.relay import AcousticRelay
-from netem.links import LinkPlan
 
 
 MAX_QUERY_BYTES = 64 * 1024     # a link-control request is a few hundred bytes
@@ -123,8 +122,7 @@ class LinkControl:
                 spec = LinkSpec.model_validate(req["model"])
             except ValidationError as exc:
                 raise ValueError(f"bad model: {format_validation_error(exc)}") from None
-            overrides = {tuple(sorted(o.edge)): spec_from_config(o.spec) for o in spec.overrides}
-            self.relay.set_plan(LinkPlan(spec_from_config(spec.default), overrides, self.seed))
+            self.relay.set_plan(link_plan(spec, self.seed))
         if op != "show":
             self.events.append({"event": "control", "detail": json.dumps(req)})
         cut = sorted({tuple(sorted(e)) for e in self.relay.cut})

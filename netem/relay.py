@@ -282,8 +282,8 @@ class AcousticRelay:
         and the medium access stay the scenario's."""
         if plan.physical is None and plan.mac is None:
             plan = dataclasses.replace(plan, physical=self.physical, mac=self.mac)
-        self.plan = plan
-        self._channels = {(s, d): plan.channel(s, d) for s, ds in self._neighbours.items() for d in ds}
+        channels = {(s, d): plan.channel(s, d) for s, ds in self._neighbours.items() for d in ds}
+        self.plan, self._channels = plan, channels
 
     @property
     def neighbours(self) -> dict[int, list[int]]:

@@ -13,7 +13,8 @@ from cpf.acoustics import ChannelParams
 from cpf.bus import InMemoryBus
 from cpf.scenario import DelaySpec
 from cpf.wire import CoordinationPacket
-from netem.links import Bernoulli, LinkPlan
+from cpf.links import Bernoulli
+from netem.links import LinkPlan
 from netem.mac import MacParams
 from netem.relay import AcousticRelay
 
@@ -26,7 +27,7 @@ def _one(n: int, channel: bool, ticks: int) -> dict:
     mac = MacParams(type="tdma", slot_s=1.0) if channel else None
     bus = InMemoryBus()
     bus.subscribe("cpf/b/acoustic/rx/*/*", lambda k, p: None)
-    relay = AcousticRelay(bus, "b", edges, LinkPlan(Bernoulli(0.1), {}, 0, physical=phys, mac=mac),
+    relay = AcousticRelay(bus, "b", edges, LinkPlan(Bernoulli(loss_prob=0.1), {}, 0, physical=phys, mac=mac),
                           DT, delay=DelaySpec(propagation=True))
     rng = np.random.default_rng(0)
     positions = {v: tuple(rng.uniform(-500, 500, 3)) for v in range(1, n + 1)}

@@ -25,7 +25,8 @@ from cpf import jsonmsg
 from ground_station.recorder.schemas import CLASS_BY_TITLE, MESSAGE_CLASSES
 from ground_station.recording import _decode
 from ground_station.status import FleetModel
-from netem.links import AlwaysUp, LinkPlan
+from cpf.links import AlwaysUp
+from netem.links import LinkPlan
 from netem.process import LinkControl
 from netem.relay import AcousticRelay
 from vehicle_agent.neighbours import EstimatorSpec, NeighbourTable

@@ -11,7 +11,8 @@ from cpf.errors import ConfigError
 from cpf.scenario import ChannelSpec
 from cpf.wire import PACKET_SIZE, CoordinationPacket
 from cpf import acoustics as ch
-from netem.links import AlwaysUp, Bernoulli, LinkPlan
+from cpf.links import AlwaysUp, Bernoulli
+from netem.links import LinkPlan
 from netem.relay import AcousticRelay
 
 BITS = 8 * PACKET_SIZE          # 248
@@ -107,9 +108,9 @@ def test_the_channel_is_seeded_replayable_and_composes_with_the_model():
     """Same seed: same outcomes. The link model draws what it drew without the channel: a
     packet must survive both, and the channel leaves the model's outcomes unchanged."""
     params = ch.ChannelParams()
-    with_channel, _ = _run(LinkPlan(Bernoulli(0.3), {}, 5, physical=params), 2000, 8100.0)
-    again, _ = _run(LinkPlan(Bernoulli(0.3), {}, 5, physical=params), 2000, 8100.0)
-    model_only, _ = _run(LinkPlan(Bernoulli(0.3), {}, 5), 2000, 8100.0)
+    with_channel, _ = _run(LinkPlan(Bernoulli(loss_prob=0.3), {}, 5, physical=params), 2000, 8100.0)
+    again, _ = _run(LinkPlan(Bernoulli(loss_prob=0.3), {}, 5, physical=params), 2000, 8100.0)
+    model_only, _ = _run(LinkPlan(Bernoulli(loss_prob=0.3), {}, 5), 2000, 8100.0)
     assert with_channel == again
     assert [d.reason == "model" for d in with_channel] == [not d.ok for d in model_only]
     ok = [d.ok for d in with_channel]

@@ -15,7 +15,8 @@ from analysis.connectivity import (
     smallest_T0,
 )
 from analysis.outages import outage_runs
-from netem.links import LinkPlan, Periodic, Scripted, Window
+from cpf.links import Periodic, Scripted, Window
+from netem.links import LinkPlan
 
 DT = 0.1  # 10 Hz
 
@@ -209,7 +210,7 @@ def test_connectivity_signal_matches_direct_evaluation():
 
 
 def test_scripted_cut_of_one_chain_edge_disconnects():
-    plan = LinkPlan(Scripted((Window(10.0, 25.0, ((2, 3),)),)), seed=1)
+    plan = LinkPlan(Scripted(windows=(Window(start_s=10.0, end_s=25.0, edges=((2, 3),)),)), seed=1)
     t = np.arange(600) * DT
     chi = connectivity_signal(3, [(0, 1), (1, 2)], plan.scheduled_edge_up([(1, 2), (2, 3)], t))
     rep = report(chi, DT)

@@ -19,7 +19,8 @@ from cpf.proc import EpochListener
 from cpf.wire import (CommandMsg, CoordinationPacket, PacketDecoder, SealedDecoder, StateMsg,
                       encode_json, realtime_limit)
 from cpf.zbus import ZenohBus
-from netem.links import AlwaysUp, LinkPlan
+from cpf.links import AlwaysUp
+from netem.links import LinkPlan
 from netem.process import LinkControl
 from netem.relay import AcousticRelay
 

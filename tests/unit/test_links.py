@@ -5,17 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from netem.links import (
-    AlwaysUp,
-    Bernoulli,
-    GilbertElliott,
-    LinkPlan,
-    Periodic,
-    Scripted,
-    Window,
-    edge_rng,
-    make_channel,
-)
+from cpf.links import AlwaysUp, Bernoulli, GilbertElliott, LinkModel, Periodic, Scripted, Window
+from netem.links import LinkPlan, edge_rng, make_channel
 
 N_PACKETS = 20000
 
@@ -50,10 +41,11 @@ def test_periodic_grid_times_fall_on_the_right_side(period_s, down_fraction, pha
     # 10 Hz grid t_k = k * 0.1: exactly round(down_fraction * period / dt) samples down per
     # period, despite rounding in k * 0.1 (e.g. 3 * 0.7 boundaries).
     dt = 0.1
-    spec = Periodic(period_s, down_fraction, phase_s)
+    spec = Periodic(period_s=period_s, down_fraction=down_fraction, phase_s=phase_s)
     n, m, offset = round(period_s / dt), round(down_fraction * period_s / dt), round(phase_s / dt)
     k = np.arange(4000)
-    up = np.array([spec.is_up(kk * dt) for kk in k])
+    ch = make_channel(spec, 0, 1, 2)
+    up = np.array([ch.is_up(kk * dt) for kk in k])
     np.testing.assert_array_equal(up, (k - offset) % n >= m)
 
 
@@ -70,7 +62,8 @@ def test_always_up():
 
 def test_scripted_cuts_only_listed_edges():
     spec = Scripted(
-        windows=(Window(10.0, 20.0, edges=((2, 1),)), Window(30.0, 35.0, edges=()))
+        windows=(Window(start_s=10.0, end_s=20.0, edges=((2, 1),)),
+                 Window(start_s=30.0, end_s=35.0, edges=()))
     )
     plan = LinkPlan(default_spec=spec, seed=3)
     for src, dst in [(1, 2), (2, 1)]:
@@ -89,20 +82,21 @@ def test_scripted_cuts_only_listed_edges():
 
 def test_scripted_accepts_yaml_shapes():
     spec = Scripted(windows=[{"start_s": 0, "end_s": 5, "edges": [[3, 1]]}])
-    assert spec.windows == (Window(0.0, 5.0, ((1, 3),)),)
+    assert spec.windows == (Window(start_s=0.0, end_s=5.0, edges=((1, 3),)),)
 
 
 def test_packet_random_models_have_no_scheduled_state():
-    assert make_channel(Bernoulli(0.1), 0, 1, 2).is_up(0.0) is None
-    assert make_channel(GilbertElliott(0.1, 0.2), 0, 1, 2).is_up(0.0) is None
+    assert make_channel(Bernoulli(loss_prob=0.1), 0, 1, 2).is_up(0.0) is None
+    assert make_channel(GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.2), 0, 1, 2).is_up(0.0) is None
     with pytest.raises(ValueError, match="packet-random"):
-        LinkPlan(Bernoulli(0.1)).scheduled_edge_up([(1, 2)], np.zeros(3))
+        LinkPlan(Bernoulli(loss_prob=0.1)).scheduled_edge_up([(1, 2)], np.zeros(3))
 
 
 # --- replay -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("spec", [Bernoulli(0.3), GilbertElliott(0.1, 0.3, 0.05, 0.9)])
+@pytest.mark.parametrize("spec", [Bernoulli(loss_prob=0.3),
+                                  GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.3, loss_good=0.05, loss_bad=0.9)])
 def test_replay_same_edge_identical_other_edges_differ(spec):
     a = send(make_channel(spec, 7, 1, 2), 2000)
     b = send(make_channel(spec, 7, 1, 2), 2000)
@@ -114,19 +108,19 @@ def test_replay_same_edge_identical_other_edges_differ(spec):
 def test_bernoulli_consumes_exactly_one_uniform_per_packet():
     # The contract the multi-process netem must reproduce, written out.
     u = edge_rng(11, 3, 1).random(500)
-    ch = make_channel(Bernoulli(0.4), 11, 3, 1)
+    ch = make_channel(Bernoulli(loss_prob=0.4), 11, 3, 1)
     assert np.array_equal(send(ch, 500), u >= 0.4)
     assert ch.n_sent == 500 and ch.n_lost == int((u < 0.4).sum())
 
 
 def test_gilbert_elliott_consumes_exactly_one_uniform_per_packet():
-    ch = make_channel(GilbertElliott(0.2, 0.3), 5, 1, 2)
+    ch = make_channel(GilbertElliott(p_good_to_bad=0.2, p_bad_to_good=0.3), 5, 1, 2)
     send(ch, 123)
     assert ch.rng.random() == edge_rng(5, 1, 2).random(124)[-1]
 
 
 def test_channel_state_advances_per_packet_not_with_time():
-    spec = GilbertElliott(0.1, 0.3, 0.05, 0.9)
+    spec = GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.3, loss_good=0.05, loss_bad=0.9)
     a = [make_channel(spec, 2, 1, 2) for _ in range(2)]
     fast = [a[0].transmit(k * 0.01) for k in range(300)]
     slow = [a[1].transmit(k * 97.0) for k in range(300)]
@@ -135,12 +129,13 @@ def test_channel_state_advances_per_packet_not_with_time():
 
 def test_plan_override_applies_to_both_directions():
     plan = LinkPlan(
-        default_spec=Periodic(10.0, 0.75), overrides={(3, 2): Bernoulli(0.2)}, seed=4
+        default_spec=Periodic(period_s=10.0, down_fraction=0.75),
+        overrides={(3, 2): Bernoulli(loss_prob=0.2)}, seed=4
     )
-    assert plan.spec_for(2, 3) == plan.spec_for(3, 2) == Bernoulli(0.2)
-    assert plan.spec_for(1, 2) == Periodic(10.0, 0.75)
+    assert plan.spec_for(2, 3) == plan.spec_for(3, 2) == Bernoulli(loss_prob=0.2)
+    assert plan.spec_for(1, 2) == Periodic(period_s=10.0, down_fraction=0.75)
     # Same seed, same directed edge => same draws as a bare channel.
-    bare = make_channel(Bernoulli(0.2), 4, 3, 2)
+    bare = make_channel(Bernoulli(loss_prob=0.2), 4, 3, 2)
     assert np.array_equal(send(plan.channel(3, 2), 500), send(bare, 500))
     text = plan.describe()
     assert "edge 2-3" in text and "bernoulli" in text and "periodic" in text
@@ -151,7 +146,7 @@ def test_plan_override_applies_to_both_directions():
 
 @pytest.mark.parametrize("p", [0.05, 0.3, 0.75])
 def test_bernoulli_loss_rate_within_3_sigma(p):
-    lost = ~send(make_channel(Bernoulli(p), 2024, 1, 2))
+    lost = ~send(make_channel(Bernoulli(loss_prob=p), 2024, 1, 2))
     sigma = np.sqrt(p * (1 - p) / N_PACKETS)
     assert abs(lost.mean() - p) < 3 * sigma
     # Independence: P(loss | previous loss) ~ p.
@@ -159,13 +154,13 @@ def test_bernoulli_loss_rate_within_3_sigma(p):
 
 
 def test_bernoulli_extremes():
-    assert send(make_channel(Bernoulli(0.0), 0, 1, 2), 1000).all()
-    assert not send(make_channel(Bernoulli(1.0), 0, 1, 2), 1000).any()
+    assert send(make_channel(Bernoulli(loss_prob=0.0), 0, 1, 2), 1000).all()
+    assert not send(make_channel(Bernoulli(loss_prob=1.0), 0, 1, 2), 1000).any()
 
 
 def test_gilbert_elliott_stationary_loss_and_bursts():
     p_gb, p_bg = 0.05, 0.25
-    spec = GilbertElliott(p_gb, p_bg)
+    spec = GilbertElliott(p_good_to_bad=p_gb, p_bad_to_good=p_bg)
     pi_bad = p_gb / (p_gb + p_bg)
     assert spec.stationary_loss == pytest.approx(pi_bad)
     lost = ~send(make_channel(spec, 99, 1, 2))
@@ -183,7 +178,7 @@ def test_gilbert_elliott_stationary_loss_and_bursts():
 
 
 def test_gilbert_elliott_partial_losses_stationary_value():
-    spec = GilbertElliott(0.1, 0.4, loss_good=0.02, loss_bad=0.8)
+    spec = GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.4, loss_good=0.02, loss_bad=0.8)
     expected = 0.2 * 0.8 + 0.8 * 0.02
     assert spec.stationary_loss == pytest.approx(expected)
     lost = ~send(make_channel(spec, 5, 2, 3))
@@ -194,7 +189,7 @@ def test_gilbert_elliott_partial_losses_stationary_value():
 def test_gilbert_elliott_loss_independent_of_next_transition(loss_good, loss_bad):
     # Lag-1: P(L_k+1 | L_k) = pi' diag(l) P l / pi' l when the loss draw of packet k is
     # independent of the state transition that follows it.
-    spec = GilbertElliott(0.1, 0.4, loss_good, loss_bad)
+    spec = GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.4, loss_good=loss_good, loss_bad=loss_bad)
     P = np.array([[0.9, 0.1], [0.4, 0.6]])
     loss, pi = np.array([loss_good, loss_bad]), np.array([0.8, 0.2])
     p_repeat = (pi * loss) @ P @ loss / (pi @ loss)
@@ -206,9 +201,9 @@ def test_gilbert_elliott_loss_independent_of_next_transition(loss_good, loss_bad
 
 def test_gilbert_elliott_starts_good():
     # Good -> bad surely after the first packet, never back: first delivered, rest lost.
-    out = send(make_channel(GilbertElliott(1.0, 0.0), 0, 1, 2), 50)
+    out = send(make_channel(GilbertElliott(p_good_to_bad=1.0, p_bad_to_good=0.0), 0, 1, 2), 50)
     assert out[0] and not out[1:].any()
-    assert send(make_channel(GilbertElliott(0.0, 0.5), 0, 1, 2), 1000).all()
+    assert send(make_channel(GilbertElliott(p_good_to_bad=0.0, p_bad_to_good=0.5), 0, 1, 2), 1000).all()
 
 
 # --- validation -------------------------------------------------------------------------------
@@ -217,22 +212,22 @@ def test_gilbert_elliott_starts_good():
 @pytest.mark.parametrize(
     "build, field",
     [
-        (lambda: Bernoulli(1.5), "loss_prob"),
-        (lambda: Bernoulli(-0.1), "loss_prob"),
-        (lambda: Bernoulli(float("nan")), "loss_prob"),
-        (lambda: GilbertElliott(1.2, 0.1), "p_good_to_bad"),
-        (lambda: GilbertElliott(0.1, -1), "p_bad_to_good"),
-        (lambda: GilbertElliott(0.1, 0.1, loss_good=2), "loss_good"),
-        (lambda: GilbertElliott(0.1, 0.1, loss_bad=-0.5), "loss_bad"),
-        (lambda: Periodic(0.0, 0.5), "period_s"),
-        (lambda: Periodic(-10.0, 0.5), "period_s"),
-        (lambda: Periodic(10.0, 1.01), "down_fraction"),
-        (lambda: Periodic(10.0, 0.5, phase_s=float("inf")), "phase_s"),
-        (lambda: Window(5.0, 5.0), "end_s"),
-        (lambda: Window(5.0, 4.0, ((1, 2),)), "end_s"),
-        (lambda: Scripted((Window(0.0, 1.0, ((2, 2),)),)), "itself"),
-        (lambda: make_channel(Bernoulli(0.1), -1, 1, 2), "seed"),
-        (lambda: make_channel(Bernoulli(0.1), 0, 1, 1), "itself"),
+        (lambda: Bernoulli(loss_prob=1.5), "loss_prob"),
+        (lambda: Bernoulli(loss_prob=-0.1), "loss_prob"),
+        (lambda: Bernoulli(loss_prob=float("nan")), "loss_prob"),
+        (lambda: GilbertElliott(p_good_to_bad=1.2, p_bad_to_good=0.1), "p_good_to_bad"),
+        (lambda: GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=-1), "p_bad_to_good"),
+        (lambda: GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.1, loss_good=2), "loss_good"),
+        (lambda: GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.1, loss_bad=-0.5), "loss_bad"),
+        (lambda: Periodic(period_s=0.0, down_fraction=0.5), "period_s"),
+        (lambda: Periodic(period_s=-10.0, down_fraction=0.5), "period_s"),
+        (lambda: Periodic(period_s=10.0, down_fraction=1.01), "down_fraction"),
+        (lambda: Periodic(period_s=10.0, down_fraction=0.5, phase_s=float("inf")), "phase_s"),
+        (lambda: Window(start_s=5.0, end_s=5.0), "end_s"),
+        (lambda: Window(start_s=5.0, end_s=4.0, edges=((1, 2),)), "end_s"),
+        (lambda: Scripted(windows=(Window(start_s=0.0, end_s=1.0, edges=((2, 2),)),)), "itself"),
+        (lambda: make_channel(Bernoulli(loss_prob=0.1), -1, 1, 2), "seed"),
+        (lambda: make_channel(Bernoulli(loss_prob=0.1), 0, 1, 1), "itself"),
         (lambda: make_channel("bernoulli", 0, 1, 2), "link spec"),
         (lambda: LinkPlan(AlwaysUp(), {(1, 2): AlwaysUp(), (2, 1): AlwaysUp()}), "twice"),
     ],
@@ -240,3 +235,60 @@ def test_gilbert_elliott_starts_good():
 def test_bad_parameters_rejected(build, field):
     with pytest.raises(ValueError, match=field):
         build()
+
+
+# --- one declaration, one registry ------------------------------------------------------------
+
+
+def test_the_registry_is_the_scenario_schema():
+    """Every registered model parses from its ``model`` key into that very class, which is what
+    netem runs; a name the registry lacks is refused naming the ones it has."""
+    from cpf.errors import ScenarioError
+    from cpf.links import LINK_MODELS
+    from cpf.scenario import parse_link
+
+    examples = {"always": {}, "periodic": {"period_s": 10, "down_fraction": 0.75},
+                "bernoulli": {"loss_prob": 0.2}, "gilbert_elliott": {"p_good_to_bad": 0.1, "p_bad_to_good": 0.3},
+                "scripted": {"windows": [{"start_s": 1, "end_s": 2}]}, "trace": {"file": "t.csv"}}
+    assert set(LINK_MODELS) == set(examples)
+    for name, cls in LINK_MODELS.items():
+        spec = parse_link({"model": name, **examples[name]}).default
+        assert type(spec) is cls and spec.model == name and spec.describe()
+        assert not (cls.scheduled and cls.draws)               # time-scheduled models draw nothing
+    with pytest.raises(ScenarioError, match="'always', 'periodic', 'bernoulli'"):
+        parse_link({"model": "erasure"})
+
+
+class EveryOther(LinkModel):
+    """A model netem has never heard of: the k-th packet on an edge arrives when k is even
+    (its memory: packets sent so far)."""
+
+    model: str = "every_other"
+
+    def start(self, src, dst):
+        return np.zeros(len(src), dtype=int)
+
+    def fate(self, t_s, u, memory):
+        return memory % 2 == 0, memory + 1
+
+    def describe(self):
+        return "every other packet"
+
+
+def test_a_model_declared_elsewhere_runs_in_the_relay_unchanged():
+    from cpf import keys
+    from cpf.bus import InMemoryBus
+    from cpf.wire import CoordinationPacket
+    from netem.relay import AcousticRelay
+
+    bus = InMemoryBus()
+    relay = AcousticRelay(bus, "f", ((1, 2), (2, 3)), LinkPlan(EveryOther(), {(2, 3): AlwaysUp()}, 0), 0.1)
+    for k in range(10):
+        for v in (1, 2, 3):
+            bus.publish(keys.acoustic_tx("f", v), CoordinationPacket(v, k + 1, k * 0.1, 0.0, 0.5).encode())
+        relay.route(k)
+        relay.deliver(k)
+    # 1-2 both ways every other packet (10 of 20), 2-3 both ways always (20)
+    assert relay.stats["sent"] == 40 and relay.stats["delivered"] == 30
+    assert relay.delivered_to == {1: 5, 2: 15, 3: 10}
+    assert "every other packet" in relay.plan.describe()

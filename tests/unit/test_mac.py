@@ -8,7 +8,8 @@ from cpf.errors import ConfigError
 from cpf.scenario import DelaySpec
 from cpf.wire import PACKET_SIZE, CoordinationPacket
 from cpf.acoustics import ChannelParams
-from netem.links import AlwaysUp, LinkPlan
+from cpf.links import AlwaysUp
+from netem.links import LinkPlan
 from netem.mac import MacParams, latest_slot_start_s, overlaps
 from netem.relay import AcousticRelay
 

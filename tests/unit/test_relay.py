@@ -8,7 +8,8 @@ from cpf import keys
 from cpf.bus import InMemoryBus
 from cpf.scenario import DelaySpec
 from cpf.wire import PACKET_SIZE, CoordinationPacket
-from netem.links import AlwaysUp, Bernoulli, LinkPlan
+from cpf.links import AlwaysUp, Bernoulli
+from netem.links import LinkPlan
 from netem.relay import AcousticRelay
 
 
@@ -54,7 +55,7 @@ def test_garbage_never_reaches_the_link_model():
     """Malformed packets are dropped before the channel draws: the random outcomes of the
     valid packets are the same with and without garbage."""
     def outcomes(with_garbage):
-        bus, relay, got = _relay(plan=LinkPlan(Bernoulli(0.5), {}, 7))
+        bus, relay, got = _relay(plan=LinkPlan(Bernoulli(loss_prob=0.5), {}, 7))
         for k in range(200):
             _send(bus, 1, k + 1)
             if with_garbage:

@@ -16,7 +16,8 @@ from cpf.scenario import DelaySpec, load_scenario
 from cpf.wire import CoordinationPacket
 from mission.outputs import write_outputs
 from mission.simulate import MissionSetup, run_mission
-from netem.links import GilbertElliott, LinkPlan, Trace
+from cpf.links import GilbertElliott, Trace
+from netem.links import LinkPlan, make_channel
 from netem.relay import AcousticRelay
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
@@ -52,10 +53,10 @@ def _relay_run(plan, K=400):
 
 
 def test_a_trace_of_a_gilbert_elliott_run_replays_its_deliveries_exactly(tmp_path):
-    got, decisions = _relay_run(LinkPlan(GilbertElliott(0.1, 0.3), {}, 4))
+    got, decisions = _relay_run(LinkPlan(GilbertElliott(p_good_to_bad=0.1, p_bad_to_good=0.3), {}, 4))
     path = tmp_path / "ge.csv"
     write_trace(path, [(d.t_s, d.src, d.dst, d.ok, d.delay_s) for d in decisions])
-    replay, again = _relay_run(LinkPlan(Trace(read_trace(path, EDGES)), {}, 99))
+    replay, again = _relay_run(LinkPlan(Trace(file=str(path)), {}, 99))
     assert 0.3 < sum(d.ok for d in decisions) / len(decisions) < 0.9
     assert replay == got
     assert [d[:4] for d in again] == [d[:4] for d in decisions]
@@ -63,10 +64,11 @@ def test_a_trace_of_a_gilbert_elliott_run_replays_its_deliveries_exactly(tmp_pat
 
 def test_before_the_first_row_and_on_an_edge_without_rows_packets_are_lost(tmp_path):
     path = tmp_path / "t.csv"
-    write_trace(path, [(1.0, 1, 2, True, 0.0), (2.0, 1, 2, False, 0.0)])
-    trace = Trace(read_trace(path, EDGES))
-    assert trace.row(1, 2, 0.5) is None and trace.row(1, 2, 1.5) == (True, 0.0)
-    assert trace.row(1, 2, 2.0) == (False, 0.0) and trace.row(2, 1, 5.0) is None
+    write_trace(path, [(1.0, 1, 2, True, 0.25), (2.0, 1, 2, False, 0.5)])
+    forward, backward = (make_channel(Trace(file=str(path)), 0, s, d) for s, d in ((1, 2), (2, 1)))
+    assert [forward.trace_delay_s(t) for t in (0.5, 1.5, 2.0)] == [0.0, 0.25, 0.5]
+    assert [forward.transmit(t) for t in (0.5, 1.5, 2.0)] == [False, True, False]
+    assert backward.trace_delay_s(5.0) == 0.0 and not backward.transmit(5.0)
 
 
 def _capture_decisions(monkeypatch):
