@@ -80,9 +80,9 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
     from cpf.proc import stop_on_signals
     from ground_station.status import status
 
-    from cpf.checks import check_endpoints
+    from cpf.checks import check_client
 
-    check_endpoints(connect, "--connect")
+    check_client(connect, zenoh_config)
     if not refresh_s > 0:
         raise CpfError(f"--refresh {refresh_s}: must be > 0")
     with quiet_stdout(quiet):           # --once --quiet: the exit code says if it runs
@@ -96,9 +96,11 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
 def gs_layout(scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file (the fleet's names)"),
               out: Path = typer.Option(Path("ground_station/layouts"), "--out", help="output directory")) -> None:
     """Write a Foxglove layout (cpf.json) and a Rerun blueprint (cpf.rbl) for a fleet's recordings."""
+    from cpf.checks import check_out_dir
     from cpf.scenario import load_scenario
     from ground_station.layout_files import write_layouts
 
+    check_out_dir(out)
     fox, rbl = write_layouts(load_scenario(scenario), out)
     typer.echo(f"wrote {fox} (Foxglove: Layouts > Import from file) and {rbl} (rerun run.rrd {rbl.name})")
 
@@ -110,8 +112,10 @@ def gs_disturb(vehicle: int = typer.Argument(..., metavar="VEHICLE", help="vehic
                fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
                zenoh_config: Optional[Path] = ZConfigOpt, quiet: bool = QuietOpt) -> None:
     """Apply a disturbance to a running vehicle's plant, from now (or start_s=/t_s=)."""
+    from cpf.checks import check_client
     from ground_station.disturb import disturb_command
 
+    check_client(connect, zenoh_config)
     with quiet_stdout(quiet):
         code = disturb_command(fleet, vehicle, kind, params or [], connect=connect,
                                zenoh_config=str(zenoh_config) if zenoh_config else None)
@@ -130,7 +134,7 @@ def gs_links(op: str = typer.Argument(..., metavar="OP", help="show | down I-J |
     from cpf import keys
     from ground_station.links import links_command
 
-    from cpf.checks import check_endpoints
+    from cpf.checks import check_client, check_out_file
 
     a = list(args or [])
     if op == "export":
@@ -138,11 +142,12 @@ def gs_links(op: str = typer.Argument(..., metavar="OP", help="show | down I-J |
 
         if len(a) != 1 or out is None:
             raise ValueError("export: usage: cpf gs links export RUN.mcap --out trace.csv")
+        check_out_file(out)
         n, timeout_s = export_trace(a[0], out)
         typer.echo(f"wrote {n} rows to {out}; replay with link: {{model: trace, file: {out.name}}} "
                    f"and coordination.neighbour_timeout_s: {timeout_s!r} (the run's)")
         raise typer.Exit(0)
-    check_endpoints(connect, "--connect")
+    check_client(connect, zenoh_config)
     with quiet_stdout(quiet):
         code = links_command(
             keys.fleet_name(fleet) if fleet else None, op, connect=connect,

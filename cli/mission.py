@@ -25,21 +25,31 @@ def with_overrides(scenario: Path, out: Path, *, seed: int | None, duration_s: f
                    name: str | None) -> Path:
     """The scenario file a run uses: ``scenario`` itself, or with --seed/--duration/--fleet a
     file ``OUT/<stem>.override.yaml`` that extends it (every process of a launch reads it, and
-    the recording embeds it); validated here, before anything runs."""
+    the recording embeds it). Validated before it is written: a bad value is one line naming
+    its option (``--duration 0.2: duration_s: ...``), and nothing is written."""
     import yaml
 
-    from cpf.scenario import load_scenario
+    from cpf.checks import check_out_dir
+    from cpf.scenario import load_scenario, load_scenario_with
 
-    keys_ = {k: v for k, v in (("seed", seed), ("duration_s", duration_s), ("name", name)) if v is not None}
-    if not keys_:
+    given = [(key, option, value) for key, option, value in (
+        ("seed", "--seed", seed), ("duration_s", "--duration", duration_s), ("name", "--fleet", name))
+        if value is not None]
+    if not given:
         return scenario
+    load_scenario(scenario)                   # the file's own faults name the file
+    for key, option, value in given:          # then each option's, naming the option
+        load_scenario_with(scenario, {key: value}, source=f"{option} {value}")
+    load_scenario_with(scenario, {k: v for k, _, v in given},
+                       source=" ".join(f"{o} {v}" for _, o, v in given))
+    check_out_dir(out)
     derived = Path(out) / f"{Path(scenario).stem}.override.yaml"
     try:
         derived.parent.mkdir(parents=True, exist_ok=True)
-        derived.write_text(yaml.safe_dump({"extends": str(Path(scenario).resolve()), **keys_}))
+        derived.write_text(yaml.safe_dump({"extends": str(Path(scenario).resolve()),
+                                           **{k: v for k, _, v in given}}))
     except OSError as exc:
         raise ValueError(f"--out {out}: cannot write the overridden scenario ({exc.strerror})") from None
-    load_scenario(derived)             # refuse a bad override now, naming its key
     return derived
 
 
@@ -137,9 +147,11 @@ def sweep_delay(
 ) -> None:
     """Coordination error against a fixed acoustic delay, one curve per estimator:
     DIR/delay_sweep.png and DIR/delay_sweep.json."""
+    from cpf.checks import check_out_dir
     from mission.sweep import delay_sweep
 
     values = _parse_delays(delays)
+    check_out_dir(out)
     rows = delay_sweep(scenario, out, delays_s=values,
                        estimators=tuple(e.strip() for e in estimators.split(",") if e.strip()))
     for r in rows:
@@ -169,8 +181,10 @@ def channel(scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scena
             out: Path = typer.Option(Path("out/channel"), "--out", help="output directory")) -> None:
     """The link budget of the scenario's acoustic channel: TL, noise, SNR, PER against range
     (figure and table), with the ranges where the PER crosses 10 % and 90 %."""
+    from cpf.checks import check_out_dir
     from ground_station.budget import channel_main
 
+    check_out_dir(out)
     b, paths, has = channel_main(scenario, out)
     if not has:
         typer.echo("the scenario has no link.channel: the budget of the default channel")
@@ -205,16 +219,19 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
-    from cpf.checks import check_rt_priority
+    from cpf.checks import check_endpoint, check_listen_free, check_rt_priority
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
 
     check_rt_priority(rt_priority)              # checked before anything starts
+    listen = listen or (None if secure else "tcp/127.0.0.1:7447")
+    if listen is not None and hosts is None:    # (with --hosts: the hosts file's, checked later)
+        check_listen_free(check_endpoint(listen, "--listen", listen=True), "--listen")
     scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
     clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
     if plant not in ("zenoh", "mavlink"):
         raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
     serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
-        listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
+        listen=listen, secure_dir=secure,
         hosts_file=hosts, host=host, rt_priority=rt_priority), quiet, fast_exit=True)

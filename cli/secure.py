@@ -28,8 +28,10 @@ def secure_init(
     """A CA, a certificate and key per service (CN = service name) and a Zenoh configuration
     per service: TLS only, mutual TLS, and for the router an access-control policy that denies
     by default and grants each service exactly its keys."""
+    from cpf.checks import check_out_dir
     from deploy.secure_configs import secure_init as init
 
+    check_out_dir(directory, "DIR")
     manifest = init(directory, scenario, listen=listen, router_hosts=tuple(router_host or ()),
                     force=force, hosts_file=hosts, paths_root=paths_root, plant=plant)
     names = list(manifest["services"])

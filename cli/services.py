@@ -31,10 +31,9 @@ def runtime(scenario: Path | None, clock: str | None, time_scale: float | None, 
             zenoh_config, fleet):
     """The ``cpf.proc.Runtime`` of a process, every option checked (ConfigError naming it)."""
     from cpf import keys
-    from cpf.checks import check_endpoints, check_runtime
+    from cpf.checks import check_client, check_runtime
     from cpf.proc import Runtime
     from cpf.scenario import load_scenario
-    from cpf.zbus import default_endpoints
 
     sc = load_scenario(scenario) if scenario else None
     if sc is not None:
@@ -42,10 +41,7 @@ def runtime(scenario: Path | None, clock: str | None, time_scale: float | None, 
     elif clock is None or time_scale is None:
         clock, time_scale = clock or "lockstep", time_scale or 1.0
     check_runtime(clock, time_scale)
-    if connect:
-        check_endpoints(connect, "--connect")
-    else:
-        check_endpoints(default_endpoints(), "CPF_ZENOH_CONNECT")
+    check_client(connect, zenoh_config)
     name = fleet or (sc.name if sc else "fleet")
     return Runtime(keys.fleet_name(name), clock, float(time_scale),
                    tuple(connect) if connect else None, str(zenoh_config) if zenoh_config else None)
@@ -59,19 +55,21 @@ def router(
     rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt,
 ) -> None:
     """Run the Zenoh router every other process connects to."""
-    from cpf.checks import check_endpoints
+    from cpf.checks import check_endpoints, check_listen_free, check_zenoh_config
     from cpf.proc import stop_on_signals
     from cpf.router import serve as serve_router
+    from cpf.zbus import DEFAULT_ENDPOINT, file_listen_endpoints
 
     realtime_priority(rt_priority, "router")
     check_endpoints(listen, "--listen", listen=True)
     check_endpoints(connect, "--connect")
-    try:
-        with quiet_stdout(quiet):
-            serve_router(list(listen) if listen else None, str(config) if config else None,
-                         stop_on_signals(), connect=list(connect) if connect else None)
-    except Exception as exc:  # zenoh raises ZError for a bad endpoint or a busy port
-        raise ValueError(f"router: {exc}") from None
+    check_zenoh_config(config)
+    where = "--listen" if listen else f"--zenoh-config {config} listen/endpoints"
+    for endpoint in listen or file_listen_endpoints(config) or ([] if config else [DEFAULT_ENDPOINT]):
+        check_listen_free(endpoint, where)     # a port in use: one line, before Zenoh tries
+    with quiet_stdout(quiet):
+        serve_router(list(listen) if listen else None, str(config) if config else None,
+                     stop_on_signals(), connect=list(connect) if connect else None)
 
 
 @command()

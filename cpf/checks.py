@@ -88,6 +88,18 @@ def check_out_dir(path: str | Path, option: str = "--out") -> Path:
     return p
 
 
+def check_out_file(path: str | Path, option: str = "--out") -> Path:
+    """An output file that can be written: not a directory, in a directory that exists or can
+    be made (check_out_dir of its parent); not created here."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{option} {path}: is a directory (give a file name)")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ConfigError(f"{option} {path}: file is not writable")
+    check_out_dir(p.absolute().parent, option)
+    return p
+
+
 def make_out_dir(path: str | Path, option: str = "--out") -> Path:
     """check_out_dir, then create it and prove it takes a file (read-only file systems, root)."""
     p = check_out_dir(path, option)
@@ -98,3 +110,80 @@ def make_out_dir(path: str | Path, option: str = "--out") -> Path:
     except OSError as exc:
         raise ConfigError(f"{option} {path}: cannot write there ({exc.strerror or exc})") from None
     return p
+
+
+ENV_CONNECT = "CPF_ZENOH_CONNECT"
+
+
+def check_connect(connect: Iterable[str] | None, option: str = "--connect") -> None:
+    """The endpoints a client will use: ``connect`` (the option), else those of
+    ``$CPF_ZENOH_CONNECT`` (named as the variable when it is the one that is wrong)."""
+    if connect:
+        check_endpoints(connect, option)
+        return
+    env = os.environ.get(ENV_CONNECT, "")
+    check_endpoints([e.strip() for e in env.split(",") if e.strip()], ENV_CONNECT)
+
+
+def check_zenoh_config(path: str | Path | None, option: str = "--zenoh-config") -> None:
+    """A Zenoh configuration file Zenoh accepts (it exists, is a file, reads and parses)."""
+    if path is None:
+        return
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"{option} {path}: no such file")
+    if not p.is_file():
+        raise ConfigError(f"{option} {path}: not a file")
+    if not os.access(p, os.R_OK):
+        raise ConfigError(f"{option} {path}: cannot be read (permission denied)")
+    import zenoh
+
+    from cpf.zbus import zenoh_reason
+
+    try:
+        zenoh.Config.from_file(str(p))
+    except zenoh.ZError as exc:
+        raise ConfigError(f"{option} {path}: refused by Zenoh ({zenoh_reason(exc)})") from None
+
+
+def check_client(connect: Iterable[str] | None, zenoh_config: str | Path | None,
+                 option: str = "--connect") -> None:
+    """Everything a Zenoh client is given: its endpoints and its configuration file."""
+    check_connect(connect, option)
+    check_zenoh_config(zenoh_config)
+
+
+def check_listen_free(endpoint: str, option: str = "--listen") -> None:
+    """An endpoint to listen on whose port nothing holds (a TCP/UDP bind on the same address
+    succeeds now): ConfigError naming the option and the endpoint otherwise. Port 0, Unix
+    sockets and names that do not resolve here are left to Zenoh."""
+    import errno
+    import socket
+
+    m = _ENDPOINT.match(endpoint.strip())
+    hp = _HOST_PORT.match(m["addr"]) if m and m["proto"] in _IP_PROTOCOLS else None
+    if hp is None or int(hp["port"]) == 0:
+        return
+    host, port = hp["host"].strip("[]"), int(hp["port"])
+    kind = socket.SOCK_DGRAM if m["proto"] in ("udp", "quic") else socket.SOCK_STREAM
+    try:
+        infos = socket.getaddrinfo(host, port, type=kind)
+    except OSError:
+        return
+    for family, socktype, proto, _, address in infos[:1]:
+        with socket.socket(family, socktype, proto) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)   # as Zenoh binds
+            try:
+                sock.bind(address)
+            except OSError as exc:
+                if exc.errno == errno.EADDRINUSE:
+                    raise ConfigError(f"{option} {endpoint}: port {port} is in use (another "
+                                      f"router, or another program, listens there)") from None
+                if exc.errno == errno.EADDRNOTAVAIL:
+                    raise ConfigError(f"{option} {endpoint}: {host} is not an address of "
+                                      f"this host") from None
+                if exc.errno == errno.EACCES:
+                    raise ConfigError(f"{option} {endpoint}: port {port} needs privileges "
+                                      f"(use a port above 1023)") from None
+                raise ConfigError(f"{option} {endpoint}: cannot listen there "
+                                  f"({exc.strerror or exc})") from None

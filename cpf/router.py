@@ -12,7 +12,8 @@ import threading
 
 import zenoh
 
-from cpf.zbus import DEFAULT_ENDPOINT, config_endpoints, zenoh_config
+from cpf.errors import ConfigError
+from cpf.zbus import DEFAULT_ENDPOINT, config_endpoints, zenoh_config, zenoh_reason
 
 
 def serve(listen: list[str] | None, config_file: str | None = None,
@@ -21,12 +22,18 @@ def serve(listen: list[str] | None, config_file: str | None = None,
     """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set.
     ``listen`` None: the configuration file's listen endpoints (a ``cpf secure init`` router
     file has them), else ``tcp/127.0.0.1:7447``. ``connect``: other routers to link to (a
-    router per host, ``deploy.hosts``)."""
+    router per host, ``deploy.hosts``). ConfigError naming the endpoints when Zenoh cannot
+    listen there (a port in use, an address not of this host), in one line."""
     stop = stop or threading.Event()
     if not listen and not config_file:
         listen = [DEFAULT_ENDPOINT]
     cfg = zenoh_config("router", connect=connect or None, listen=listen, config_file=config_file)
-    with zenoh.open(cfg) as session:
+    try:
+        session = zenoh.open(cfg)
+    except zenoh.ZError as exc:
+        where = ", ".join(config_endpoints(cfg, ("listen",))) or "(no endpoint)"
+        raise ConfigError(f"router: cannot listen on {where}: {zenoh_reason(exc)}") from None
+    with session:
         if ready is not None:
             ready.set()
         # the zid lets a launcher check that the router answering is the one it started

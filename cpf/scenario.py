@@ -742,3 +742,12 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     raw = _read_raw(path.resolve())
     return parse_scenario(raw, source=str(path), base_dir=path.resolve().parent)
+
+
+def load_scenario_with(path: str | Path, overrides: dict[str, Any], *, source: str) -> Scenario:
+    """``load_scenario(path)`` with top-level keys replaced (``cpf simulate --duration`` and
+    the like) before validation; a ScenarioError's message starts with ``source`` (the
+    options that made the change), not with the file."""
+    path = Path(path)
+    raw = _merge(_read_raw(path.resolve()), dict(overrides))
+    return parse_scenario(raw, source=source, base_dir=path.resolve().parent)

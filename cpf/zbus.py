@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import re
 import sys
 import threading
 import time
@@ -34,6 +35,16 @@ from cpf.wire import max_payload_bytes
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_PENDING = 200_000      # samples waiting for the owner's loop beyond which new ones are dropped
 MAX_QUERY_BYTES = 64 * 1024   # a query payload beyond this is answered ok: false unread
+
+
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_reason(exc: BaseException | str) -> str:
+    """What a Zenoh error (or log line) says, on one line without the Rust source locations
+    (``at /root/.cargo/.../tcp.rs:61.``) it carries."""
+    text = " ".join(_RUST_LOCATION.sub("", str(exc)).split())
+    return text.rstrip(". ") or "refused"
 
 
 def default_endpoints() -> list[str]:
@@ -75,6 +86,16 @@ def file_endpoints(config_file: str | None) -> list[str]:
     try:
         return list(json.loads(zenoh.Config.from_file(config_file).get_json("connect/endpoints")) or [])
     except (zenoh.ZError, ValueError, TypeError):
+        return []
+
+
+def file_listen_endpoints(config_file: str | None) -> list[str]:
+    """The ``listen/endpoints`` of a Zenoh configuration file ([] if none or no file)."""
+    if not config_file:
+        return []
+    try:
+        return config_endpoints(zenoh.Config.from_file(str(config_file)), ("listen",))
+    except zenoh.ZError:
         return []
 
 

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from cpf import keys
-from cpf.checks import check_endpoint, check_rt_priority, check_runtime, make_out_dir
+from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_rt_priority,
+                        check_runtime, make_out_dir)
 from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
@@ -63,7 +64,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
-    out_dir = make_out_dir(Path(out_dir).resolve())
+    out_dir = check_out_dir(Path(out_dir).resolve())     # made once everything is checked
     links = None
     if plant == "mavlink":        # one UDP port per vehicle on this host
         ports = {vid: _free_udp_port() for vid in scenario.ids}
@@ -92,6 +93,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if secure_dir is not None:
         services = secure_services(services, secure_dir, keys.fleet_name(scenario.name), plant)
         supervisor_config = config_path(secure_dir, "launch")
+    for endpoint in _router_listen(services):     # a port in use: one line, nothing started
+        check_listen_free(endpoint, "--listen")
+    make_out_dir(out_dir)
     recorder_here = any(s.role == "recorder" for s in services)
     agents = [s.name for s in services if s.role == "agent"]
     # a realtime MAVLink vehicle runs until it is stopped, as a real one does
@@ -161,6 +165,12 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     print(summary_line(run), file=sys.stderr if run["degraded"] else sys.stdout, flush=True)
     code = outcome.exit_code()
     return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)
+
+
+def _router_listen(services) -> list[str]:
+    """The endpoints the launch's router(s) will listen on (their ``--listen`` arguments)."""
+    return [argv[n + 1] for s in services if s.role == "router"
+            for argv in (s.argv,) for n, a in enumerate(argv[:-1]) if a == "--listen"]
 
 
 def _free_udp_port() -> int:
