@@ -293,7 +293,8 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
           zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="serve it as a MAVLink 2 vehicle on ENDPOINT (udpin:HOST:PORT, udpout:HOST:PORT, tcp:..., serial) instead of Zenoh"),
           signing_key: Optional[Path] = typer.Option(None, "--signing-key", help="MAVLink: 32-byte signing key file"),
-          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
+          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the controller's system id (its setpoints are taken; it may command)"),
+          gcs_sysids: Optional[str] = typer.Option(None, "--gcs-sysids", help="MAVLink: LO-HI, the ground stations' system ids that may command (default 245-255)"),
           origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
           tlog: Optional[Path] = typer.Option(None, "--tlog", help="MAVLink: append every frame sent and received to FILE"),
           rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
@@ -312,7 +313,7 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = typer.Option(..., "--vehi
         return _serve(lambda stop: run_mavlink_plant(
             str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
             signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
-            origin=origin, tlog=str(tlog) if tlog else None), quiet)
+            gcs_sysids=gcs_sysids, origin=origin, tlog=str(tlog) if tlog else None), quiet)
     _serve(lambda stop: run_plant(str(scenario), vehicle,
                                   _runtime(scenario, clock, time_scale, connect, zenoh_config, fleet), stop),
            quiet)
@@ -596,6 +597,9 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            views: bool = typer.Option(True, "--views/--no-views",
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
            plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           mavlink_base_port: Optional[int] = typer.Option(
+               None, "--mavlink-base-port", help="with --plant mavlink: vehicle i listens on UDP "
+                                                 "127.0.0.1:N+i (default: free ports)"),
            secure: Optional[Path] = typer.Option(
                None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
                                       "control, each service with its own certificate"),
@@ -627,7 +631,8 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     _serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen or (None if secure else "tcp/127.0.0.1:7447"), secure_dir=secure,
-        hosts_file=hosts, host=host, rt_priority=rt_priority), quiet, fast_exit=True)
+        hosts_file=hosts, host=host, rt_priority=rt_priority,
+        mavlink_base_port=mavlink_base_port), quiet, fast_exit=True)
 
 
 secure_app = typer.Typer(no_args_is_help=True,

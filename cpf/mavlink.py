@@ -7,6 +7,16 @@ Conventions (MAVLink common dialect, pymavlink 2.4.50):
 - System id = vehicle id, component ``MAV_COMP_ID_AUTOPILOT1`` (1) for the vehicle; the agent
   is the vehicle's controller (companion computer), system id ``controller_sysid`` (default
   255, ArduPilot's SYSID_MYGCS default), component ``MAV_COMP_ID_ONBOARD_COMPUTER`` (191).
+  Target 0 (system or component) is a broadcast: every system, every component.
+- Sequence numbers: one counter per encoder, i.e. per (system, component) stream, advancing by
+  1 per frame packed (``pack``), as ``MAVLink.send`` does; a retransmission is packed anew.
+- Identity and parameters: HEARTBEAT ``autopilot`` is ``AUTOPILOT`` (MAV_AUTOPILOT_PX4) and
+  parameters travel bytewise (``param_to_wire``/``param_from_wire``, the spec's
+  MAV_PARAM_TYPE union), advertised by MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE. The
+  clients pick the encoding from the autopilot field, not from the capability bits: MAVSDK and
+  QGroundControl cast only for ArduPilot, MAVProxy decodes bytewise only for PX4; PX4 is the
+  one value on which all three read integers bytewise. Custom modes are PX4's
+  (``px4_custom_mode``), which MAVSDK assumes for every autopilot but ArduPilot.
 - State: ``ODOMETRY`` with frame_id ``MAV_FRAME_LOCAL_NED``, child_frame_id
   ``MAV_FRAME_BODY_FRD``: x, y, z = p_ned_m; q = q_wxyz (body -> NED); vx, vy, vz =
   v_body_m_s; rollspeed, pitchspeed, yawspeed = omega_body_rad_s; time_usec = vehicle time
@@ -34,6 +44,7 @@ import hashlib
 import os
 import select
 import socket
+import struct
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -54,6 +65,11 @@ CTRL_ROLL, CTRL_PITCH, CTRL_YAW, CTRL_SURGE = 0, 1, 2, 3
 SIGNING_KEY_BYTES = 32
 _SIGNING_EPOCH_UNIX_S = 1420070400.0          # 2015-01-01T00:00:00Z
 _REPLAY_WINDOW_TICKS = 60 * 100_000          # a new stream may start 1 min behind us [10 us]
+MAX_AHEAD_S = 10.0           # how far ahead of our clock an accepted timestamp moves the gate [s]
+
+AUTOPILOT = mavlink.MAV_AUTOPILOT_PX4
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
 
 
 class SigningKeyError(ConfigError):
@@ -85,7 +101,48 @@ def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink,
     spec's advice: a receiver opening a new stream refuses timestamps a minute behind its own)."""
     if mav.signing.sign_outgoing:
         mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp(unix_time()))
-    return msg.pack(mav)
+    buf = msg.pack(mav)
+    mav.seq = (mav.seq + 1) % 256           # what MAVLink.send does: one sequence per stream
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(buf)
+    return buf
+
+
+# -- parameter values on the wire (bytewise: the MAV_PARAM_TYPE union of the spec) ------------
+
+_PARAM_STRUCT = {mavlink.MAV_PARAM_TYPE_UINT8: "<B3x", mavlink.MAV_PARAM_TYPE_INT8: "<b3x",
+                 mavlink.MAV_PARAM_TYPE_UINT16: "<H2x", mavlink.MAV_PARAM_TYPE_INT16: "<h2x",
+                 mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i"}
+
+
+def param_to_wire(value: float, param_type: int) -> float:
+    """The float field of PARAM_VALUE / PARAM_SET for value of param_type: the integer's bytes
+    in the field's four bytes (bytewise), or the float itself for REAL32."""
+    fmt = _PARAM_STRUCT.get(param_type)
+    if fmt is None:
+        return float(value)
+    return struct.unpack("<f", struct.pack(fmt, int(value)))[0]
+
+
+def param_from_wire(raw: float, param_type: int) -> float | None:
+    """The value a PARAM_SET / PARAM_VALUE float field holds for its param_type (bytewise), or
+    None for a type we do not take (64-bit, unknown). Note that a float32 field whose bytes are
+    a NaN pattern does not survive pymavlink's float64 round trip: negative integers of types
+    INT32 near -1 are not representable this way (our parameters are all >= 0)."""
+    if param_type == mavlink.MAV_PARAM_TYPE_REAL32:
+        return float(raw)
+    fmt = _PARAM_STRUCT.get(param_type)
+    if fmt is None:
+        return None
+    try:
+        return float(struct.unpack(fmt, struct.pack("<f", raw))[0])
+    except (struct.error, OverflowError):
+        return None
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """HEARTBEAT custom_mode in PX4's layout: main mode in bits 16-23, sub mode in 24-31."""
+    return (int(main_mode) & 0xFF) << 16 | (int(sub_mode) & 0xFF) << 24
 
 
 def new_mav(sysid: int, compid: int, key: bytes | None = None, link_id: int = 0) -> mavlink.MAVLink:
@@ -107,6 +164,12 @@ class SignatureGate:
     ``check(msg)`` is None for an accepted frame, else the reason: ``unsigned``,
     ``bad_signature`` or ``replay`` (a timestamp not newer than the last accepted one of its
     stream (link id, system, component), or a new stream more than a minute behind).
+
+    The gate's own timestamp (what a new stream is measured against) follows accepted frames,
+    but never further than ``MAX_AHEAD_S`` ahead of our clock: one peer with a clock an hour
+    fast would otherwise shut out every new stream (a restarted peer) for that hour. Such a
+    frame is still accepted (its stream goes on from it), and noted once per stream in
+    ``notices`` (the vehicle sends them as STATUSTEXT).
     """
 
     def __init__(self, key: bytes, unix_time: Callable[[], float] = time.time) -> None:
@@ -116,6 +179,8 @@ class SignatureGate:
         self.unix_time = unix_time
         self.timestamp = signing_timestamp(unix_time())
         self.streams: dict[tuple[int, int, int], int] = {}
+        self.notices: list[str] = []
+        self._noted: set[tuple[int, int, int]] = set()
 
     def check(self, msg: mavlink.MAVLink_message) -> str | None:
         buf = bytes(msg.get_msgbuf())
@@ -126,13 +191,34 @@ class SignatureGate:
             return "bad_signature"
         link_id, ts = buf[-13], int.from_bytes(buf[-12:-6], "little")
         stream = (link_id, header.srcSystem, header.srcComponent)
-        self.timestamp = max(self.timestamp, signing_timestamp(self.unix_time()))
+        now = signing_timestamp(self.unix_time())
+        self.timestamp = max(self.timestamp, now)
         last = self.streams.get(stream)
         if (last is not None and ts <= last) or (last is None and ts + _REPLAY_WINDOW_TICKS < self.timestamp):
             return "replay"
         self.streams[stream] = ts
-        self.timestamp = max(self.timestamp, ts)
+        ceiling = now + int(MAX_AHEAD_S * 100_000)
+        if ts > ceiling and stream not in self._noted:
+            self._noted.add(stream)
+            self.notices.append(f"signing: sys {stream[1]} comp {stream[2]} link {stream[0]} "
+                                f"{(ts - now) / 100_000:.0f} s ahead")
+        self.timestamp = max(self.timestamp, min(ts, ceiling))
         return None
+
+
+def datagram_precheck(data: bytes) -> str | None:
+    """None if a datagram may hold MAVLink frames (it starts with a frame marker and is at
+    least as long as the first frame says), else the refusal reason (``bad_frame``,
+    ``truncated``): what most garbage is, told apart without the parser."""
+    if not data or data[0] not in (mavlink.PROTOCOL_MARKER_V2, mavlink.PROTOCOL_MARKER_V1):
+        return "bad_frame"
+    if len(data) < 3:
+        return "truncated"
+    if data[0] == mavlink.PROTOCOL_MARKER_V2:     # 10 header + payload + 2 CRC (+ 13 signature)
+        need = 12 + data[1] + (13 if data[2] & mavlink.MAVLINK_IFLAG_SIGNED else 0)
+    else:                                         # 6 header + payload + 2 CRC
+        need = 8 + data[1]
+    return "truncated" if len(data) < need else None
 
 
 class Receiver:
@@ -150,6 +236,10 @@ class Receiver:
     def feed(self, data: bytes) -> list[mavlink.MAVLink_message]:
         p = self.parser
         if self.per_datagram:   # a datagram holds whole frames: no leftovers from the last one
+            reason = datagram_precheck(data)
+            if reason is not None:            # garbage costs a byte test, not the parser
+                self.rejected[reason] += 1
+                return []
             p.buf, p.buf_index, p.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
         try:
             msgs = p.parse_buffer(data) or []
@@ -180,11 +270,20 @@ class Receiver:
 # -- links ------------------------------------------------------------------------------------
 
 class UdpLink:
-    """``udpin:HOST:PORT`` or ``udpout:HOST:PORT``; ``recv`` returns (datagram, address)."""
+    """``udpin:HOST:PORT`` or ``udpout:HOST:PORT``; ``poll`` returns (datagram, address) pairs.
+
+    udpin replies to at most ``MAX_PEERS`` peers, each one that sent an accepted message, with
+    the priority its sender gave it (``heard_from``: e.g. 2 the controller flying the vehicle,
+    1 a ground station allowed to command, 0 anyone else). A peer silent for
+    ``PEER_TIMEOUT_S`` is dropped; a new peer takes the place of the lowest-priority,
+    longest-silent one only if it has at least that priority, so a crowd of strangers cannot
+    push a ground station out. ``peer_refusals`` counts new peers turned away or evicted.
+    """
 
     MAX_PEERS = 8
+    PEER_TIMEOUT_S = 30.0
 
-    def __init__(self, endpoint: str) -> None:
+    def __init__(self, endpoint: str, wall: Callable[[], float] = time.monotonic) -> None:
         kind, _, rest = endpoint.partition(":")
         host, _, port = rest.rpartition(":")
         if kind not in ("udpin", "udpout", "udp") or not host or not port.isdigit():
@@ -194,14 +293,16 @@ class UdpLink:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         except OSError:  # pragma: no cover - the kernel caps it; best effort
             pass
-        self.peers: list[tuple[str, int]] = []
+        self.wall = wall
+        self._peers: dict[tuple[str, int], tuple[int, float]] = {}   # addr -> (priority, heard)
+        self.peer_refusals: Counter = Counter()
         self.listening = kind in ("udpin", "udp")
         try:
             if self.listening:
                 self.sock.bind((host, int(port)))
             else:
                 self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
-                self.peers = [(host, int(port))]
+                self._peers = {(host, int(port)): (1 << 30, float("inf"))}     # fixed
         except OSError as exc:
             self.sock.close()
             raise ConfigError(f"--mavlink {endpoint}: {exc.strerror}") from None
@@ -229,16 +330,34 @@ class UdpLink:
             out.append((data, addr))
         return out
 
-    def heard_from(self, addr) -> bool:
+    @property
+    def peers(self) -> list[tuple[str, int]]:
+        return list(self._peers)
+
+    def heard_from(self, addr, priority: int = 0) -> bool:
         """A peer sent an accepted message: reply to it from now on (udpin). True if new."""
-        if self.listening and addr not in self.peers:
-            self.peers.append(addr)
-            del self.peers[:-self.MAX_PEERS]
-            return True
-        return False
+        if not self.listening:
+            return False
+        now = self.wall()
+        old = self._peers.get(addr)
+        if old is not None:
+            self._peers[addr] = (max(old[0], priority), now)
+            return False
+        for a, (_, heard) in list(self._peers.items()):
+            if now - heard > self.PEER_TIMEOUT_S:
+                del self._peers[a]
+        if len(self._peers) >= self.MAX_PEERS:
+            victim = min(self._peers, key=lambda a: self._peers[a])
+            if self._peers[victim][0] > priority:
+                self.peer_refusals["peer_refused"] += 1
+                return False
+            del self._peers[victim]
+            self.peer_refusals["peer_evicted"] += 1
+        self._peers[addr] = (priority, now)
+        return True
 
     def send(self, data: bytes) -> None:
-        for peer in self.peers:
+        for peer in self._peers:
             try:
                 self.sock.sendto(data, peer)
             except OSError:
@@ -275,7 +394,7 @@ class StreamLink:
             data = b""
         return [(bytes(data), None)] if data else []
 
-    def heard_from(self, addr) -> bool:
+    def heard_from(self, addr, priority: int = 0) -> bool:
         return False
 
     def send(self, data: bytes) -> None:

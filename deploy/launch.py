@@ -36,7 +36,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
                    plant: str = "zenoh", log=sys.stdout, secure_dir: str | Path | None = None,
                    hosts_file: str | Path | None = None, host: str | None = None,
-                   rt_priority: int | None = None) -> int:
+                   rt_priority: int | None = None, mavlink_base_port: int | None = None) -> int:
     """``rt_priority``: SCHED_FIFO at it (``cpf.proc.set_rt_priority``) for the agents, and in
     lockstep for the router, netem and the plants as well (``deploy.services``).
 
@@ -47,7 +47,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     ``hosts_file`` and ``host`` (``deploy.hosts``): start only that host's router and services;
     the mission ends for it when its own vehicles have finished (and, on the recorder's host,
     when no vehicle of the fleet is left anywhere); outputs are written where the recorder is.
-    ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP."""
+    ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP, vehicle i
+    on 127.0.0.1 port ``mavlink_base_port`` + i (None: free ports the system picks)."""
     from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
@@ -58,6 +59,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
     check_rt_priority(rt_priority)
+    if mavlink_base_port is not None and plant != "mavlink":
+        raise ConfigError("--mavlink-base-port goes with --plant mavlink")
     if listen is not None:           # None with --secure: the directory's endpoint
         check_endpoint(listen, "--listen", listen=True)
     scenario_path = Path(scenario_path).resolve()
@@ -66,7 +69,12 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     out_dir = make_out_dir(Path(out_dir).resolve())
     links = None
     if plant == "mavlink":        # one UDP port per vehicle on this host
-        ports = {vid: _free_udp_port() for vid in scenario.ids}
+        ports = {vid: _free_udp_port() if mavlink_base_port is None else mavlink_base_port + vid
+                 for vid in scenario.ids}
+        if mavlink_base_port is not None and not (1024 <= mavlink_base_port
+                                                  and max(ports.values()) <= 65535):
+            raise ConfigError(f"--mavlink-base-port {mavlink_base_port}: vehicle ports "
+                              f"{mavlink_base_port} + id must lie in 1024..65535")
         links = {vid: (f"udpin:127.0.0.1:{p}", f"udpout:127.0.0.1:{p}") for vid, p in ports.items()}
     supervisor_config = None
     if secure_dir is not None:

@@ -5,8 +5,14 @@
 unsigned, wrongly signed, replayed ones counted and dropped), hands the messages to the core
 with their time, sends its answers (signed with a key), and drives the clock: realtime (plant
 periods on the scaled wall clock, deadlines boot + j dt / time_scale) or lockstep (the
-handshake of ``sim_backend.mavlink_vehicle``; idle beacons on wall time). Optionally every frame
-sent and received goes to a ``.tlog``.
+handshake of ``sim_backend.mavlink_vehicle``; idle beacons and, before the mission starts or
+while it waits, the streams on wall time). Optionally every frame sent and received goes to a
+``.tlog``.
+
+Input is bounded per tick: a datagram that cannot be MAVLink costs a byte test
+(``cpf.mavlink.datagram_precheck``), and once a tick has spent ``INPUT_BUDGET`` of its period
+on input the rest of what is queued is read and dropped, counted as ``overload``: a flood
+costs the vehicle a share of its input, not its streams.
 """
 
 from __future__ import annotations
@@ -20,10 +26,26 @@ import numpy as np
 
 from cpf import mavlink as cm
 from cpf.errors import ConfigError
-from sim_backend.mavlink_vehicle import HANDSHAKE, IDLE_BEACON_S, GeodeticOrigin, VehicleCore
+from sim_backend.mavlink_vehicle import (DEFAULT_GCS_SYSIDS, HANDSHAKE, IDLE_BEACON_S,
+                                         GeodeticOrigin, VehicleCore)
 from sim_backend.plant import fast_step
 
 mav = cm.mavlink
+INPUT_BUDGET = 0.4              # share of a plant period (realtime) that input may take
+LOCKSTEP_BUDGET_S = 0.02        # input per loop turn in lockstep [s, wall]
+IDLE_SKIP = HANDSHAKE + (mav.MAVLINK_MSG_ID_HEARTBEAT,)   # sent by their own rules when idle
+
+
+def parse_gcs_sysids(text: str) -> tuple[int, int]:
+    """``--gcs-sysids LO-HI`` (or one id): the ground stations that may command."""
+    lo, _, hi = text.partition("-")
+    try:
+        ids = (int(lo), int(hi or lo))
+    except ValueError:
+        ids = (0, 0)
+    if not 1 <= ids[0] <= ids[1] <= 255:
+        raise ConfigError(f"--gcs-sysids {text!r}: expected LO-HI, system ids 1 <= LO <= HI <= 255")
+    return ids
 
 
 class VehicleServer:
@@ -59,17 +81,28 @@ class VehicleServer:
             if m.get_msgId() == mav.MAVLINK_MSG_ID_HEARTBEAT:
                 self._last_hb_wall = self.wall()
 
-    def ingest(self, datagrams: list, t_link: float) -> None:
-        for data, addr in datagrams:
+    def ingest(self, datagrams: list, t_link: float, budget_s: float = float("inf")) -> None:
+        """Handle what was received, for at most budget_s [s, wall]; drop (and count) the
+        rest."""
+        core, end = self.core, self.wall() + budget_s
+        for i, (data, addr) in enumerate(datagrams):
+            if self.wall() > end:
+                core.rejected["overload"] += len(datagrams) - i
+                self.datagrams += len(datagrams) - i
+                break
             self.datagrams += 1
             msgs = self.receiver.feed(data)
-            if msgs and self.link.heard_from(addr):       # a new peer: introduce ourselves
-                self.send([self.core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)]
-                          + (self.core.handshake() if self.core.lockstep else []))
+            if msgs and self.link.heard_from(addr, max(core.peer_priority(m) for m in msgs)):
+                self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)]   # a new peer: hello
+                          + (core.handshake() if core.lockstep else []))
             for m in msgs:
                 if self.tlog is not None:
                     self.tlog.write(m.get_msgbuf())
-                self.send(self.core.handle(m, t_link))
+                self.send(core.handle(m, t_link))
+        gate = self.receiver.gate
+        if gate is not None and gate.notices:
+            self.send(core.texts(gate.notices))
+            gate.notices.clear()
 
     def run(self, stop: threading.Event) -> int:
         return self._run_lockstep(stop) if self.core.lockstep else self._run_realtime(stop)
@@ -87,7 +120,7 @@ class VehicleServer:
                     break
             if self.wall() > boot + (t_j + self.plant_dt_s) / self.time_scale:
                 self.overruns += 1
-            self.ingest(pending, t_j)
+            self.ingest(pending, t_j, INPUT_BUDGET * self.plant_dt_s / self.time_scale)
             self.send(core.failsafes(t_j))
             self.send(core.due(t_j))
             core.step(self.plant_dt_s)
@@ -99,16 +132,19 @@ class VehicleServer:
         self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)] + core.due(0.0, skip=HANDSHAKE)
                   + core.handshake())
         last_activity = self.wall()
+        last_step = -float("inf")
         while not stop.is_set() and (self.max_ticks is None or core.k < self.max_ticks):
             k_before = core.k
-            self.ingest(self.link.poll(0.05), self.wall() - boot)
+            self.ingest(self.link.poll(0.02), self.wall() - boot, LOCKSTEP_BUDGET_S)
             now = self.wall()
             self.send(core.failsafes(now - boot))
             if core.k != k_before:
-                last_activity = now
+                last_activity = last_step = now
             elif now - last_activity >= IDLE_BEACON_S:
                 self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)] + core.handshake())
                 last_activity = now
+            if now - last_step >= IDLE_BEACON_S:       # waiting: the streams on wall time
+                self.send(core.due(now - boot, skip=IDLE_SKIP, idle=True))
             if now - self._last_hb_wall >= 1.0:
                 self.send([core.message(mav.MAVLINK_MSG_ID_HEARTBEAT)])
         return 0
@@ -121,6 +157,7 @@ class VehicleServer:
 
 def build_vehicle(scenario_path: str, vehicle: int, *, lockstep: bool,
                   controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
+                  gcs_sysids: tuple[int, int] = DEFAULT_GCS_SYSIDS,
                   origin: GeodeticOrigin = GeodeticOrigin()) -> tuple[VehicleCore, dict]:
     """The core of vehicle ``vehicle`` of a scenario at its initial state, and its rates."""
     from cpf.scenario import load_scenario
@@ -136,7 +173,7 @@ def build_vehicle(scenario_path: str, vehicle: int, *, lockstep: bool,
     x0 = initial_state(sc)[sc.ids.index(vehicle)]
     core = VehicleCore(vehicle, x0, params, dt_control_s=1.0 / sc.rates.control_hz,
                        substeps=sc.rates.substeps, lockstep=lockstep,
-                       controller_sysid=controller_sysid, origin=origin,
+                       controller_sysid=controller_sysid, gcs_sysids=gcs_sysids, origin=origin,
                        disturbances=sc.disturbances)
     fast_step(core.x.copy(), np.zeros((1, 3)), core.dt, 1, params)   # load the kernel now
     rates = {"plant_dt_s": 1.0 / sc.rates.plant_hz,
@@ -148,13 +185,15 @@ def build_vehicle(scenario_path: str, vehicle: int, *, lockstep: bool,
 def serve_vehicle(scenario_path: str, vehicle: int, endpoint: str, *, lockstep: bool,
                   time_scale: float = 1.0, key: bytes | None = None,
                   controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
+                  gcs_sysids: tuple[int, int] = DEFAULT_GCS_SYSIDS,
                   origin: GeodeticOrigin = GeodeticOrigin(), tlog_path: str | None = None,
                   run_to_end: bool = True,
                   wall: Callable[[], float] = time.monotonic) -> Iterator[VehicleServer]:
     """A vehicle server running in a thread (tests, benchmarks) on the ``wall`` clock [s];
     stopped and closed on exit."""
     core, rates = build_vehicle(scenario_path, vehicle, lockstep=lockstep,
-                                controller_sysid=controller_sysid, origin=origin)
+                                controller_sysid=controller_sysid, gcs_sysids=gcs_sysids,
+                                origin=origin)
     link = cm.open_link(endpoint)
     server = VehicleServer(core, link, key=key, time_scale=time_scale,
                            plant_dt_s=rates["plant_dt_s"],
@@ -175,6 +214,7 @@ def serve_vehicle(scenario_path: str, vehicle: int, endpoint: str, *, lockstep: 
 def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock: str,
                       time_scale: float, stop: threading.Event, signing_key: str | None = None,
                       controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
+                      gcs_sysids: str | None = None,
                       origin: str | None = None, tlog: str | None = None,
                       wall: Callable[[], float] = time.monotonic) -> int:
     """``cpf plant --mavlink``: serve one vehicle until the mission's last tick (lockstep) or
@@ -183,20 +223,23 @@ def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock:
         raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
     if not 1 <= controller_sysid <= 255:
         raise ConfigError(f"--controller-sysid {controller_sysid}: a MAVLink system id is 1..255")
+    gcs = parse_gcs_sysids(gcs_sysids) if gcs_sysids else DEFAULT_GCS_SYSIDS
     key = cm.load_signing_key(signing_key) if signing_key else None
     core, rates = build_vehicle(scenario_path, vehicle, lockstep=clock == "lockstep",
-                                controller_sysid=controller_sysid,
+                                controller_sysid=controller_sysid, gcs_sysids=gcs,
                                 origin=GeodeticOrigin.parse(origin) if origin else GeodeticOrigin())
     link = cm.open_link(endpoint)
     server = VehicleServer(core, link, key=key, time_scale=time_scale,
                            plant_dt_s=rates["plant_dt_s"], max_ticks=rates["max_ticks"],
                            tlog=cm.TlogWriter(tlog) if tlog else None, wall=wall)
     print(f"plant {vehicle}: MAVLink vehicle on {endpoint} ({clock}"
-          f"{', signed' if key else ''}), controller system id {controller_sysid}", flush=True)
+          f"{', signed' if key else ''}), controller system id {controller_sysid}, ground stations "
+          f"{gcs[0]}-{gcs[1]}", flush=True)
     try:
         server.run(stop)
     finally:
         server.close()
         print(f"plant {vehicle}: tick {core.k}, {core.setpoints} setpoints, "
-              f"{server.overruns} overruns, refused {dict(core.rejected)}", flush=True)
+              f"{server.overruns} overruns, refused {dict(core.rejected)}, ignored "
+              f"{dict(core.ignored)}", flush=True)
     return 0

@@ -19,7 +19,9 @@ time base); lockstep, wall time.
 Lockstep (handshake in ``sim_backend.mavlink_vehicle``): ``wait_state(k, ...)`` returns the
 ODOMETRY whose time_usec is round(k dt 1e6); while it waits for tick k >= 1 it re-sends the
 setpoint of tick k - 1 every ``retry_s`` of wall time (the vehicle repeats its answer to a
-repeated setpoint without stepping), so a lost datagram costs a retry, not the mission.
+repeated setpoint without stepping), so a lost datagram costs a retry, not the mission. A
+re-sent setpoint is packed anew: its frame has the next sequence number (a repeated one reads
+as 255 frames lost to a receiver counting them, as MAVProxy and mavloss.py do).
 
 One receiver thread per backend (started by the constructor, stopped and joined by
 ``close()``; use it in a ``with``).
@@ -87,7 +89,7 @@ class MavlinkBackend:
         self._want_armed = False
         self._last_arm_try = -1e9
         self._samples = 0
-        self._last_setpoint: tuple[int, bytes] | None = None
+        self._last_setpoint: tuple[int, object] | None = None     # (tick, message)
         self.statustexts: list[str] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"mavlink-backend-{vehicle_id}",
@@ -169,8 +171,9 @@ class MavlinkBackend:
                     return self._acks.pop(cmd)
 
     def set_param(self, name: str, value: float, *, timeout_s: float = 2.0) -> float | None:
-        """PARAM_SET on the vehicle, re-sent until its PARAM_VALUE; the value it now holds
-        (None on timeout [s, wall])."""
+        """PARAM_SET on the vehicle (typed REAL32: the value itself, which the vehicle takes
+        for integer parameters too), re-sent until its PARAM_VALUE; the value it now holds,
+        decoded bytewise as its type says (None on timeout [s, wall])."""
         deadline = self._wall() + timeout_s
         with self._cond:
             self._params.pop(name, None)
@@ -198,7 +201,7 @@ class MavlinkBackend:
                     last = self._last_setpoint
                     if last is not None and last[0] == k - 1:
                         self.stats["setpoint_retries"] += 1
-                        self._send_raw(last[1])
+                        self._send(last[1])
                 self._cond.wait(min(deadline, next_retry, now + 0.1) - now)
             return self._states[k]
 
@@ -218,13 +221,11 @@ class MavlinkBackend:
         t_us = cm.usec(k * self.dt) if self.lockstep else cm.usec(t_s)
         msg = mav.MAVLink_set_actuator_control_target_message(
             t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
-        with self._lock:
-            buf = cm.pack(msg, self.mav)
-        self._last_setpoint = (k, buf)
+        self._last_setpoint = (k, msg)
         if not alive:          # lockstep: kept; wait_state(k + 1) sends it when it retries
             self.stats["suppressed"] += 1
             return
-        self._send_raw(buf)
+        self._send(msg)
         self.stats["setpoints"] += 1
 
     def alive(self) -> bool:
@@ -334,8 +335,12 @@ class MavlinkBackend:
                 self._acks[m.command] = m.result
                 self._cond.notify_all()
         elif kind == "PARAM_VALUE":
+            value = cm.param_from_wire(m.param_value, m.param_type)
+            if value is None:
+                self.stats["param_value_bad_type"] += 1
+                return
             with self._cond:
-                self._params[str(m.param_id)] = float(m.param_value)
+                self._params[str(m.param_id)] = value
                 self._cond.notify_all()
         elif kind == "STATUSTEXT":
             text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else str(m.text)

@@ -27,6 +27,19 @@ def path_distance(paths: FleetPaths, p_ned_m: np.ndarray, gamma: np.ndarray,
     return dist
 
 
+# The command may reach the plant through a float32 field (MAVLink: the control normalised by
+# the limit, rounded to float32: relative error <= 2**-24); a shortfall beyond 4 of those is the
+# actuator's limit, not the rounding.
+SATURATION_RTOL = 2.0 ** -22
+
+
+def saturated_ticks(u_cmd: np.ndarray, u_applied: np.ndarray) -> np.ndarray:
+    """(K, N) bool: over tick k some actuator delivered less than commanded, i.e. the command
+    was beyond its limit (``|u_applied| < |u_cmd|`` by more than float32 rounding)."""
+    shortfall = np.abs(u_cmd) - np.abs(u_applied)
+    return np.any(shortfall > SATURATION_RTOL * np.abs(u_cmd), axis=2)
+
+
 def link_state(hears: np.ndarray, edge_index: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     """From hears[k, i, j] (vehicle i hears j at tick k): edge_up (K, E), an edge being up when
     heard both ways, and connected (K,)."""
@@ -58,7 +71,7 @@ def assemble(*, scenario_name: str, ids: Sequence[int], edges: Sequence[tuple[in
         rpy_rad=rpy_rad, v_body_m_s=v_body_m_s, omega_body_rad_s=omega_body_rad_s,
         e_body_m=e_body_m, e_norm_m=e_norm,
         path_distance_m=path_distance(paths, p_ned_m, gamma, e_norm), V=V, u_cmd=u_cmd,
-        u_applied=u_applied, saturated=np.any(u_applied != u_cmd, axis=2),
+        u_applied=u_applied, saturated=saturated_ticks(u_cmd, u_applied),
         neighbours_heard=hears.sum(axis=2),
         sent=np.ones(gamma.shape, dtype=bool) if sent is None else np.asarray(sent, dtype=bool),
         edges=np.array(edges, dtype=np.int64).reshape(-1, 2),

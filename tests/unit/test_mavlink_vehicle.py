@@ -142,24 +142,26 @@ def test_params_list_set_and_refuse(realtime_core):
     core = realtime_core
     values = core.handle(wire(mav.MAVLink_param_request_list_message(1, 1)), 0.0)
     names = {m.param_id for m in values}
-    assert names == {"COM_OF_LOSS_T", "FS_GCS_TIMEOUT", "FS_GCS_ENABLE", "SYSID_MYGCS"}
+    assert names == {"COM_OF_LOSS_T", "FS_GCS_TIMEOUT", "FS_GCS_ENABLE", "SYSID_MYGCS",
+                     "GCS_SYSID_LO", "GCS_SYSID_HI"}
     ok = core.handle(wire(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 0.4,
                                                         mav.MAV_PARAM_TYPE_REAL32)), 0.0)
     assert ok[0].param_value == pytest.approx(0.4) and core.values["COM_OF_LOSS_T"] == pytest.approx(0.4)
     bad = core.handle(wire(mav.MAVLink_param_set_message(1, 1, b"FS_GCS_TIMEOUT", -3,
                                                          mav.MAV_PARAM_TYPE_REAL32)), 0.0)
     assert bad[0].param_value == 5.0 and core.rejected["bad_param_value"] == 1
-    assert core.handle(wire(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 9, 9), sysid=77), 0.0) == []
+    refused = core.handle(wire(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 9, 9), sysid=77), 0.0)
+    assert refused[0].param_value == pytest.approx(0.4)            # the spec: the value held
     assert core.rejected["wrong_sysid"] == 1 and core.values["COM_OF_LOSS_T"] == pytest.approx(0.4)
     read = core.handle(wire(mav.MAVLink_param_request_read_message(1, 1, b"FS_GCS_ENABLE", -1)), 0.0)
-    assert read[0].param_value == 2.0
+    assert cm.param_from_wire(read[0].param_value, read[0].param_type) == 2.0
 
 
 def test_refusals_counted_and_dropped(realtime_core):
     core = realtime_core
     assert core.handle(wire(setpoint([0, 0, 0, 0.5])), 0.0) == []          # not armed
-    assert core.handle(wire(arm(), sysid=77), 0.0) == []                    # wrong system id
-    assert not core.armed
+    denied = core.handle(wire(arm(), sysid=77), 0.0)                        # wrong system id
+    assert denied[0].result == mav.MAV_RESULT_DENIED and not core.armed
     core.handle(wire(arm()), 0.0)
     for bad in ([0, float("nan"), 0, 0.1], [0, 0, 0, 1.5], [0, 0, float("inf"), 0]):
         assert core.handle(wire(setpoint(bad)), 0.1) == []
