@@ -21,20 +21,53 @@ def _simulate(sc, tmp_path) -> dict:
     return write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
 
 
+def _free_port_block(n: int) -> int:
+    """A base port b with UDP ports b + 1 .. b + n free on 127.0.0.1."""
+    import socket
+
+    for _ in range(50):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1] - 1
+        socks = []
+        try:
+            for i in range(1, n + 1):
+                socks.append(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+                socks[-1].bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError("no block of free UDP ports")
+
+
 def test_paper_mission_over_mavlink_in_lockstep_agrees_with_the_zenoh_plant(tmp_path, launch):
     """ODOMETRY carries float32 positions and quaternions (~1e-6 relative at tens of metres:
-    micrometres), so the MAVLink run agrees with the float64 in-process one far inside the
-    issue's tolerances: coordination error < 1e-3, path distance within 1 cm."""
+    micrometres), so the MAVLink run agrees with the float64 in-process one (which a Zenoh
+    plant run in lockstep equals) far inside the issue's tolerances: coordination error < 1e-3,
+    path distance within 1 cm; and every per-vehicle metric agrees, saturation time exactly
+    (saturation is a command beyond the limit, not the float32 rounding of the command).
+    The vehicles listen on the ports asked for (``--mavlink-base-port``)."""
     from mcap.reader import make_reader
 
-    run_ = launch(SCENARIOS / "paper.yaml", "mav", "--plant", "mavlink", "--no-views")
+    base = _free_port_block(3)
+    run_ = launch(SCENARIOS / "paper.yaml", "mav", "--plant", "mavlink", "--no-views",
+                  "--mavlink-base-port", str(base))
     assert run_.wait(600) == 0, run_.log()[-3000:]
+    for vid in (1, 2, 3):
+        assert f"MAVLink vehicle on udpin:127.0.0.1:{base + vid} " in run_.log()
     m = run_.metrics()
     sim = _simulate(SCENARIOS / "paper.yaml", tmp_path)
     assert m["coordination_error"] < 1e-3
     for vid, v in m["vehicles"].items():
         assert abs(v["path_distance"] - sim["vehicles"][vid]["path_distance"]) < 0.01
         assert abs(v["e_norm"] - sim["vehicles"][vid]["e_norm"]) < 0.01
+        assert v["saturation_time_s"] == sim["vehicles"][vid]["saturation_time_s"], (vid, v)
+        for key, value in sim["vehicles"][vid].items():
+            if isinstance(value, (int, float)) and key != "saturation_time_s":
+                assert v[key] == pytest.approx(value, rel=1e-3, abs=1e-2), (vid, key)
     with open(run_.out / "run.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
