@@ -12,27 +12,36 @@ setpoints) are in ``cpf.mavlink``. Two layers:
   (``cpf.mavlink.open_link``) on a clock, and ``cpf plant --mavlink`` itself.
 
 Streams (default rates, settable with MAV_CMD_SET_MESSAGE_INTERVAL, in vehicle time):
-HEARTBEAT 1 Hz, SYS_STATUS 1 Hz, SYSTEM_TIME 1 Hz, ATTITUDE_QUATERNION 10 Hz,
-LOCAL_POSITION_NED 10 Hz, GLOBAL_POSITION_INT 5 Hz, SCALED_PRESSURE 2 Hz,
-ACTUATOR_CONTROL_TARGET and ODOMETRY at the control rate. GLOBAL_POSITION_INT and
+HEARTBEAT 1 Hz, SYS_STATUS 1 Hz, SYSTEM_TIME 1 Hz, BATTERY_STATUS 1 Hz (a constant supply:
+the simulation has no battery), HOME_POSITION 0.5 Hz, ATTITUDE and ATTITUDE_QUATERNION 10 Hz,
+LOCAL_POSITION_NED 10 Hz, GLOBAL_POSITION_INT 5 Hz, VFR_HUD 4 Hz, SCALED_PRESSURE 2 Hz,
+ACTUATOR_CONTROL_TARGET and ODOMETRY at the control rate. GLOBAL_POSITION_INT, HOME_POSITION and
 SCALED_PRESSURE come from a geodetic origin of the NED frame (``--origin LAT,LON,ALT``;
 ``GeodeticOrigin``), the pressure from the depth below the sea surface (0 above it).
 
-Commands (COMMAND_LONG, answered with COMMAND_ACK): COMPONENT_ARM_DISARM, SET_MESSAGE_INTERVAL,
-GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES; others UNSUPPORTED.
-PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET for ``PARAMS``. Setpoints:
+Who may do what (``VehicleCore``): anyone reads; the controller (SYSID_MYGCS) and the ground
+stations GCS_SYSID_LO..GCS_SYSID_HI command; setpoints come from the controller only and only
+while armed. Commands (COMMAND_LONG or COMMAND_INT, answered with COMMAND_ACK):
+COMPONENT_ARM_DISARM, DO_SET_MODE (OFFBOARD, HOLD in PX4's custom_mode), SET_MESSAGE_INTERVAL,
+GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES; others UNSUPPORTED; a
+command from a system that may not command DENIED. SET_MODE (answered with COMMAND_ACK of
+command 11, as ArduPilot does). PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET for
+``PARAMS`` (integers bytewise, ``cpf.mavlink``). PING and TIMESYNC requests; the mission
+protocol of a vehicle with no mission; FTP answered NAK. Setpoints:
 SET_ACTUATOR_CONTROL_TARGET (group 0, ``cpf.mavlink``) and MANUAL_CONTROL (ArduSub's pilot
 input: x surge, r yaw, s pitch when bit 0 of enabled_extensions is set; each in [-1000, 1000]
-of the limit; y and z are unactuated here). Anything that commands (arming, setpoints,
-PARAM_SET, SET_MESSAGE_INTERVAL) is taken only from the controller's system id (SYSID_MYGCS)
-and setpoints only while armed; every refused or malformed message is counted by reason in
-``rejected`` and dropped (SYS_STATUS errors_comm is their total; errors_count1..4: malformed
-frames, signing refusals, wrong or other system id, refused setpoints).
+of the limit; y and z are unactuated here); RC_CHANNELS_OVERRIDE, SET_POSITION_TARGET_* and
+SET_ATTITUDE_TARGET are refused (counted, said once). Target 0 is a broadcast. Every refused or
+malformed message is counted by reason in ``rejected`` and dropped (SYS_STATUS errors_comm is
+their total; errors_count1..4: malformed frames, signing refusals, wrong or other system id,
+refused setpoints; wrapping uint16 counters); traffic with nothing for us is counted by type in
+``ignored``.
 
 Failsafes, timed in link time (below): no accepted setpoint for COM_OF_LOSS_T (default 1 s, as
 PX4) -> thrust and torque zero, a STATUSTEXT and system status CRITICAL; the next valid
-setpoint resumes (with a STATUSTEXT). No HEARTBEAT from the controller for FS_GCS_TIMEOUT
-(default 5 s, as ArduSub) -> disarm (FS_GCS_ENABLE 2, default; 1 warns only; 0 off).
+setpoint resumes (with a STATUSTEXT). No HEARTBEAT for FS_GCS_TIMEOUT (default 5 s, as ArduSub)
+from the system and component that armed the vehicle (``owner``) -> disarm (FS_GCS_ENABLE 2,
+default; 1 warns only; 0 off).
 
 Clocks:
 - realtime: vehicle time is wall time x time scale since boot. The plant integrates one RK4
@@ -51,8 +60,10 @@ Clocks:
   retransmission (its answer was lost): the vehicle repeats the answer and does not step.
   Any other tick is refused (``wrong_tick``). While no setpoint comes the vehicle repeats
   HEARTBEAT and the state of tick k every 0.5 s of wall time, so a late or restarted
-  controller finds it. Failsafe timers run on wall time (link time), vehicle time only moves
-  with setpoints. The vehicle exits after the mission's last tick.
+  controller finds it, and (``due(..., idle=True)``) the other streams on wall time at their
+  rates, so a ground station that comes before the mission sees them. Failsafe timers run on
+  wall time (link time), vehicle time only moves with setpoints. The vehicle exits after the
+  mission's last tick.
 """
 
 from __future__ import annotations

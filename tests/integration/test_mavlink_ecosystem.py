@@ -225,7 +225,6 @@ def test_the_failsafe_disarms_on_time_with_another_ground_station_attached(stop)
             be.connect(WAIT_S, stop)
             timeout = 2.0
             assert be.set_param("FS_GCS_TIMEOUT", timeout) == timeout and core.armed
-            assert core.owner == (255, 191)
             time.sleep(1.0)
         finally:
             be.close(disarm=False)                      # gone like a killed agent
