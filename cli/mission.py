@@ -203,6 +203,9 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            views: bool = typer.Option(True, "--views/--no-views",
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
            plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           mavlink_base_port: Optional[int] = typer.Option(
+               None, "--mavlink-base-port", help="with --plant mavlink: vehicle i listens on UDP "
+                                                 "127.0.0.1:N+i (default: free ports)"),
            secure: Optional[Path] = typer.Option(
                None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
                                       "control, each service with its own certificate"),
@@ -234,4 +237,5 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen, secure_dir=secure,
-        hosts_file=hosts, host=host, rt_priority=rt_priority), quiet, fast_exit=True)
+        hosts_file=hosts, host=host, rt_priority=rt_priority,
+        mavlink_base_port=mavlink_base_port), quiet, fast_exit=True)
