@@ -67,13 +67,13 @@ def A_lists(ids: Sequence[int], edges: Sequence[Edge], a1: float,
 
 def rates_of(A_pc: list[np.ndarray], A_pd: list[np.ndarray], X: np.ndarray) -> tuple[float, float]:
     """The best (lambda_c, lambda_d) [1/s] X satisfies (13) with, for these A_c(p) (generalised
-    symmetric eigenproblems)."""
+    symmetric eigenproblems); lambda_d = 0 without disconnected topologies."""
     def top(A):
         from scipy.linalg import eigh        # only for an LMI check (scipy.linalg: 0.2 s import)
 
         return float(eigh(A @ X + X @ A.T, X, eigvals_only=True)[-1])
 
-    return min(-top(A) for A in A_pc), max(top(A) for A in A_pd)
+    return min(-top(A) for A in A_pc), max((top(A) for A in A_pd), default=0.0)
 
 
 def certified_rates(

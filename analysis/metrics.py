@@ -205,20 +205,31 @@ def mission_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams
                     diverged: dict | None = None) -> dict:
     """The metrics of a mission run from ``scenario`` with vehicles ``params``: compute_metrics
     with the rates of the mission's certificate (analysis.certify.mission_certificate over the
-    scenario's graph and gains), the designed along-track lag (analysis.lag) as the expected
-    ‖e‖, and how the fleet coordinated (``estimator``, ``transmit``). ``diverged``: where the
-    run left its envelope (``{t_s, vehicle, what}``), else None."""
+    scenario's graph and gains and the topologies the run visited, ``ts.edge_up``), the
+    designed along-track lag (analysis.lag) as the expected ‖e‖, and how the fleet
+    coordinated (``estimator``, ``transmit``). ``diverged``: where the run left its envelope
+    (``{t_s, vehicle, what}``), else None.
+
+    Added keys: ``certificate_outcome`` (one line: the certificate and the topologies it
+    covers, or why there is none, e.g. the LMIs not attempted past their size bound),
+    ``certificate_visited_only`` (True: it covers switching among the visited topologies only;
+    False: among every link subset; None without a certificate). The solver is bounded
+    (analysis.certify.MISSION_LMI_TIME_S)."""
     from analysis.certify import mission_certificate
     from analysis.lag import expected_lag_m
     from cpf.graph import normalize_edges
 
     c = scenario.coordination
-    v = mission_certificate(normalize_edges(scenario.graph.edges), c.a1, c.a2,
-                            ids=scenario.ids).verdict
+    cert = mission_certificate(normalize_edges(scenario.graph.edges), c.a1, c.a2,
+                               ids=scenario.ids, columns=[tuple(e) for e in np.asarray(ts.edges)],
+                               edge_up=ts.edge_up)
+    v = cert.verdict
     metrics = compute_metrics(ts, lambda_c=v.lambda_c, lambda_d=v.lambda_d,
                               certificate=v.certificate,
                               e_norm_expected_m=expected_lag_m(scenario, params),
                               diverged=diverged)
+    metrics["certificate_outcome"] = cert.outcome
+    metrics["certificate_visited_only"] = None if v.certificate is None else v.visited
     metrics.update(coordination_config(scenario))
     return metrics
 

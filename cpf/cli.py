@@ -162,11 +162,16 @@ def gains(
 ) -> None:
     """Certify coordination gains: spectra of Lemma 3, eq. (14), the Lemma 4 bound."""
     from analysis.certify import certify
-    from cpf.graph import parse_edges
-    from ground_station.gains import certificate_dict, certificate_text
+    from analysis.graph_checks import check_enumerable, check_graph
+    from ground_station.gains import certificate_dict, certificate_text, lmi_announce
 
     try:
-        cert = certify(parse_edges(edges), a1, a2, alpha=alpha, lmi=lmi)
+        ids, graph = check_graph(edges)
+        progress = None
+        if lmi:               # every link subset: say how big and how long, then show progress
+            check_enumerable(graph)
+            progress = lmi_announce(len(ids), len(graph))
+        cert = certify(graph, a1, a2, alpha=alpha, lmi=lmi, progress=progress)
     except (CpfError, ValueError) as exc:
         _fail(exc)
     typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))

@@ -25,8 +25,13 @@ def test_gains_json_and_lmi_certify_at_least_as_much():
     res = runner.invoke(app, ["gains", "--edges", "1-2,2-3", "--a1", "1", "--a2", "1.6",
                               "--alpha", "0.75", "--lmi", "--json"])
     assert res.exit_code == 0, res.output
-    data = json.loads(res.output)
+    data = json.loads(res.stdout)
     assert data["lmi"]["lemma4_bound"] >= data["eq14"]["lemma4_bound"] - 1e-6
+    # before solving: the size of the full set (4 link subsets of 5 x 5 blocks), then progress
+    first, *solves = res.stderr.splitlines()
+    assert first.startswith("LMIs (13) over all 4 link subsets: 4 blocks of 5 x 5")
+    assert len(solves) == data["lmi"]["n_solves"] and solves[-1].startswith(
+        f"  solve {data['lmi']['n_solves']} (at most 198)")
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -75,12 +75,18 @@ def test_lemma1_spectrum_identity_on_random_subsets():
         ("1-2,2-3", [1, 2, 3, 4], "disconnected"),
         ("1-2,2-5", [1, 2, 3], r"not in ids"),
         ([], None, "at least 2 vehicles"),
-        ([(i, j) for i in range(1, 8) for j in range(i + 1, 8)], None, r"21 links.*16"),
     ],
 )
 def test_unusable_graphs_are_refused(edges, ids, match):
     with pytest.raises(GraphError, match=match):
         certify(edges, 1.0, 1.6, ids=ids)
+
+
+def test_the_lmis_over_every_subset_refuse_past_16_links_eq14_does_not():
+    k7 = [(i, j) for i in range(1, 8) for j in range(i + 1, 8)]       # 21 links
+    assert certify(k7, 1.0, 1.6).eq14.lambda_p > 0
+    with pytest.raises(GraphError, match=r"21 links.*2\^21.*16"):
+        certify(k7, 1.0, 1.6, lmi=True)
 
 
 @pytest.mark.parametrize("a1, a2", [(0.0, 1.6), (1.0, -1.0), (float("nan"), 1.0)])
@@ -230,7 +236,9 @@ def test_certificate_text_and_dict_for_the_paper_case():
     assert "Lemma 4 holds: alpha = 0.75 < 0.894" in text
     d = json.loads(json.dumps(certificate_dict(c), allow_nan=False))
     assert set(d) == {"ids", "edges", "a1", "a2", "spectra", "subsets", "eq14", "alpha",
-                      "lemma4_eq14", "lmi", "lemma4_lmi", "verdict"}
+                      "lemma4_eq14", "lmi", "lemma4_lmi", "verdict", "outcome"}
+    assert d["outcome"] == "eq. (14): covers every link subset (2^2)"
+    assert "outcome: eq. (14): covers every link subset (2^2)" in text
     assert d["verdict"]["certificate"] == "eq14" and d["verdict"]["holds"] is True
     assert d["edges"] == [[1, 2], [2, 3]]
     assert d["subsets"] == {"connected": 1, "disconnected": 3}
