@@ -7,6 +7,12 @@ release the figure. ``*_figure`` return the Figure for inspection.
 Frames: positions are NED [m] (x North, y East, z Down); the 3-D z axis is inverted so that
 down is drawn down. Time [s]. A tick k with ``connected[k]`` False is shaded over
 [t_k, t_k + dt) and consecutive ticks are merged into one span ("links down").
+
+Fleets of more than LINES_MAX vehicles: one line per vehicle and per pair would be unreadable
+(and slow to draw), so each per-vehicle panel shows the fleet as a band (min to max over the
+vehicles, gid ``fleet_band``), its median and the WORST vehicles (largest over the last 25 %),
+the coordination panels the band of γ_first − γ_k and the worst pairs, and the trajectories are
+coloured along a colour map by vehicle order with one legend entry per kind of line.
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ LINKS_DOWN_GID = "links_down"
 FORMATION_GID = "formation"
 TRANSMISSIONS_GID = "transmissions"
 DESIGNED_LAG_GID = "designed_lag"
+FLEET_BAND_GID = "fleet_band"
+LINES_MAX = 8            # vehicles drawn one line each; past it, a band and the worst ones
+WORST = 3                # worst vehicles (or pairs) drawn over the band
+TRAJECTORY_POINTS_MAX = 1000     # points a trajectory is drawn with past LINES_MAX vehicles
 # titles at the top of their axes, placed once: matplotlib's automatic title position measures
 # every tick label's box at each draw (half the errors figure's drawing time) to move a title
 # only above top-side ticks, which these figures never have
@@ -79,15 +89,22 @@ def trajectories_figure(ts: MissionSeries) -> Figure:
     fig = _new_figure(TRAJECTORIES_SIZE_IN)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
+    many = len(ids) > LINES_MAX
+    colours = _colours(len(ids))
+    # past LINES_MAX vehicles the trajectories are drawn with at most TRAJECTORY_POINTS_MAX points
+    line = p[::max(1, -(-len(p) // TRAJECTORY_POINTS_MAX))] if many else p
 
     for n, vid in enumerate(ids):
-        c = f"C{n % 10}"
-        ax3.plot(*paths[n].T, ls="--", lw=1.0, color=c, label=f"path {vid}")
-        ax3.plot(*p[:, n].T, ls="-", lw=1.6, color=c, label=f"vehicle {vid}")
-        ax3.scatter(*p[0, n], marker="o", s=30, color=c)
-        ax2.plot(paths[n, :, 1], paths[n, :, 0], ls="--", lw=1.0, color=c, label=f"path {vid}")
-        ax2.plot(p[:, n, 1], p[:, n, 0], ls="-", lw=1.6, color=c, label=f"vehicle {vid}")
-        ax2.plot(p[0, n, 1], p[0, n, 0], marker="o", ls="none", color=c)
+        c = colours[n]
+        path_label, vehicle_label = ((f"path {vid}", f"vehicle {vid}") if not many else
+                                     ("paths (dashed)", f"vehicles {ids[0]} … {ids[-1]} (solid, "
+                                      "coloured by order)") if n == 0 else (None, None))
+        ax3.plot(*paths[n].T, ls="--", lw=1.0, color=c, label=path_label)
+        ax3.plot(*line[:, n].T, ls="-", lw=1.6, color=c, label=vehicle_label)
+        ax2.plot(paths[n, :, 1], paths[n, :, 0], ls="--", lw=1.0, color=c, label=path_label)
+        ax2.plot(line[:, n, 1], line[:, n, 0], ls="-", lw=1.6, color=c, label=vehicle_label)
+    ax3.scatter(*p[0].T, marker="o", s=30 if not many else 12, color=colours)
+    ax2.scatter(p[0, :, 1], p[0, :, 0], marker="o", s=36 if not many else 12, color=colours)
 
     for m, k in enumerate(formation_indices(ts.t_s)):
         label = f"formation every {FORMATION_EVERY_S:g} s" if m == 0 else None
@@ -159,10 +176,28 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
     axes = fig.subplots(2, 2, sharex=True)
     ax_e, ax_d, ax_g, ax_gl = axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]
 
-    for n, vid in enumerate(ids):
-        c = f"C{n % 10}"
-        ax_e.plot(t, e_norm[:, n], color=c, lw=1.2, label=f"‖e_{vid}‖")
-        ax_d.plot(t, dist[:, n], color=c, lw=1.2, label=f"vehicle {vid}")
+    first = ids[0] if ids else ""
+    gam = gamma[:, :1] - gamma[:, 1:]  # (K, N-1): γ_first − γ_k
+    if len(ids) <= LINES_MAX:
+        for n, vid in enumerate(ids):
+            c = f"C{n % 10}"
+            ax_e.plot(t, e_norm[:, n], color=c, lw=1.2, label=f"‖e_{vid}‖")
+            ax_d.plot(t, dist[:, n], color=c, lw=1.2, label=f"vehicle {vid}")
+        for n, vid in enumerate(ids[1:], start=1):
+            c = f"C{n % 10}"
+            ax_g.plot(t, gam[:, n - 1], color=c, lw=1.2, label=f"γ{first}{vid}")
+            ax_gl.plot(t, np.abs(gam[:, n - 1]), color=c, lw=1.2, label=f"|γ{first}{vid}|")
+    else:
+        _fleet_band(ax_e, t, e_norm, ids, "‖e_{}‖")
+        _fleet_band(ax_d, t, dist, ids, "vehicle {}")
+        _fleet_band(ax_g, t, gam, ids[1:], f"γ{first}{{}}", worst_of=np.abs(gam), median=False)
+        spread = gamma.max(axis=1) - gamma.min(axis=1)
+        ax_gl.plot(t, np.abs(gam).max(axis=1), color="C3", lw=1.2,
+                   label=f"max_k |γ{first}k| (worst pair with {first})")
+        ax_gl.plot(t, spread, color="k", lw=0.9, ls="--",
+                   label=f"max_ij |γi − γj| (all {len(ids) * (len(ids) - 1) // 2} pairs)")
+        ax_gl.plot(t, np.median(np.abs(gam), axis=1), color="0.4", lw=1.0,
+                   label=f"median_k |γ{first}k|")
     if e_expected_m is not None:
         ax_e.axhline(e_expected_m, color="k", ls="--", lw=0.9, gid=DESIGNED_LAG_GID,
                      label=f"designed lag ‖Mδ‖/k_e = {e_expected_m:.2f} m")
@@ -172,12 +207,6 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
     ax_d.set_title("(b) distance to the path", y=TITLE_Y)
     _log_or_linear(ax_d, dist)
 
-    first = ids[0] if ids else ""
-    gam = gamma[:, :1] - gamma[:, 1:]  # (K, N-1): γ_first − γ_k
-    for n, vid in enumerate(ids[1:], start=1):
-        c = f"C{n % 10}"
-        ax_g.plot(t, gam[:, n - 1], color=c, lw=1.2, label=f"γ{first}{vid}")
-        ax_gl.plot(t, np.abs(gam[:, n - 1]), color=c, lw=1.2, label=f"|γ{first}{vid}|")
     ax_g.axhline(0.0, color="k", lw=0.5)
     ax_g.set_ylabel("coordination error [-]")
     ax_g.set_title(f"(c) γ{first}k := γ{first} − γk", y=TITLE_Y)
@@ -186,7 +215,7 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
     _log_or_linear(ax_gl, np.abs(gam))
     for ax in (ax_g, ax_gl):
         _shade_outages(ax, intervals)
-    _mark_transmissions(ax_g, t, np.asarray(ts.sent, dtype=bool), ids)
+    _mark_transmissions(ax_g, t, np.asarray(ts.sent, dtype=bool)[:, :LINES_MAX], ids[:LINES_MAX])
 
     for ax in (ax_e, ax_d, ax_g, ax_gl):
         ax.grid(True, lw=0.3)
@@ -195,6 +224,30 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
         ax.set_xlabel("t [s]")
     fig.suptitle(f"Errors — {ts.scenario_name}")
     return fig
+
+
+def _colours(n: int) -> list:
+    """One colour per vehicle: the default cycle up to LINES_MAX, a colour map past it."""
+    if n <= LINES_MAX:
+        return [f"C{k % 10}" for k in range(n)]
+    return [mpl.colormaps["viridis"](k / (n - 1)) for k in range(n)]
+
+
+def _fleet_band(ax, t: np.ndarray, values: np.ndarray, ids, label: str,
+                worst_of: np.ndarray | None = None, median: bool = True) -> None:
+    """values (K, M) over M vehicles (or pairs) ``ids``: the min-max band, the median and the
+    WORST columns by their largest ``worst_of`` (default ``values``) over the last 25 %."""
+    if values.shape[1] == 0:
+        return
+    ax.fill_between(t, values.min(axis=1), values.max(axis=1), color="0.75", lw=0, alpha=0.7,
+                    gid=FLEET_BAND_GID, label=f"all {values.shape[1]}: min to max")
+    if median:
+        ax.plot(t, np.median(values, axis=1), color="0.35", lw=1.0, label="median")
+    score = np.nan_to_num(np.abs(worst_of if worst_of is not None else values)[
+        int(0.75 * len(t)):].max(axis=0, initial=0.0), nan=np.inf)
+    for rank, col in enumerate(np.argsort(-score, kind="stable")[:WORST]):
+        ax.plot(t, values[:, col], color=f"C{rank + 1}", lw=1.2,
+                label=label.format(ids[col]) + (" (worst)" if rank == 0 else ""))
 
 
 def _mark_transmissions(ax, t: np.ndarray, sent: np.ndarray, ids) -> None:

@@ -126,6 +126,7 @@ def run_mission(setup: MissionSetup,
 
     x = setup.x0.copy()
     rec = _Recorder(K, n)
+    pos = {vid: i for i, vid in enumerate(ids)}
 
     def broadcast(k: int, packets: list[bytes | None], p_ned_m: np.ndarray) -> None:
         """The agents' packets of gamma(t_k) (None: not sent); the relay routes with the links
@@ -164,7 +165,8 @@ def run_mission(setup: MissionSetup,
                    for a, gd, gn, zn in zip(agents, gamma_dot, gamma_next, z_next)]
         broadcast(k + 1, packets, p)
 
-        hears = np.array([[j in h for j in ids] for h in heard], dtype=bool)
+        hears = np.zeros((n, n), dtype=bool)     # by index, linear in the links heard
+        hears[[i for i, h in enumerate(heard) for _ in h], [pos[j] for h in heard for j in h]] = True
         sent = np.array([a.sent_last for a in agents])
         x_next, u_applied = disturbed_step(x, u_cmd, t, dt, sc.rates.substeps, setup.params,
                                            ids, sc.disturbances)

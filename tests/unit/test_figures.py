@@ -121,3 +121,48 @@ def test_vehicles_figure_draws_the_saturation_limits(series):
     limits = [ln for ln in fig.axes[3].get_lines() if ln.get_gid() == "saturation"]
     assert sorted(ln.get_ydata()[0] for ln in limits) == [-1.0, 1.0]
     assert len(fig.axes[0].get_lines()) == len(series.ids)
+
+
+# ----------------------------------------------------------------------------- large fleets
+def _fleet_series(n: int):
+    """The synthetic mission widened to n vehicles: vehicle k's errors scaled by 1 + k / n, so
+    the last vehicles are the worst."""
+    import dataclasses
+
+    base = make_series()
+    cols = np.arange(n) % 3
+    scale = 1.0 + np.arange(n) / n
+    per = lambda a: a[:, cols] * (scale if a.ndim == 2 else scale[:, None])   # noqa: E731
+    gamma = base.gamma[:, cols] + 0.01 * np.arange(n) * np.exp(-0.01 * base.t_s)[:, None]
+    return dataclasses.replace(
+        base, ids=np.arange(1, n + 1), gamma=gamma, gamma_dot=base.gamma_dot[:, cols],
+        z=base.z[:, cols], p_ned_m=base.p_ned_m[:, cols] + 60.0 * np.arange(n)[:, None],
+        rpy_rad=base.rpy_rad[:, cols], v_body_m_s=base.v_body_m_s[:, cols],
+        omega_body_rad_s=base.omega_body_rad_s[:, cols], e_body_m=base.e_body_m[:, cols],
+        e_norm_m=per(base.e_norm_m), path_distance_m=per(base.path_distance_m),
+        V=base.V[:, cols], u_cmd=base.u_cmd[:, cols], u_applied=base.u_applied[:, cols],
+        saturated=base.saturated[:, cols], neighbours_heard=base.neighbours_heard[:, cols],
+        sent=base.sent[:, cols], path_xyz_m=base.path_xyz_m[cols] + 60.0 * np.arange(n)[:, None, None])
+
+
+def test_a_20_vehicle_fleet_is_drawn_as_a_band_and_its_worst_vehicles():
+    from ground_station.figures import FLEET_BAND_GID, LINES_MAX, WORST
+
+    ts = _fleet_series(20)
+    fig = errors_figure(ts, e_expected_m=0.6)
+    ax_e, ax_d, ax_g, ax_gl = fig.axes
+    for ax in (ax_e, ax_d, ax_g):
+        assert [c for c in ax.collections if c.get_gid() == FLEET_BAND_GID]
+        assert len(ax.get_legend().get_texts()) <= LINES_MAX
+    # the band spans every vehicle; the worst lines are the last vehicles (largest scale)
+    band = next(c for c in ax_e.collections if c.get_gid() == FLEET_BAND_GID)
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert ys.max() == pytest.approx(ts.e_norm_m.max()) and ys.min() == pytest.approx(ts.e_norm_m.min())
+    labels = [t.get_text() for t in ax_e.get_legend().get_texts()]
+    assert "‖e_20‖ (worst)" in labels and sum("‖e_" in s for s in labels) == WORST
+    # (d): the worst pair with the first vehicle and every pair's spread, not 19 lines
+    assert len(ax_gl.get_lines()) == 3
+    spread = ts.gamma.max(axis=1) - ts.gamma.min(axis=1)
+    assert any(np.allclose(ln.get_ydata(), spread) for ln in ax_gl.get_lines())
+    traj = trajectories_figure(ts)
+    assert len(traj.legends[0].get_texts()) == 4       # paths, vehicles, formation, start
