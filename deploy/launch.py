@@ -20,7 +20,8 @@ import numpy as np
 
 from cpf.clock import MONOTONIC
 from cpf import keys
-from cpf.checks import check_endpoint, check_rt_priority, check_runtime, make_out_dir
+from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_rt_priority,
+                        check_runtime, make_out_dir)
 from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
@@ -37,7 +38,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
                    plant: str = "zenoh", log=sys.stdout, secure_dir: str | Path | None = None,
                    hosts_file: str | Path | None = None, host: str | None = None,
-                   rt_priority: int | None = None) -> int:
+                   rt_priority: int | None = None, mavlink_base_port: int | None = None) -> int:
     """``rt_priority``: SCHED_FIFO at it (``cpf.proc.set_rt_priority``) for the agents, and in
     lockstep for the router, netem and the plants as well (``deploy.services``).
 
@@ -48,7 +49,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     ``hosts_file`` and ``host`` (``deploy.hosts``): start only that host's router and services;
     the mission ends for it when its own vehicles have finished (and, on the recorder's host,
     when no vehicle of the fleet is left anywhere); outputs are written where the recorder is.
-    ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP."""
+    ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP, vehicle i
+    on 127.0.0.1 port ``mavlink_base_port`` + i (None: free ports the system picks)."""
     from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
@@ -59,16 +61,23 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
     check_rt_priority(rt_priority)
+    kind = backend_kind(plant)
+    if mavlink_base_port is not None and not kind.udp_link:
+        raise ConfigError("--mavlink-base-port goes with --plant mavlink")
     if listen is not None:           # None with --secure: the directory's endpoint
         check_endpoint(listen, "--listen", listen=True)
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
-    out_dir = make_out_dir(Path(out_dir).resolve())
-    kind = backend_kind(plant)
+    out_dir = check_out_dir(Path(out_dir).resolve())     # made once everything is checked
     links = None
     if kind.udp_link:             # one UDP port per vehicle on this host
-        ports = {vid: _free_udp_port() for vid in scenario.ids}
+        ports = {vid: _free_udp_port() if mavlink_base_port is None else mavlink_base_port + vid
+                 for vid in scenario.ids}
+        if mavlink_base_port is not None and not (1024 <= mavlink_base_port
+                                                  and max(ports.values()) <= 65535):
+            raise ConfigError(f"--mavlink-base-port {mavlink_base_port}: vehicle ports "
+                              f"{mavlink_base_port} + id must lie in 1024..65535")
         links = {vid: (f"udpin:127.0.0.1:{p}", f"udpout:127.0.0.1:{p}") for vid, p in ports.items()}
     supervisor_config = None
     if secure_dir is not None:
@@ -94,6 +103,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if secure_dir is not None:
         services = secure_services(services, secure_dir, keys.fleet_name(scenario.name), plant)
         supervisor_config = config_path(secure_dir, "launch")
+    for endpoint in _router_listen(services):     # a port in use: one line, nothing started
+        check_listen_free(endpoint, "--listen")
+    make_out_dir(out_dir)
     recorder_here = any(s.role == "recorder" for s in services)
     agents = [s.name for s in services if s.role == "agent"]
     # a realtime MAVLink vehicle runs until it is stopped, as a real one does
@@ -163,6 +175,12 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     print(summary_line(run), file=sys.stderr if run["degraded"] else sys.stdout, flush=True)
     code = outcome.exit_code()
     return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)
+
+
+def _router_listen(services) -> list[str]:
+    """The endpoints the launch's router(s) will listen on (their ``--listen`` arguments)."""
+    return [argv[n + 1] for s in services if s.role == "router"
+            for argv in (s.argv,) for n, a in enumerate(argv[:-1]) if a == "--listen"]
 
 
 def _free_udp_port() -> int:

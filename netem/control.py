@@ -10,8 +10,7 @@ from pydantic import ValidationError
 from cpf.scenario import LinkSpec
 from cpf.vehicle import format_validation_error
 from cpf.wire import decode_json
-from netem.links import LinkPlan
-from netem.plan import spec_from_config
+from netem.plan import link_plan
 from netem.relay import AcousticRelay
 
 
@@ -100,8 +99,7 @@ class LinkControl:
                 spec = LinkSpec.model_validate(req["model"])
             except ValidationError as exc:
                 raise ValueError(f"bad model: {format_validation_error(exc)}") from None
-            overrides = {tuple(sorted(o.edge)): spec_from_config(o.spec) for o in spec.overrides}
-            self.relay.set_plan(LinkPlan(spec_from_config(spec.default), overrides, self.seed))
+            self.relay.set_plan(link_plan(spec, self.seed))
         if op != "show":
             self.events.append({"event": "control", "detail": json.dumps(req)})
         cut = sorted({tuple(sorted(e)) for e in self.relay.cut})

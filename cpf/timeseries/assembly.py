@@ -27,6 +27,19 @@ def path_distance(paths: FleetPaths, p_ned_m: np.ndarray, gamma: np.ndarray,
     return dist
 
 
+# The command may reach the plant through a float32 field (MAVLink: the control normalised by
+# the limit, rounded to float32: relative error <= 2**-24); a shortfall beyond 4 of those is the
+# actuator's limit, not the rounding.
+SATURATION_RTOL = 2.0 ** -22
+
+
+def saturated_ticks(u_cmd: np.ndarray, u_applied: np.ndarray) -> np.ndarray:
+    """(K, N) bool: over tick k some actuator delivered less than commanded, i.e. the command
+    was beyond its limit (``|u_applied| < |u_cmd|`` by more than float32 rounding)."""
+    shortfall = np.abs(u_cmd) - np.abs(u_applied)
+    return np.any(shortfall > SATURATION_RTOL * np.abs(u_cmd), axis=2)
+
+
 def link_state(hears: np.ndarray, edge_index: Sequence[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     """From hears[k, i, j] (vehicle i hears j at tick k): edge_up (K, E), an edge being up when
     heard both ways, and connected (K,)."""

@@ -152,7 +152,7 @@ class SeriesBuilder:
         """The MissionSeries of ticks 0..ticks-1 (default: those added): the signals, each
         sample's distance to its path, the link state, the paths over the run's gamma range."""
         from cpf.model import rot_to_rpy
-        from cpf.timeseries.assembly import link_state, path_distance
+        from cpf.timeseries.assembly import link_state, path_distance, saturated_ticks
 
         K, meta = (self.count if ticks is None else ticks), self.meta
         n = len(meta.ids)
@@ -171,7 +171,7 @@ class SeriesBuilder:
             z=self.z[:K], p_ned_m=p, rpy_rad=rpy, v_body_m_s=self.v[:K],
             omega_body_rad_s=self.omega[:K], e_body_m=e, e_norm_m=e_norm,
             path_distance_m=path_distance(meta.paths, p, gamma, e_norm), V=self.V[:K],
-            u_cmd=u_cmd, u_applied=u_applied, saturated=np.any(u_applied != u_cmd, axis=2),
+            u_cmd=u_cmd, u_applied=u_applied, saturated=saturated_ticks(u_cmd, u_applied),
             neighbours_heard=hears.sum(axis=2), sent=self.sent[:K],
             edges=np.array(meta.edges, dtype=np.int64).reshape(-1, 2), edge_up=edge_up,
             connected=connected, path_xyz_m=path_xyz, control_hz=meta.control_hz,
