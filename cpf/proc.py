@@ -184,11 +184,13 @@ class EpochListener:
     only when it is a finite Unix time within ``EPOCH_SKEW_S`` of this process's wall clock
     (every process of a mission starts within seconds of the others, on synchronised clocks),
     and only the first one: a forged epoch 10**6 s ahead is refused (``rejected["epoch_far"]``),
-    a later different one counted (``rejected["epoch_conflict"]``)."""
+    a later different one counted (``rejected["epoch_conflict"]``) and described in ``conflict``
+    (two sources of the epoch: the run reports it)."""
 
     def __init__(self, bus: Bus, fleet: str, skew_s: float = EPOCH_SKEW_S,
                  wall_clock=WALL.now) -> None:
         self.epoch_unix_s: float | None = None
+        self.conflict: str | None = None         # the first conflict, in one line
         self.skew_s, self._wall = skew_s, wall_clock
         self.rejected: Counter = Counter()
         bus.subscribe(keys.clock(fleet), self._on_clock)
@@ -206,3 +208,6 @@ class EpochListener:
             self.epoch_unix_s = float(epoch)
         elif float(epoch) != self.epoch_unix_s:
             self.rejected["epoch_conflict"] += 1
+            if self.conflict is None:
+                self.conflict = (f"two mission epochs: {self.epoch_unix_s:.3f} and "
+                                 f"{float(epoch):.3f} (Unix s); the first is followed")

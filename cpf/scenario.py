@@ -342,6 +342,9 @@ class LinkSpec(_Strict):
 class ClockSpec(_Strict):
     mode: Literal["lockstep", "realtime"] = "lockstep"
     time_scale: float = Field(default=1.0, gt=0, le=1e4)
+    # lockstep: a loop (agent, plant, netem) whose next tick's inputs do not come for this long
+    # [s of wall time] ends with exit 1, saying who waited for what (the run is then partial)
+    stall_s: float = Field(default=60.0, gt=0, le=86400)
 
 
 class RatesSpec(_Strict):

@@ -6,8 +6,10 @@ it does; a scheduler decides when it runs:
 
 - ``run_lockstep``: tick k runs when the node's inputs of tick k are in (``wait``): time is the
   tick count, t_k = k dt, advanced by the data itself (a ``SimClock`` the scheduler moves). A
-  wait that goes on for ``guard_s`` is reported in one line (who waits for what) and goes on;
-  with ``stall_s`` it ends the loop as ``stalled`` instead.
+  wait is reported in one line (who waits for what) every ``guard_s`` and goes on; with
+  ``stall_s`` (the scenario's ``clock.stall_s``) a tick that waits that long ends the loop as
+  ``stalled`` (a forged clock or a lost peer must not freeze a mission forever); the first
+  tick may wait ``start_s`` longer, while the fleet starts.
 - ``run_realtime``: tick k runs at its deadline t0 + k dt on a mission clock (``Ticker``); the
   node reads the newest of its inputs.
 Both leave the loop when a tick says so (``Ended``: the node's reason), when ``stop`` is set,
@@ -25,6 +27,7 @@ from typing import Protocol
 from cpf.clock import SimClock, Ticker
 
 GUARD_S = 30.0      # lockstep: a wait this long [s] is reported
+START_S = 120.0     # lockstep: the first tick may wait this much longer (the fleet starting up)
 
 
 @dataclass(frozen=True)
@@ -53,22 +56,27 @@ class Node(Protocol):
 
 def run_lockstep(node: Node, ticks: Iterable[int], dt_s: float, stop: threading.Event, *,
                  clock: SimClock | None = None, guard_s: float = GUARD_S,
-                 stall_s: float | None = None,
+                 stall_s: float | None = None, start_s: float = START_S,
                  say: Callable[[str], None] = lambda line: print(line, flush=True)) -> Ended:
     """Run ``node``'s ticks in lockstep (module docstring); ``clock`` is moved to t_k before
-    tick k (the loop's mission time)."""
+    tick k (the loop's mission time). The first tick's stall bound is ``start_s`` longer: its
+    wait includes the other processes starting."""
     clock = clock or SimClock()
+    slice_s = guard_s if stall_s is None else min(guard_s, stall_s)
     k = -1
-    for k in ticks:
-        waited = 0.0
-        while not node.wait(k, guard_s, stop):
+    for n, k in enumerate(ticks):
+        waited, next_say = 0.0, guard_s
+        bound_s = None if stall_s is None else stall_s + (start_s if n == 0 else 0.0)
+        while not node.wait(k, slice_s, stop):
             if stop.is_set():
                 return Ended("stopped", k)
-            waited += guard_s
-            if stall_s is not None and waited >= stall_s:
-                return Ended("stalled", k, f"{node.name}: tick {k}: {node.awaiting(k)}: "
-                                           f"nothing for {waited:g} s")
-            say(f"{node.name}: tick {k}: {node.awaiting(k)}: still waiting after {waited:g} s")
+            waited += slice_s
+            if bound_s is not None and waited >= bound_s - 1e-9:
+                return Ended("stalled", k, f"{node.name}: stalled at tick {k}: "
+                                           f"{node.awaiting(k)} for {waited:g} s")
+            if waited >= next_say - 1e-9:
+                say(f"{node.name}: tick {k}: {node.awaiting(k)}: still waiting after {waited:g} s")
+                next_say += guard_s
         if stop.is_set():
             return Ended("stopped", k)
         t_s = k * dt_s

@@ -294,7 +294,7 @@ def decode_json(data: bytes) -> dict | None:
 ESTIMATORS = ("symmetric", "reference_rate", "reported_rate", "hold")
 TRANSMIT_MODES = ("periodic", "event")
 LINK_EVENTS = ("delivered", "dropped", "edge_up", "edge_down", "control")
-VEHICLE_EVENTS = ("finished", "diverged")
+VEHICLE_EVENTS = ("finished", "diverged", "failed", "conflict")
 
 
 def _opt(description: str, **kw):
@@ -339,8 +339,9 @@ class Telemetry:
     mavlink: dict[str, int] | None = _opt("MAVLink backend counters")
 
 
-@message("cpf.VehicleEvent", "A vehicle's mission event: it finished the mission, or it left "
-         "the mission's envelope (diverged).")
+@message("cpf.VehicleEvent", "A vehicle's mission event: it finished the mission, it left "
+         "the mission's envelope (diverged), its agent failed (e.g. stalled: the reason), or it "
+         "saw conflicting inputs (e.g. two clocks for one tick).")
 @dataclass(kw_only=True, slots=True)
 class VehicleEvent:
     """Agent -> ground station (``keys.events``)."""
@@ -348,7 +349,7 @@ class VehicleEvent:
     event: str = doc("what happened", enum=VEHICLE_EVENTS)
     t_s: float = doc("mission time [s]")
     vehicle: int = doc("vehicle id")
-    what: str = doc("the quantity and its limit")
+    what: str = doc("the quantity and its limit, or the failure or conflict in one line")
 
 
 @message("cpf.LinkEvent", "An acoustic-link event decided by netem.")

@@ -200,7 +200,7 @@ def keys_fleet(scenario) -> str:
 def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
                    ticks: int | None = None, timeout_s: float = RECORDED_TIMEOUT_S) -> None:
     """Until the recorder has written the last message of every agent here that finished
-    (its ``finished`` or ``diverged`` event) and, in lockstep (``ticks`` = K) when every agent
+    (its ``finished``, ``diverged`` or ``failed`` event) and, in lockstep (``ticks`` = K) when every agent
     finished, netem's clock messages of ticks 0..K: asked on its ``ctl/recorder`` query, which
     it answers after every sample that reached it before the question, so an answer also
     means it has what the exited plants published. Noted, not fatal, after ``timeout_s``."""
@@ -208,7 +208,7 @@ def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
 
     agents = [name for name, c in sup.children.items() if c.service.role == "agent"]
     finished = [sup.children[name].service.vehicle for name, rc in outcome.exited.items()
-                if rc in (0, EXIT_DIVERGED) and name in agents]
+                if rc in (0, 1, EXIT_DIVERGED) and name in agents]   # 1: a stall's event
     wanted = {keys.events(fleet, v): 1 for v in finished}
     if ticks is not None and all(outcome.exited.get(name) == 0 for name in agents):
         wanted[keys.clock(fleet)] = ticks + 1

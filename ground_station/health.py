@@ -6,19 +6,21 @@ and exits non-zero (``DEGRADED_EXIT_CODE``) when the run degraded past a thresho
 vehicle's telemetry present); ``complete``; per vehicle ``ticks_reported``, ``overruns``
 (realtime ticks started more than half a period late), ``overrun_fraction``, ``late_ms_max``
 (wall-clock lateness of a tick's start), ``rejected`` (malformed or unexpected inputs the agent
-dropped, by reason); ``failed`` and ``lost`` processes (from the launcher); ``degraded``: the
-reasons, empty when the run is sound.
+dropped, by reason); ``failed`` and ``lost`` processes (from the launcher); ``events``: what the
+agents reported (``failed``: e.g. a lockstep stall, with who waited for what; ``conflict``: e.g.
+two clock messages for one tick, two mission epochs), each ``{vehicle, event, t_s, what}``;
+``degraded``: the reasons, empty when the run is sound.
 
 Thresholds: a run is degraded when its series covers less than ``MIN_COVERAGE`` of the planned
-ticks, when some vehicle overran more than ``MAX_OVERRUN_FRACTION`` of its ticks, or when a
-process failed or was lost.
+ticks, when some vehicle overran more than ``MAX_OVERRUN_FRACTION`` of its ticks, when a
+process failed or was lost, or when an agent reported a failure or a conflict of its inputs.
 """
 
 from __future__ import annotations
 
 from cpf import keys
 from cpf.scenario import Scenario
-from cpf.wire import Telemetry
+from cpf.wire import Telemetry, VehicleEvent
 from ground_station.recording import Recording
 
 MIN_COVERAGE = 0.99
@@ -51,9 +53,23 @@ def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: in
         degraded.append(f"{name} failed")
     for name in lost:
         degraded.append(f"{name} lost")
+    events = agent_events(rec, scenario, fleet)
+    degraded += sorted({f"vehicle {e['vehicle']}: {e['event']}: {e['what']}" for e in events})
     return {"clock": clock, "ticks_planned": planned, "ticks_covered": int(ticks_covered),
             "complete": ticks_covered >= planned, "vehicles": vehicles,
-            "failed": list(failed), "lost": list(lost), "degraded": degraded}
+            "failed": list(failed), "lost": list(lost), "events": events, "degraded": degraded}
+
+
+def agent_events(rec: Recording, scenario: Scenario, fleet: str) -> list[dict]:
+    """The agents' ``failed`` and ``conflict`` events in the recording, the first of each kind
+    per vehicle (an event is published once; a replay of it is not a second one)."""
+    found = {}
+    for vid in scenario.ids:
+        for m in rec.typed(keys.events(fleet, vid), VehicleEvent):
+            if m.event in ("failed", "conflict") and m.vehicle == vid:
+                found.setdefault((vid, m.event), {"vehicle": vid, "event": m.event,
+                                                  "t_s": float(m.t_s), "what": str(m.what)[:300]})
+    return list(found.values())
 
 
 def summary_line(run: dict) -> str:

@@ -153,3 +153,6 @@ class SeriesOutputs:
 
     def diverged_at(self, d: Divergence) -> None:
         self.diverged = d
+
+    def event(self, event: str, t_s: float, what: str) -> None:
+        raise AssertionError(f"in-process mission: unexpected {event} at {t_s} s: {what}")

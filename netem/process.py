@@ -62,7 +62,10 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
             node = NetemNode(relay, bus, sc.ids, positions, presence=presence, events=events,
                              idle=IdleWords(bus, rt.fleet, sc.ids, relay),
                              clock_key=keys.clock(rt.fleet))
-            run_lockstep(node, range(K + 1), dt, stop)
+            ended = run_lockstep(node, range(K + 1), dt, stop, stall_s=sc.clock.stall_s)
+            if ended.why == "stalled":
+                print(f"{ended.detail}; {dict(relay.stats)}", flush=True)
+                return 1
             # mission over: stay up (answering queries) until every agent has left
             if not bus.wait_until(lambda: not presence.up(), GUARD_S, stop) and not stop.is_set():
                 print(f"netem: agents {sorted(presence.up())} still up "

@@ -182,7 +182,10 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                                   f"plant {vehicle}: its agent"):
                 return 0
             link.publish(0, 0.0, x, np.zeros(3))          # for the agent, now subscribed
-            run_lockstep(node, range(K), dt, stop)
+            ended = run_lockstep(node, range(K), dt, stop, stall_s=sc.clock.stall_s)
+            if ended.why == "stalled":
+                print(ended.detail, flush=True)
+                return 1
         else:
             # its pose before the mission starts, once its agent listens (as a vehicle reports
             # its pose before a mission): the agent's first tick, at the epoch, then has it

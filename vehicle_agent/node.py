@@ -62,11 +62,14 @@ def _take(decoder, pending: list, key: str, data: bytes) -> None:
 class ClockGate:
     """Lockstep, in an agent process: netem's clock message of tick k (``cpf.wire.ClockTick``)
     and how many packets it delivered to this vehicle by then. A message of a tick outside the
-    mission, or claiming more packets than the neighbours can have sent, is refused (counted)."""
+    mission, or claiming more packets than the neighbours can have sent, is refused (counted);
+    a second, different message for a tick is a conflict (``conflict``: reported by the node)."""
 
     def __init__(self, bus, fleet: str, vehicle: int, ticks: int, neighbours: int) -> None:
         self.vehicle, self.ticks, self.neighbours = str(vehicle), ticks, neighbours
         self.delivered: dict[int, int] = {}
+        self._content: dict[int, tuple] = {}     # each tick's message, to see a second source
+        self.conflict: str | None = None          # the first conflict, in one line
         self.decoder = jsonmsg.JsonDecoder(ClockTick)
         self.refused: Counter = Counter()
         bus.subscribe(keys.clock(fleet), self._on_clock)
@@ -76,10 +79,21 @@ class ClockGate:
         if msg is None or msg.delivered is None:
             return                                  # garbage, or a realtime epoch
         n = msg.delivered.get(self.vehicle, 0)
-        if 0 <= msg.k <= self.ticks and 0 <= n <= (msg.k + 1) * self.neighbours:
-            self.delivered[msg.k] = n
-        else:
+        if not (0 <= msg.k <= self.ticks and 0 <= n <= (msg.k + 1) * self.neighbours):
             self.refused["clock_out_of_range"] += 1
+            return
+        content = tuple(sorted(msg.delivered.items()))
+        seen = self._content.setdefault(msg.k, content)
+        if seen == content:
+            self.delivered.setdefault(msg.k, n)
+            return
+        # netem sends one clock message a tick: two that differ mean a second source. Wait
+        # for the larger count (never run past packets either says were delivered) and report.
+        self.refused["clock_conflict"] += 1
+        self.delivered[msg.k] = max(self.delivered[msg.k], n)
+        if self.conflict is None:
+            self.conflict = (f"two clock messages for tick {msg.k}: delivered {dict(seen)} "
+                             f"and {dict(content)}")
 
     def ready(self, k: int, accepted: int) -> bool:
         return k in self.delivered and accepted >= self.delivered[k]
@@ -102,6 +116,7 @@ class Outputs(Protocol):
     def packets(self, k: int, packets: Sequence[bytes | None]) -> None: ...
     def telemetry(self, rows: TickRows, extras: TickExtras) -> None: ...
     def diverged_at(self, d: Divergence) -> None: ...
+    def event(self, event: str, t_s: float, what: str) -> None: ...
 
 
 class AgentsNode:
@@ -113,6 +128,8 @@ class AgentsNode:
         self.fleet, self.plant, self.bus, self.inbox = fleet, plant, bus, inbox
         self.outputs, self.gate, self.realtime, self.name = outputs, gate, realtime, name
         self.ticker = None                    # realtime: set by the loop (overruns, lateness)
+        self.epoch = None                     # realtime: the EpochListener (its conflicts)
+        self._conflict_said = False
         self._state = None
         self._waiting = "the plant's state"
 
@@ -135,6 +152,7 @@ class AgentsNode:
         return self._waiting
 
     def step(self, k: int, t_s: float) -> Ended | None:
+        self.report_conflict(t_s)
         late_ms = None
         if self.realtime is not None:
             late_ms = self._realtime_inputs()
@@ -153,6 +171,17 @@ class AgentsNode:
                                 self.plant.alive(), self._rejected(), self.plant.link_stats())
         self.outputs.telemetry(tick.rows, extras)
         return None
+
+    def report_conflict(self, t_s: float) -> None:
+        """The first conflicting input (two clocks for a tick, two epochs) as an event, once."""
+        if self._conflict_said:
+            return
+        conflict = (self.gate.conflict if self.gate is not None else None) or \
+            (self.epoch.conflict if self.epoch is not None else None)
+        if conflict is not None:
+            self._conflict_said = True
+            print(f"{self.name}: conflict: {conflict}", flush=True)
+            self.outputs.event("conflict", t_s, conflict)
 
     def _realtime_inputs(self) -> float:
         """Realtime: windows from the mission clock, what has arrived, the newest state;
@@ -208,6 +237,14 @@ class BusOutputs:
 
         self.bus.publish(keys.events(self.fleet, d.vehicle), jsonmsg.encode(VehicleEvent(
             event="diverged", t_s=d.t_s, vehicle=d.vehicle, what=d.what)))
+
+    def event(self, event: str, t_s: float, what: str) -> None:
+        """A ``failed`` or ``conflict`` event of every vehicle here (``cpf.wire.VehicleEvent``)."""
+        from cpf.wire import VehicleEvent
+
+        for vid in self.agents.ids:
+            self.bus.publish(keys.events(self.fleet, vid), jsonmsg.encode(VehicleEvent(
+                event=event, t_s=t_s, vehicle=vid, what=what)))
 
     def finished(self, t_s: float, ticks: int) -> None:
         from cpf.wire import VehicleEvent

@@ -87,23 +87,30 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         node = AgentsNode(fleet, backend, bus, inbox, outputs, gate=gate, name=f"agent {vehicle}")
         settle_heap()                       # set up: the loop's collections skip all of it
         if lockstep:
-            ended = run_lockstep(node, range(K), fleet.laws.dt_s, stop)
+            ended = run_lockstep(node, range(K), fleet.laws.dt_s, stop, stall_s=sc.clock.stall_s)
         else:
+            node.epoch = epoch
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, EPOCH_TIMEOUT_S, stop):
                 return 0 if stop.is_set() else _fail(vehicle, "no mission epoch from netem")
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s, wall)
             node.ticker = Ticker(clock, fleet.laws.dt_s, stop=stop)
             node.realtime = (clock, 1.0 / sc.rates.plant_hz, rt.time_scale)
             ended = run_realtime(node, node.ticker, K, stop)
+        node.report_conflict(ended.k * fleet.laws.dt_s)   # one that came after the last tick
         return _exit_code(ended, outputs, vehicle, K * fleet.laws.dt_s)
 
 
 def _exit_code(ended: Ended, outputs: BusOutputs, vehicle: int, end_s: float) -> int:
     """0 when the mission ended or was stopped (a ``finished`` event when it ended), 3 when
-    the vehicle diverged (said in one line)."""
+    the vehicle diverged, 1 when it stalled (lockstep: no inputs for ``clock.stall_s``; a
+    ``failed`` event): each said in one line."""
     if ended.why == "diverged":
         print(f"agent {vehicle}: {ended.detail}", flush=True)
         return EXIT_DIVERGED
+    if ended.why == "stalled":
+        print(ended.detail, flush=True)
+        outputs.event("failed", ended.k * outputs.agents.laws.dt_s, ended.detail)
+        return 1
     if ended.why == "finished":
         outputs.finished(end_s, ended.k)
     return 0
