@@ -45,7 +45,6 @@ import os
 import select
 import socket
 import struct
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -55,6 +54,7 @@ os.environ.setdefault("MAVLINK20", "1")     # before any pymavlink import: MAVLi
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from cpf.clock import MONOTONIC, WALL  # noqa: E402
 from cpf.errors import ConfigError  # noqa: E402
 
 VEHICLE_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -91,12 +91,12 @@ def load_signing_key(path: str | Path) -> bytes:
 
 def signing_timestamp(unix_s: float | None = None) -> int:
     """MAVLink 2 signing timestamp: units of 10 us since 2015-01-01 GMT."""
-    unix_s = time.time() if unix_s is None else unix_s
+    unix_s = WALL.now() if unix_s is None else unix_s
     return int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000)
 
 
 def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink,
-         unix_time: Callable[[], float] = time.time) -> bytes:
+         unix_time: Callable[[], float] = WALL.now) -> bytes:
     """msg as a frame; a signing encoder's timestamp is kept at least the wall clock's (the
     spec's advice: a receiver opening a new stream refuses timestamps a minute behind its own)."""
     if mav.signing.sign_outgoing:
@@ -172,7 +172,7 @@ class SignatureGate:
     ``notices`` (the vehicle sends them as STATUSTEXT).
     """
 
-    def __init__(self, key: bytes, unix_time: Callable[[], float] = time.time) -> None:
+    def __init__(self, key: bytes, unix_time: Callable[[], float] = WALL.now) -> None:
         if len(key) != SIGNING_KEY_BYTES:
             raise SigningKeyError(f"signing key: expected {SIGNING_KEY_BYTES} bytes")
         self.key = key
@@ -283,7 +283,7 @@ class UdpLink:
     MAX_PEERS = 8
     PEER_TIMEOUT_S = 30.0
 
-    def __init__(self, endpoint: str, wall: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, endpoint: str, wall: Callable[[], float] = MONOTONIC.now) -> None:
         kind, _, rest = endpoint.partition(":")
         host, _, port = rest.rpartition(":")
         if kind not in ("udpin", "udpout", "udp") or not host or not port.isdigit():
@@ -427,7 +427,7 @@ class TlogWriter:
         self.frames = 0
 
     def write(self, frame: bytes, unix_s: float | None = None) -> None:
-        t_us = int((time.time() if unix_s is None else unix_s) * 1e6)
+        t_us = int((WALL.now() if unix_s is None else unix_s) * 1e6)
         self.file.write(t_us.to_bytes(8, "big") + bytes(frame))
         self.frames += 1
 

@@ -12,6 +12,8 @@ Command ``u`` of shape (N, 3): (tau_u [N], tau_q [N m], tau_r [N m]); roll is un
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from cpf.model import quat_to_rot
@@ -45,3 +47,13 @@ def make_state(
 def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """x (N, 13) -> (p_ned_m (N, 3), R (N, 3, 3) {B}->{I}, v_body_m_s (N, 3), omega (N, 3))."""
     return x[:, P], quat_to_rot(x[:, Q]), x[:, V], x[:, W]
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """The states of a plant backend's N vehicles at one time (``vehicle_agent.backend``)."""
+
+    k: int                  # control tick this state starts (lockstep) or the sample count
+    t_s: float              # mission time of the state [s]
+    x: np.ndarray           # (N, 13) the layout above
+    u_applied: np.ndarray   # (N, 3) what acted since the previous state, after saturation

@@ -54,6 +54,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
+    from netem.plan import planned_disconnection
     from ground_station.recording import (divergence_from_recording, read_recording,
                                           series_from_recording)
     from vehicle_agent.envelope import Divergence
@@ -158,7 +159,9 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
                          int(np.asarray(ts.t_s).size), clock=clock,
                          failed=[name for name, _ in outcome.failed if name not in diverged_agents],
-                         lost=list(outcome.lost))
+                         lost=list(outcome.lost), series=ts, time_scale=time_scale,
+                         alpha_plan=planned_disconnection(scenario, setup.edges,
+                                                          int(np.asarray(ts.t_s).size)))
         run["notes"] = notes
         metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
                                 extra={"run": run}, figures=figures)

@@ -47,13 +47,16 @@ TRAJECTORY_POINTS_MAX = 1000     # points a trajectory is drawn with past LINES_
 TITLE_Y = 1.0
 
 
-def _new_figure(size_in: tuple[float, float]) -> Figure:
+def new_figure(size_in: tuple[float, float]) -> Figure:
+    """A figure of ``size_in`` (width, height) [in] at DPI, on the Agg canvas (no pyplot: safe in
+    a thread or a worker process). Every figure module of the stack starts here."""
     fig = Figure(figsize=size_in, dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (parents made), the pixel size fixed; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # no bbox "tight": the pixel size stays fixed; zlib level 1: a quarter of the encoding time
@@ -62,7 +65,8 @@ def _save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
-def _ids(ts: MissionSeries) -> list[str]:
+def vehicle_ids(ts: MissionSeries) -> list[str]:
+    """The series' vehicle ids as strings (legend labels, metrics keys)."""
     return [str(v) for v in np.asarray(ts.ids).tolist()]
 
 
@@ -85,8 +89,8 @@ def trajectories_figure(ts: MissionSeries) -> Figure:
     """Fig. 1: desired paths (dashed), trajectories (solid), starts, formation lines; top view."""
     p = np.asarray(ts.p_ned_m, dtype=float)  # (K, N, 3)
     paths = np.asarray(ts.path_xyz_m, dtype=float)  # (N, S, 3)
-    ids = _ids(ts)
-    fig = _new_figure(TRAJECTORIES_SIZE_IN)
+    ids = vehicle_ids(ts)
+    fig = new_figure(TRAJECTORIES_SIZE_IN)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
     many = len(ids) > LINES_MAX
@@ -133,7 +137,7 @@ def trajectories_figure(ts: MissionSeries) -> Figure:
 
 def plot_trajectories(ts: MissionSeries, path: str | Path) -> Path:
     """Write Fig. 1 (see :func:`trajectories_figure`) as a PNG; returns the path."""
-    return _save(trajectories_figure(ts), path)
+    return save_figure(trajectories_figure(ts), path)
 
 
 # ----------------------------------------------------------------------------- Fig. 2
@@ -167,10 +171,10 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
     gamma = np.asarray(ts.gamma, dtype=float)
     e_norm = np.asarray(ts.e_norm_m, dtype=float)
     dist = np.asarray(ts.path_distance_m, dtype=float)
-    ids = _ids(ts)
+    ids = vehicle_ids(ts)
     intervals = outage_intervals(t, ts.connected, ts.dt_s)
 
-    fig = _new_figure(ERRORS_SIZE_IN)
+    fig = new_figure(ERRORS_SIZE_IN)
     # fixed margins (the constrained layout engine measured every text: half the drawing time)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.07, top=0.91, wspace=0.25, hspace=0.18)
     axes = fig.subplots(2, 2, sharex=True)
@@ -266,4 +270,4 @@ def plot_errors(ts: MissionSeries, path: str | Path, e_expected_m: float | None 
     """Write Fig. 2 (see :func:`errors_figure`) as a PNG; returns the path. ``e_expected_m``:
     the designed steady along-track lag ‖Mδ‖/k_e [m], drawn on (a) as the reference ‖e‖
     settles to (it is the PF law's design, not a steady-state error)."""
-    return _save(errors_figure(ts, e_expected_m), path)
+    return save_figure(errors_figure(ts, e_expected_m), path)

@@ -13,7 +13,10 @@ two clock messages for one tick, two mission epochs), each ``{vehicle, event, t_
 
 Thresholds: a run is degraded when its series covers less than ``MIN_COVERAGE`` of the planned
 ticks, when some vehicle overran more than ``MAX_OVERRUN_FRACTION`` of its ticks, when a
-process failed or was lost, or when an agent reported a failure or a conflict of its inputs.
+process failed or was lost, when an agent reported a failure or a conflict of its inputs, or
+when the fleet did not coordinate as its links allow (``coordination_verdict``), or, in
+realtime, when a service stalled (``stall_reasons``: no states or telemetry from it for
+``STALL_WALL_S`` of wall time).
 """
 
 from __future__ import annotations
@@ -29,8 +32,11 @@ DEGRADED_EXIT_CODE = 4           # 3 is a divergence (deploy.launch.EXIT_DIVERGE
 
 
 def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: int, *,
-               clock: str, failed: list[str] = (), lost: list[str] = ()) -> dict:
-    """The ``run`` section (see the module docstring)."""
+               clock: str, failed: list[str] = (), lost: list[str] = (),
+               series=None, alpha_plan: float | None = None, time_scale: float = 1.0) -> dict:
+    """The ``run`` section (see the module docstring); ``series`` (the run's MissionSeries)
+    and ``alpha_plan`` (``netem.plan.planned_disconnection`` over its ticks, None where the
+    plan alone does not decide it) for the coordination verdict."""
     planned = int(round(scenario.duration_s * scenario.rates.control_hz))
     vehicles, degraded = {}, []
     for vid in scenario.ids:
@@ -53,6 +59,11 @@ def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: in
         degraded.append(f"{name} failed")
     for name in lost:
         degraded.append(f"{name} lost")
+    if series is not None:
+        degraded += coordination_verdict(series, alpha_plan, lockstep=clock == "lockstep")
+    if clock == "realtime":
+        degraded += stall_reasons(recorded_times(rec, scenario, fleet),
+                                  STALL_WALL_S * time_scale, scenario.duration_s)
     events = agent_events(rec, scenario, fleet)
     degraded += sorted({f"vehicle {e['vehicle']}: {e['event']}: {e['what']}" for e in events})
     return {"clock": clock, "ticks_planned": planned, "ticks_covered": int(ticks_covered),
@@ -82,3 +93,71 @@ def summary_line(run: dict) -> str:
     if run["degraded"]:
         return f"cpf launch: run DEGRADED ({numbers}): " + "; ".join(run["degraded"])
     return f"cpf launch: run ok ({numbers})"
+
+
+ALPHA_MARGIN = 0.1      # lockstep: alpha-hat this far above the link plan's own is degraded
+THETA_TOL = 0.5         # a disagreement ||gamma - mean gamma|| below this [-] is coordinated
+
+
+def coordination_verdict(series, alpha_plan: float | None, *, lockstep: bool) -> list[str]:
+    """Why the fleet did not coordinate as its links allow (empty when it did):
+    - lockstep, where the plan alone decides the links (``alpha_plan`` not None): the graph was
+      disconnected in more ticks than the plan disconnects it, by more than ``ALPHA_MARGIN``
+      (packets the plan delivers did not reach the agents: e.g. a forged clock);
+    - the disagreement ||gamma - mean gamma|| ended above both its start and ``THETA_TOL``
+      while the plan keeps the graph connected in some ticks (Lemma 4 needs some)."""
+    import numpy as np
+
+    from analysis.connectivity import alpha_hat
+    from analysis.metrics import disagreement_norm
+
+    gamma = np.asarray(series.gamma, dtype=float)
+    connected = np.asarray(series.connected, dtype=bool)
+    if gamma.shape[0] < 2 or gamma.shape[1] < 2:
+        return []
+    reasons = []
+    alpha = alpha_hat(~connected)
+    if lockstep and alpha_plan is not None and alpha > alpha_plan + ALPHA_MARGIN:
+        reasons.append(f"the links were down more than planned: the graph was disconnected "
+                       f"in {100 * alpha:.0f} % of ticks, the link plan disconnects it in "
+                       f"{100 * alpha_plan:.0f} %")
+    theta = disagreement_norm(gamma)
+    if (np.isfinite(theta[[0, -1]]).all() and theta[-1] > max(theta[0], THETA_TOL)
+            and (alpha_plan is None or alpha_plan < 1.0)):
+        reasons.append(f"coordination did not converge: ||gamma - mean gamma|| went from "
+                       f"{theta[0]:.3g} to {theta[-1]:.3g}")
+    return reasons
+
+
+STALL_WALL_S = 3.0
+"""Realtime: a plant's states or an agent's telemetry absent this long [s of wall time] is a
+stall of that service (a stopped or starved process), reported in the verdict."""
+
+
+def recorded_times(rec: Recording, scenario: Scenario, fleet: str) -> dict[str, list[float]]:
+    """Mission times [s] of each plant's states and each agent's telemetry in the recording."""
+    out = {}
+    for vid in scenario.ids:
+        out[f"plant {vid}"] = [m["t_s"] for m in rec.messages.get(keys.state(fleet, vid), [])
+                               if m.get("valid") is not False and isinstance(m.get("t_s"), float)]
+        out[f"agent {vid}"] = [m.t_s for m in rec.typed(keys.telemetry(fleet, vid), Telemetry)]
+    return out
+
+
+def stall_reasons(times: dict[str, list[float]], bound_s: float, duration_s: float) -> list[str]:
+    """Per source, its longest silence within the mission, when longer than ``bound_s`` [s of
+    mission time]: "<source> stalled: nothing for X s of mission time (from a to b s)"."""
+    import numpy as np
+
+    reasons = []
+    for source, t in times.items():
+        t = np.sort(np.asarray([x for x in t if np.isfinite(x)], dtype=float))
+        t = t[(t >= 0.0) & (t <= duration_s + 1e-9)]
+        if t.size < 2:
+            continue
+        gaps = np.diff(t)
+        n = int(np.argmax(gaps))
+        if gaps[n] > bound_s:
+            reasons.append(f"{source} stalled: nothing for {gaps[n]:.1f} s of mission time "
+                           f"(from {t[n]:.1f} to {t[n + 1]:.1f} s)")
+    return reasons

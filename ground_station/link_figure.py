@@ -19,7 +19,7 @@ from matplotlib.patches import Patch
 
 from cpf.timeseries import MissionSeries
 from analysis.outages import true_intervals
-from ground_station.figures import _new_figure, _save
+from ground_station.figures import new_figure, save_figure
 
 LINKS_ROW_IN = 0.45            # figure height per row [in]
 LINKS_WIDTH_IN = 12.0
@@ -62,7 +62,7 @@ def links_figure(ts: MissionSeries, *, alpha_hat: float | None, T0_s: float | No
     t_start = float(t[0]) if t.size else 0.0
 
     n_edges = len(edge_rows)
-    fig = _new_figure((LINKS_WIDTH_IN, 1.6 + LINKS_ROW_IN * (n_edges + 1.5)))
+    fig = new_figure((LINKS_WIDTH_IN, 1.6 + LINKS_ROW_IN * (n_edges + 1.5)))
     fig.set_layout_engine("constrained")
     ax_e, ax_c = fig.subplots(2, 1, sharex=True,
                               gridspec_kw={"height_ratios": [max(n_edges, 1), 1.2]})
@@ -100,4 +100,4 @@ def links_figure(ts: MissionSeries, *, alpha_hat: float | None, T0_s: float | No
 def plot_links(ts: MissionSeries, path: str | Path, *, alpha_hat: float | None,
                T0_s: float | None) -> Path:
     """Write the link figure (see :func:`links_figure`) as a PNG; returns the path."""
-    return _save(links_figure(ts, alpha_hat=alpha_hat, T0_s=T0_s), path)
+    return save_figure(links_figure(ts, alpha_hat=alpha_hat, T0_s=T0_s), path)

@@ -19,7 +19,7 @@ import numpy as np
 
 from cpf import keys
 from cpf.timeseries import MissionSeries
-from ground_station.figures import _ids, _new_figure, _save
+from ground_station.figures import vehicle_ids, new_figure, save_figure
 
 VEHICLES_SIZE_IN = (12.0, 8.0)
 TIMING_SIZE_IN = (12.0, 8.0)
@@ -31,11 +31,11 @@ def vehicles_figure(ts: MissionSeries, u_max: np.ndarray, events: list[dict] = (
     t = np.asarray(ts.t_s, dtype=float)
     p, rpy = np.asarray(ts.p_ned_m), np.asarray(ts.rpy_rad)
     v, u = np.asarray(ts.v_body_m_s), np.asarray(ts.u_cmd)
-    fig = _new_figure(VEHICLES_SIZE_IN)
+    fig = new_figure(VEHICLES_SIZE_IN)
     fig.set_layout_engine("constrained")
     ax = fig.subplots(2, 2, sharex=True)
     labels = ("τ_u", "τ_q", "τ_r")
-    for n, vid in enumerate(_ids(ts)):
+    for n, vid in enumerate(vehicle_ids(ts)):
         c = f"C{n % 10}"
         ax[0, 0].plot(t, p[:, n, 2], color=c, lw=1.1, label=f"vehicle {vid}")
         ax[0, 1].plot(t, np.degrees(np.unwrap(rpy[:, n, 2])), color=c, lw=1.1, label=f"vehicle {vid}")
@@ -90,7 +90,7 @@ def timing_series(rec, fleet: str, ids) -> dict:
 
 
 def timing_figure(timing: dict, name: str):
-    fig = _new_figure(TIMING_SIZE_IN)
+    fig = new_figure(TIMING_SIZE_IN)
     fig.set_layout_engine("constrained")
     ax_age, ax_lat, ax_late = fig.subplots(3, 1, sharex=True)
     for n, (vid, ages) in enumerate(timing["ages"].items()):
@@ -169,8 +169,8 @@ def scenario_disturbances(scenario) -> list[dict]:
 
 def plot_vehicles(ts: MissionSeries, u_max: np.ndarray, path: str | Path,
                   events: list[dict] = ()) -> Path:
-    return _save(vehicles_figure(ts, u_max, events), path)
+    return save_figure(vehicles_figure(ts, u_max, events), path)
 
 
 def plot_timing(timing: dict, name: str, path: str | Path) -> Path:
-    return _save(timing_figure(timing, name), path)
+    return save_figure(timing_figure(timing, name), path)

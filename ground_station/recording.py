@@ -255,11 +255,20 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
     ticks = []
     for vid in ids:
         by_k: dict[int, Telemetry] = {}
-        for m in rec.typed(keys.telemetry(fleet, vid), Telemetry):
+        implausible = 0
+        messages = rec.typed(keys.telemetry(fleet, vid), Telemetry)
+        for m in messages:
+            if not plausible_telemetry(m, vid, K_planned):
+                implausible += 1
+                continue
             by_k.setdefault(m.k, m)                    # the first of each tick
-        dup = len(rec.typed(keys.telemetry(fleet, vid), Telemetry)) - len(by_k)
+        dup = len(messages) - implausible - len(by_k)
         if dup:
             notes.append(f"vehicle {vid}: {dup} duplicate telemetry ticks ignored")
+        if implausible:
+            notes.append(f"vehicle {vid}: {implausible} telemetry messages with implausible "
+                         f"values ignored (another vehicle's id, a tick outside 0..{K_planned - 1}, "
+                         f"non-finite or beyond |x| <= {PLAUSIBLE_ABS:g})")
         ticks.append(by_k)
     K = next((k for k in range(K_planned) if any(k not in t for t in ticks)), K_planned)
     if K < K_planned:
@@ -276,6 +285,22 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
         builder.add(TickRows.from_telemetry([t[k] for t in ticks]))
     builder.u_applied[:K] = _applied(rec, sc, fleet, builder.u_cmd[:K], u_max, notes)
     return builder.finish()
+
+
+PLAUSIBLE_ABS = 1e6
+"""The largest magnitude a recorded gamma, gamma_dot, z, position [m] or |e| [m] may have: a
+vehicle 1000 km from its origin, or a path parameter of a million, is not data but garbage."""
+
+
+def plausible_telemetry(m: Telemetry, vehicle: int, ticks: int) -> bool:
+    """Whether a schema-valid telemetry message can be analysed: from ``vehicle``, of a tick in
+    0..ticks-1, its scalars and position finite and within PLAUSIBLE_ABS (the schema checks
+    types, not values: the analysis never trusts what it reads)."""
+    if m.vehicle != vehicle or not 0 <= m.k < ticks:
+        return False
+    values = [m.gamma, m.gamma_dot, m.z, m.e_norm_m, m.t_s, *m.p_ned_m]
+    return all(isinstance(x, (int, float)) and math.isfinite(x) and abs(x) <= PLAUSIBLE_ABS
+               for x in values)
 
 
 def _note_absent(telemetry: list[dict[int, Telemetry]], ids, K: int, notes: list[str]) -> None:

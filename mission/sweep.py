@@ -68,9 +68,9 @@ def delay_sweep(scenario_path: str | Path, out_dir: str | Path, *,
 
 
 def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
-    from ground_station.figures import _new_figure, _save
+    from ground_station.figures import new_figure, save_figure
 
-    fig = _new_figure((8.0, 5.0))
+    fig = new_figure((8.0, 5.0))
     ax = fig.subplots()
     finite = [r["coordination_error"] for r in rows if r["coordination_error"] and not r["diverged"]]
     top = max(finite + [1.0]) * 10
@@ -95,4 +95,4 @@ def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
     ax.set_title(title)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(loc="lower right", fontsize="small")
-    return _save(fig, path)
+    return save_figure(fig, path)

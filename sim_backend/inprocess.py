@@ -17,7 +17,7 @@ from cpf.scenario import Scenario
 from cpf.vehicle import VehicleParams
 from sim_backend.disturbance import disturbed_step
 from sim_backend.plant_setup import initial_state
-from vehicle_agent.backend import PlantState
+from cpf.state import PlantState
 
 KEEP_TICKS = 3
 

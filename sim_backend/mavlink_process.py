@@ -18,12 +18,12 @@ costs the vehicle a share of its input, not its streams.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import numpy as np
 
+from cpf.clock import MONOTONIC
 from cpf import mavlink as cm
 from cpf.errors import ConfigError
 from sim_backend.mavlink_vehicle import (DEFAULT_GCS_SYSIDS, HANDSHAKE, IDLE_BEACON_S,
@@ -53,7 +53,7 @@ class VehicleServer:
 
     def __init__(self, core: VehicleCore, link, *, key: bytes | None = None,
                  time_scale: float = 1.0, plant_dt_s: float = 0.01, max_ticks: int | None = None,
-                 tlog: cm.TlogWriter | None = None, wall: Callable[[], float] = time.monotonic) -> None:
+                 tlog: cm.TlogWriter | None = None, wall: Callable[[], float] = MONOTONIC.now) -> None:
         self.core, self.link = core, link
         self.mav = cm.new_mav(core.vid, cm.VEHICLE_COMPID, key)
         self.receiver = cm.receiver_for(link, key, rejected=core.rejected)
@@ -188,7 +188,7 @@ def serve_vehicle(scenario_path: str, vehicle: int, endpoint: str, *, lockstep: 
                   gcs_sysids: tuple[int, int] = DEFAULT_GCS_SYSIDS,
                   origin: GeodeticOrigin = GeodeticOrigin(), tlog_path: str | None = None,
                   run_to_end: bool = True,
-                  wall: Callable[[], float] = time.monotonic) -> Iterator[VehicleServer]:
+                  wall: Callable[[], float] = MONOTONIC.now) -> Iterator[VehicleServer]:
     """A vehicle server running in a thread (tests, benchmarks) on the ``wall`` clock [s];
     stopped and closed on exit."""
     core, rates = build_vehicle(scenario_path, vehicle, lockstep=lockstep,
@@ -216,7 +216,7 @@ def run_mavlink_plant(scenario_path: str, vehicle: int, endpoint: str, *, clock:
                       controller_sysid: int = cm.DEFAULT_CONTROLLER_SYSID,
                       gcs_sysids: str | None = None,
                       origin: str | None = None, tlog: str | None = None,
-                      wall: Callable[[], float] = time.monotonic) -> int:
+                      wall: Callable[[], float] = MONOTONIC.now) -> int:
     """``cpf plant --mavlink``: serve one vehicle until the mission's last tick (lockstep) or
     until stopped (realtime), on the ``wall`` clock [s]."""
     if clock not in ("lockstep", "realtime"):

@@ -29,15 +29,7 @@ from typing import Protocol
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class PlantState:
-    """The states of the backend's N vehicles at one time."""
-
-    k: int                  # control tick this state starts (lockstep) or the sample count
-    t_s: float              # mission time of the state [s]
-    x: np.ndarray           # (N, 13) see the module docstring
-    u_applied: np.ndarray   # (N, 3) what acted since the previous state, after saturation
+from cpf.state import PlantState  # noqa: F401 - the backends' state, re-exported
 
 
 class PlantBackend(Protocol):

@@ -30,14 +30,14 @@ One receiver thread per backend (started by the constructor, stopped and joined 
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter, OrderedDict
 from collections.abc import Callable
 
 import numpy as np
 
+from cpf.clock import MONOTONIC
 from cpf import mavlink as cm
-from vehicle_agent.backend import PlantState
+from cpf.state import PlantState
 
 mav = cm.mavlink
 
@@ -56,7 +56,7 @@ class MavlinkBackend:
                  retry_s: float = 0.25, log: Callable[[str], None] | None = None,
                  tlog: cm.TlogWriter | None = None,
                  on_message: Callable[[object], None] | None = None,
-                 wall: Callable[[], float] = time.monotonic) -> None:
+                 wall: Callable[[], float] = MONOTONIC.now) -> None:
         self._wall = wall                        # wall clock for waits and link time [s]
         self.vid = int(vehicle_id)
         self.u_max = np.asarray(u_max, dtype=float)

@@ -14,7 +14,7 @@ import numpy as np
 
 from cpf import keys
 from cpf.wire import CommandMsg, SealedDecoder, StateMsg
-from vehicle_agent.backend import PlantState
+from cpf.state import PlantState
 
 KEEP_STATES = 4
 

@@ -17,7 +17,7 @@ import numpy as np
 from cpf import keys
 from cpf import mavlink as cm
 from cpf.wire import StateMsg, encode_json
-from vehicle_agent.backend import PlantState
+from cpf.state import PlantState
 
 INBOX_MAX = 10_000      # messages from the vehicle waiting for the agent's loop
 

@@ -34,6 +34,10 @@ POLL_S = 0.005
 """How long the loop sleeps after a pass that found fewer than IDLE_PASS samples [s]: the
 samples of a paper fleet then come in dozens a pass, not one by one."""
 IDLE_PASS = 64
+KEY_BYTES_PER_S = 8e6
+"""The sustained bytes a second the recorder takes on one key (``Intake``): a lockstep paper
+run's busiest key carries about 0.3 MB/s, a 50-vehicle ring's link events about 1 MB/s."""
+KEY_BURST_BYTES = 32e6
 MALLOC_ARENAS = 2
 """glibc malloc arenas of the recorder (``cpf.proc.tame_malloc``): its samples are allocated on
 Zenoh's threads and freed on the loop. 1.8 million soak messages fed to a recorder
@@ -57,13 +61,37 @@ class Intake:
     under ``cpf/<fleet>/**`` in a FIFO channel (``zenoh.handlers.FifoChannel``: no Python, no
     GIL on that path) of INTAKE_SAMPLES; the loop takes them out in passes of at most PASS_SAMPLES
     and drops (counted) the payloads larger than their key kind allows
-    (``cpf.wire.max_payload_bytes``). While the channel is full Zenoh stops reading the
+    (``cpf.wire.max_payload_bytes``), those of vehicles the scenario does not have, and those
+    beyond a key's byte rate (``KEY_BYTES_PER_S``). While the channel is full Zenoh stops reading the
     recorder's link, so the router holds the publishers (congestion control BLOCK): a recorder
     that falls that far behind slows the fleet rather than losing what it published."""
 
-    def __init__(self, subscriber) -> None:
+    def __init__(self, subscriber, vehicles=None, clock=MONOTONIC) -> None:
         self._subscriber = subscriber
+        self.vehicles = None if vehicles is None else {int(v) for v in vehicles}
+        self._clock = clock
+        self._budget: dict[str, list[float]] = {}      # key -> [bytes left, last refill time]
         self.dropped: collections.Counter = collections.Counter()
+
+    def _admit(self, key: str, size: int) -> str | None:
+        """Why a sample of ``size`` bytes on ``key`` is not recorded, or None: a vehicle the
+        scenario does not have, or more than KEY_BYTES_PER_S on one key (a token bucket of
+        KEY_BURST_BYTES: a forger flooding valid messages gets that much, not the disk)."""
+        if self.vehicles is not None:
+            parsed = keys.parse(key)
+            if parsed is not None and any(v is not None and v not in self.vehicles
+                                          for v in (parsed.vehicle, parsed.src, parsed.dst)):
+                return "unknown_vehicle"
+        now = self._clock.now()
+        bucket = self._budget.get(key)
+        if bucket is None:
+            bucket = self._budget[key] = [KEY_BURST_BYTES, now]
+        bucket[0] = min(KEY_BURST_BYTES, bucket[0] + (now - bucket[1]) * KEY_BYTES_PER_S)
+        bucket[1] = now
+        if size > bucket[0]:
+            return "key_rate"
+        bucket[0] -= size
+        return None
 
     def take(self) -> list[tuple[int, str, bytes]]:
         """(receive time [ns since the Unix epoch: the router's timestamp, else now], key,
@@ -78,6 +106,10 @@ class Intake:
             payload = sample.payload
             if len(payload) > max_payload_bytes(key):
                 self.dropped["oversize"] += 1
+                continue
+            refused = self._admit(key, len(payload))
+            if refused is not None:
+                self.dropped[refused] += 1
                 continue
             stamp = sample.timestamp
             out.append((stamp.get_time_as_ntp64().as_nanos() if stamp is not None else unix_ns(),
@@ -189,7 +221,7 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
             with open_client(connect, zenoh_config_file, stop=stop) as session:
                 subscriber = session.declare_subscriber(
                     f"cpf/{fleet}/**", zenoh.handlers.FifoChannel(INTAKE_SAMPLES))
-                intake = Intake(subscriber)
+                intake = Intake(subscriber, None if scenario is None else scenario.ids)
                 handles = [subscriber, session.declare_queryable(
                     keys.ctl(fleet, "recorder"), on_query, complete=True)]
                 handles.append(session.liveliness().declare_token(keys.alive(fleet, "recorder")))

@@ -73,3 +73,38 @@ def test_a_pass_takes_at_most_pass_samples(monkeypatch):
     monkeypatch.setattr(loop, "PASS_SAMPLES", 5)
     intake = Intake(_Channel(_Sample(keys.telemetry("f", 1), b"{}", n) for n in range(12)))
     assert [len(intake.take()) for _ in range(4)] == [5, 5, 2, 0]
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+
+def test_samples_of_vehicles_the_scenario_lacks_are_dropped_and_counted():
+    intake = Intake(_Channel([_Sample(keys.telemetry("f", 9), b"{}", 1),
+                              _Sample(keys.acoustic_tx("f", 7), b"p", 2),
+                              _Sample(keys.telemetry("f", 2), b"{}", 3)]), vehicles=(1, 2, 3))
+    assert [k for _, k, _ in intake.take()] == [keys.telemetry("f", 2)]
+    assert intake.snapshot() == {"unknown_vehicle": 2}
+
+
+def test_a_key_flooded_beyond_its_byte_rate_is_cut_to_it_and_counted():
+    """Issue 23 item 4: valid 60 kB telemetry at any rate is recorded up to KEY_BURST_BYTES and
+    then KEY_BYTES_PER_S; another key is not affected."""
+    clock = _Clock()
+    tel = keys.telemetry("f", 1)
+    size = 60_000
+    n_burst = int(loop.KEY_BURST_BYTES // size)
+    flood = [_Sample(tel, b"x" * size, n) for n in range(n_burst + 50)]
+    intake = Intake(_Channel(flood + [_Sample(keys.state("f", 1), b"s" * STATE_SIZE, 0)]),
+                    clock=clock)
+    taken = intake.take()
+    assert sum(k == tel for _, k, _ in taken) == n_burst
+    assert taken[-1][1] == keys.state("f", 1)
+    assert intake.snapshot() == {"key_rate": 50}
+    clock.t = 1.0                                   # a second later: one second's worth more
+    intake._subscriber.samples = [_Sample(tel, b"x" * size, n) for n in range(1000)]
+    assert len(intake.take()) == int(loop.KEY_BYTES_PER_S // size)

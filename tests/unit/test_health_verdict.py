@@ -1,0 +1,88 @@
+"""Issue 23, item 3: the health verdict includes coordination: a fleet whose links delivered
+less than its plan does, or whose coordination did not converge, is not "run ok"."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from cpf.graph import normalize_edges
+from cpf.scenario import load_scenario
+from ground_station.health import coordination_verdict
+from netem.plan import planned_disconnection
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _series(gamma, connected):
+    return SimpleNamespace(gamma=np.asarray(gamma, float), connected=np.asarray(connected, bool))
+
+
+def test_the_paper_plan_disconnects_the_graph_three_quarters_of_the_time():
+    sc = load_scenario(ROOT / "deploy/scenarios/paper.yaml")
+    assert planned_disconnection(sc, normalize_edges(sc.graph.edges), 4000) == 0.75
+    sc = load_scenario(ROOT / "deploy/scenarios/paper_noloss.yaml")
+    assert planned_disconnection(sc, normalize_edges(sc.graph.edges), 100) == 0.0
+    tdma = load_scenario(ROOT / "deploy/scenarios/paper_tdma.yaml")     # depends on what is sent
+    assert planned_disconnection(tdma, normalize_edges(tdma.graph.edges), 100) is None
+
+
+def test_a_converging_fleet_as_planned_is_sound():
+    t = np.arange(400)
+    gamma = np.stack([10 * np.exp(-t / 50), -10 * np.exp(-t / 50)], axis=1)
+    connected = (t % 4) == 0                                  # 75 % disconnected, as planned
+    assert coordination_verdict(_series(gamma, connected), 0.75, lockstep=True) == []
+
+
+def test_links_down_beyond_the_plan_in_lockstep_are_degraded():
+    t = np.arange(400)
+    gamma = np.stack([np.exp(-t / 50), -np.exp(-t / 50)], axis=1)
+    connected = (t % 20) == 0                                  # 95 % disconnected
+    reasons = coordination_verdict(_series(gamma, connected), 0.75, lockstep=True)
+    assert reasons == ["the links were down more than planned: the graph was disconnected in "
+                       "95 % of ticks, the link plan disconnects it in 75 %"]
+    # realtime deliveries depend on timing: not judged against the plan
+    assert coordination_verdict(_series(gamma, connected), 0.75, lockstep=False) == []
+
+
+def test_a_disagreement_that_grows_is_degraded():
+    t = np.arange(400)
+    gamma = np.stack([0.01 * t, -0.01 * t], axis=1)
+    reasons = coordination_verdict(_series(gamma, np.ones(400, bool)), None, lockstep=False)
+    assert len(reasons) == 1 and reasons[0].startswith("coordination did not converge: "
+                                                      "||gamma - mean gamma|| went from 0 to 5.64")
+
+
+def _telemetry(**over):
+    from cpf.wire import Telemetry
+
+    fields = dict(vehicle=2, k=5, t_s=0.5, gamma=10.0, gamma_dot=0.5, z=0.0,
+                  p_ned_m=[1.0, 2.0, 3.0], e_norm_m=2.0, heard=[1])
+    fields.update(over)
+    return Telemetry(**fields)
+
+
+def test_schema_valid_telemetry_with_implausible_values_is_not_analysed():
+    """Issue 23 item 4: the analysis never trusts what it reads."""
+    from ground_station.recording import plausible_telemetry
+
+    assert plausible_telemetry(_telemetry(), 2, 100)
+    for bad in (dict(vehicle=3), dict(k=100), dict(k=-1), dict(gamma=float("nan")),
+                dict(gamma=1e300), dict(p_ned_m=[0.0, float("inf"), 0.0]),
+                dict(gamma_dot=-2e6), dict(e_norm_m=float("nan")), dict(t_s=1e7)):
+        assert not plausible_telemetry(_telemetry(**bad), 2, 100), bad
+
+
+def test_a_silence_longer_than_the_bound_is_a_stall_of_that_service():
+    """Issue 23 item 5: a plant stopped for 5 s leaves a 5 s gap in its states."""
+    from ground_station.health import stall_reasons
+
+    steady = list(np.arange(0, 60, 0.05))
+    stopped = [t for t in steady if not 20.0 < t < 25.0]
+    assert stall_reasons({"plant 1": steady, "agent 1": steady}, 3.0, 60.0) == []
+    assert stall_reasons({"plant 2": stopped}, 3.0, 60.0) == [
+        "plant 2 stalled: nothing for 5.0 s of mission time (from 20.0 to 25.0 s)"]
+    # at x10 the same wall-clock bound is 30 s of mission time
+    assert stall_reasons({"plant 2": stopped}, 30.0, 60.0) == []
