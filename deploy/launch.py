@@ -159,7 +159,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
                          int(np.asarray(ts.t_s).size), clock=clock,
                          failed=[name for name, _ in outcome.failed if name not in diverged_agents],
-                         lost=list(outcome.lost), series=ts, time_scale=time_scale,
+                         lost=list(outcome.lost), series=ts,
                          alpha_plan=planned_disconnection(scenario, setup.edges,
                                                           int(np.asarray(ts.t_s).size)))
         run["notes"] = notes

@@ -15,8 +15,8 @@ Thresholds: a run is degraded when its series covers less than ``MIN_COVERAGE`` 
 ticks, when some vehicle overran more than ``MAX_OVERRUN_FRACTION`` of its ticks, when a
 process failed or was lost, when an agent reported a failure or a conflict of its inputs, or
 when the fleet did not coordinate as its links allow (``coordination_verdict``), or, in
-realtime, when a service stalled (``stall_reasons``: no states or telemetry from it for
-``STALL_WALL_S`` of wall time).
+realtime, when a service stalled (``stall_reasons``: no states or telemetry received from it
+for ``STALL_WALL_S`` of wall time).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ DEGRADED_EXIT_CODE = 4           # 3 is a divergence (deploy.launch.EXIT_DIVERGE
 
 def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: int, *,
                clock: str, failed: list[str] = (), lost: list[str] = (),
-               series=None, alpha_plan: float | None = None, time_scale: float = 1.0) -> dict:
+               series=None, alpha_plan: float | None = None) -> dict:
     """The ``run`` section (see the module docstring); ``series`` (the run's MissionSeries)
     and ``alpha_plan`` (``netem.plan.planned_disconnection`` over its ticks, None where the
     plan alone does not decide it) for the coordination verdict."""
@@ -62,8 +62,7 @@ def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: in
     if series is not None:
         degraded += coordination_verdict(series, alpha_plan, lockstep=clock == "lockstep")
     if clock == "realtime":
-        degraded += stall_reasons(recorded_times(rec, scenario, fleet),
-                                  STALL_WALL_S * time_scale, scenario.duration_s)
+        degraded += stall_reasons(recorded_times(rec, scenario, fleet), STALL_WALL_S)
     events = agent_events(rec, scenario, fleet)
     degraded += sorted({f"vehicle {e['vehicle']}: {e['event']}: {e['what']}" for e in events})
     return {"clock": clock, "ticks_planned": planned, "ticks_covered": int(ticks_covered),
@@ -130,34 +129,42 @@ def coordination_verdict(series, alpha_plan: float | None, *, lockstep: bool) ->
 
 
 STALL_WALL_S = 3.0
-"""Realtime: a plant's states or an agent's telemetry absent this long [s of wall time] is a
-stall of that service (a stopped or starved process), reported in the verdict."""
+"""Realtime: a plant's states or an agent's telemetry not received for this long [s of wall
+time] once the mission is under way is a stall of that service (a stopped or starved process;
+a plant that catches up afterwards sends the missed states in a burst, their mission times
+filled in: the gap is in the receipt times), reported in the verdict."""
 
 
-def recorded_times(rec: Recording, scenario: Scenario, fleet: str) -> dict[str, list[float]]:
-    """Mission times [s] of each plant's states and each agent's telemetry in the recording."""
+def recorded_times(rec: Recording, scenario: Scenario, fleet: str) -> dict[str, list[tuple[float, float]]]:
+    """Per plant and agent, (receipt time [s, wall clock], mission time [s]) of its states or
+    telemetry in the recording, past mission time 0."""
     out = {}
     for vid in scenario.ids:
-        out[f"plant {vid}"] = [m["t_s"] for m in rec.messages.get(keys.state(fleet, vid), [])
-                               if m.get("valid") is not False and isinstance(m.get("t_s"), float)]
-        out[f"agent {vid}"] = [m.t_s for m in rec.typed(keys.telemetry(fleet, vid), Telemetry)]
+        for source, topic in ((f"plant {vid}", keys.state(fleet, vid)),
+                              (f"agent {vid}", keys.telemetry(fleet, vid))):
+            msgs = rec.messages.get(topic, [])
+            wall = rec.publish_time_ns.get(topic, [])
+            out[source] = [(w * 1e-9, float(m["t_s"])) for m, w in zip(msgs, wall)
+                           if m.get("valid") is not False and isinstance(m.get("t_s"), (int, float))
+                           and not isinstance(m.get("t_s"), bool) and m["t_s"] > 0.0]
     return out
 
 
-def stall_reasons(times: dict[str, list[float]], bound_s: float, duration_s: float) -> list[str]:
-    """Per source, its longest silence within the mission, when longer than ``bound_s`` [s of
-    mission time]: "<source> stalled: nothing for X s of mission time (from a to b s)"."""
+def stall_reasons(times: dict[str, list[tuple[float, float]]], bound_s: float) -> list[str]:
+    """Per source, its longest silence in receipt time when longer than ``bound_s`` [s of wall
+    time]: "<source> stalled: nothing received for X s of wall time (after its message of
+    mission time t s)"."""
     import numpy as np
 
     reasons = []
-    for source, t in times.items():
-        t = np.sort(np.asarray([x for x in t if np.isfinite(x)], dtype=float))
-        t = t[(t >= 0.0) & (t <= duration_s + 1e-9)]
-        if t.size < 2:
+    for source, pairs in times.items():
+        arr = np.asarray([p for p in pairs if np.isfinite(p).all()], dtype=float).reshape(-1, 2)
+        if len(arr) < 2:
             continue
-        gaps = np.diff(t)
+        arr = arr[np.argsort(arr[:, 0], kind="stable")]
+        gaps = np.diff(arr[:, 0])
         n = int(np.argmax(gaps))
         if gaps[n] > bound_s:
-            reasons.append(f"{source} stalled: nothing for {gaps[n]:.1f} s of mission time "
-                           f"(from {t[n]:.1f} to {t[n + 1]:.1f} s)")
+            reasons.append(f"{source} stalled: nothing received for {gaps[n]:.1f} s of wall time "
+                           f"(after its message of mission time {arr[n, 1]:.2f} s)")
     return reasons

@@ -19,15 +19,15 @@ def test_a_plant_stopped_for_five_seconds_is_reported_as_a_stall(tmp_path, launc
     time.sleep(3.0)
     os.kill(pid, signal.SIGSTOP)
     try:
-        time.sleep(5.0)                       # 5 s of wall time: 10 s of mission time at x2
+        time.sleep(5.0)
     finally:
         os.kill(pid, signal.SIGCONT)
     code = run_.wait(120)
     log = run_.log()
     assert code != 0 and "run ok" not in log, log[-3000:]
     run = run_.run_section()
-    stalls = [r for r in run["degraded"] if r.startswith("plant 2 stalled: nothing for ")]
+    stalls = [r for r in run["degraded"] if r.startswith("plant 2 stalled: nothing received for ")]
     assert len(stalls) == 1, run["degraded"]
-    gap_s = float(stalls[0].split("nothing for ")[1].split(" s")[0])
-    assert 8.0 <= gap_s <= 14.0, stalls                # 10 s of mission time, give or take
+    gap_s = float(stalls[0].split("nothing received for ")[1].split(" s")[0])
+    assert 4.5 <= gap_s <= 7.0, stalls                  # the 5 s it was stopped
     assert not any(r.startswith(("plant 1 stalled", "plant 3 stalled")) for r in run["degraded"])

@@ -76,13 +76,16 @@ def test_schema_valid_telemetry_with_implausible_values_is_not_analysed():
 
 
 def test_a_silence_longer_than_the_bound_is_a_stall_of_that_service():
-    """Issue 23 item 5: a plant stopped for 5 s leaves a 5 s gap in its states."""
+    """Issue 23 item 5: a plant stopped for 5 s sends nothing for 5 s of wall time (and then
+    the missed states in a burst)."""
     from ground_station.health import stall_reasons
 
-    steady = list(np.arange(0, 60, 0.05))
-    stopped = [t for t in steady if not 20.0 < t < 25.0]
-    assert stall_reasons({"plant 1": steady, "agent 1": steady}, 3.0, 60.0) == []
-    assert stall_reasons({"plant 2": stopped}, 3.0, 60.0) == [
-        "plant 2 stalled: nothing for 5.0 s of mission time (from 20.0 to 25.0 s)"]
-    # at x10 the same wall-clock bound is 30 s of mission time
-    assert stall_reasons({"plant 2": stopped}, 30.0, 60.0) == []
+    steady = [(100.0 + t / 2, t) for t in np.arange(0.05, 60, 0.05)]      # x2
+    stopped = [(w if w < 110.0 else max(w, 115.0), t) for w, t in steady if not 110.0 < w < 115.0
+               ] + [(115.0, t) for w, t in steady if 110.0 < w < 115.0]
+    assert stall_reasons({"plant 1": steady, "agent 1": steady}, 3.0) == []
+    reasons = stall_reasons({"plant 2": stopped}, 3.0)
+    assert len(reasons) == 1 and reasons[0].startswith(
+        "plant 2 stalled: nothing received for 5.0 s of wall time (after its message of "
+        "mission time 19.95 s)")
+    assert stall_reasons({"plant 2": stopped}, 6.0) == []
