@@ -9,7 +9,7 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
                   replaced; a link with another ``model`` (a path with another ``type``) drops
                   the base's model parameters and keeps its delay, overrides, channel and mac
     name, duration_s, seed
-    clock:        {mode: lockstep|realtime, time_scale}
+    clock:        {mode: lockstep|realtime, time_scale, stall_s}
     rates:        {control_hz, plant_hz}
     coordination: {v_L, a1, a2, neighbour_timeout_s,
                    estimator: symmetric|reference_rate|reported_rate|hold (vehicle_agent.neighbours),
