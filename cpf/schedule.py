@@ -9,7 +9,7 @@ it does; a scheduler decides when it runs:
   wait is reported in one line (who waits for what) every ``guard_s`` and goes on; with
   ``stall_s`` (the scenario's ``clock.stall_s``) a tick that waits that long ends the loop as
   ``stalled`` (a forged clock or a lost peer must not freeze a mission forever); the first
-  tick may wait ``start_s`` longer, while the fleet starts.
+  tick may wait ``start_s`` longer, while the fleet starts (``WaitBounds``).
 - ``run_realtime``: tick k runs at its deadline t0 + k dt on a mission clock (``Ticker``); the
   node reads the newest of its inputs.
 Both leave the loop when a tick says so (``Ended``: the node's reason), when ``stop`` is set,
@@ -54,19 +54,29 @@ class Node(Protocol):
         """Run tick k at mission time t_s [s]; an ``Ended`` leaves the loop after it."""
 
 
+@dataclass(frozen=True)
+class WaitBounds:
+    """How long a lockstep tick may wait [s of wall time]: a line every ``guard_s``; with
+    ``stall_s``, the loop ends as stalled after that long, the first tick ``start_s`` later
+    (its wait includes the other processes starting)."""
+
+    guard_s: float = GUARD_S
+    stall_s: float | None = None
+    start_s: float = START_S
+
+
 def run_lockstep(node: Node, ticks: Iterable[int], dt_s: float, stop: threading.Event, *,
-                 clock: SimClock | None = None, guard_s: float = GUARD_S,
-                 stall_s: float | None = None, start_s: float = START_S,
+                 clock: SimClock | None = None, bounds: WaitBounds = WaitBounds(),
                  say: Callable[[str], None] = lambda line: print(line, flush=True)) -> Ended:
     """Run ``node``'s ticks in lockstep (module docstring); ``clock`` is moved to t_k before
-    tick k (the loop's mission time). The first tick's stall bound is ``start_s`` longer: its
-    wait includes the other processes starting."""
+    tick k (the loop's mission time); ``bounds`` how long a tick may wait."""
     clock = clock or SimClock()
+    guard_s, stall_s = bounds.guard_s, bounds.stall_s
     slice_s = guard_s if stall_s is None else min(guard_s, stall_s)
     k = -1
     for n, k in enumerate(ticks):
         waited, next_say = 0.0, guard_s
-        bound_s = None if stall_s is None else stall_s + (start_s if n == 0 else 0.0)
+        bound_s = None if stall_s is None else stall_s + (bounds.start_s if n == 0 else 0.0)
         while not node.wait(k, slice_s, stop):
             if stop.is_set():
                 return Ended("stopped", k)

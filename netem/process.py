@@ -25,7 +25,7 @@ from cpf.clock import MONOTONIC, WALL, Clock, RealtimeClock
 from cpf.graph import normalize_edges
 from cpf.proc import Runtime, open_bus, settle_heap
 from cpf.scenario import load_scenario
-from cpf.schedule import GUARD_S, run_lockstep
+from cpf.schedule import GUARD_S, WaitBounds, run_lockstep
 from netem.control import LinkControl
 from netem.node import AgentPresence, IdleWords, LinkEvents, NetemNode, NetemRealtime, Positions
 from netem.plan import plan_from_scenario
@@ -62,7 +62,8 @@ def run_netem(scenario_path: str, rt: Runtime, stop: threading.Event, *,
             node = NetemNode(relay, bus, sc.ids, positions, presence=presence, events=events,
                              idle=IdleWords(bus, rt.fleet, sc.ids, relay),
                              clock_key=keys.clock(rt.fleet))
-            ended = run_lockstep(node, range(K + 1), dt, stop, stall_s=sc.clock.stall_s)
+            ended = run_lockstep(node, range(K + 1), dt, stop,
+                                 bounds=WaitBounds(stall_s=sc.clock.stall_s))
             if ended.why == "stalled":
                 print(f"{ended.detail}; {dict(relay.stats)}", flush=True)
                 return 1

@@ -27,7 +27,7 @@ from cpf.clock import MONOTONIC, WALL, Clock, RealtimeClock, Ticker
 from cpf.errors import CpfError
 from cpf.proc import EpochListener, Runtime, open_bus, settle_heap, wait_reporting
 from cpf.scenario import load_scenario, parse_disturbance
-from cpf.schedule import Ended, run_lockstep, run_realtime
+from cpf.schedule import Ended, WaitBounds, run_lockstep, run_realtime
 from cpf.vehicle import load_vehicle_file
 from cpf.wire import CommandMsg, SealedDecoder, StateMsg, decode_json, realtime_limit
 from sim_backend.disturbance import disturbed_step
@@ -182,7 +182,8 @@ def run_plant(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
                                   f"plant {vehicle}: its agent"):
                 return 0
             link.publish(0, 0.0, x, np.zeros(3))          # for the agent, now subscribed
-            ended = run_lockstep(node, range(K), dt, stop, stall_s=sc.clock.stall_s)
+            ended = run_lockstep(node, range(K), dt, stop,
+                                 bounds=WaitBounds(stall_s=sc.clock.stall_s))
             if ended.why == "stalled":
                 print(ended.detail, flush=True)
                 return 1

@@ -6,6 +6,7 @@ v_r = v_L and eta = gamma_dot - v_L, gives the command held over the period. Pur
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -25,24 +26,45 @@ class TickResult(NamedTuple):
     pf: PFOutput
 
 
-def control_tick(p: np.ndarray, R: np.ndarray, v: np.ndarray, omega: np.ndarray,
-                 gamma: np.ndarray, z: np.ndarray, nbr_gamma_at: np.ndarray,
-                 nbr_count: np.ndarray, paths: FleetPaths, v_L: float, params: VehicleParams,
-                 pf_gains: PFGains, cc_gains: CCGains, dt_s: float) -> TickResult:
-    """``nbr_gamma_at`` (N, 3): each vehicle's sum of predicted neighbour gamma_j at the CC
-    step's RK4 nodes (``VehicleCoordinator.neighbour_input``); ``nbr_count`` (N,) |N_i,p|."""
-    gamma_dot, gamma_next, z_next = cc_step(gamma, z, nbr_gamma_at, nbr_count, v_L, cc_gains,
-                                            dt_s)
-    out = pf_control_fast(p, R, v, omega, paths.eval(gamma), v_L, 0.0, 0.0, gamma_dot, params,
-                          pf_gains)
+class Body(NamedTuple):
+    """The vehicles' rigid-body state (``cpf.state.unpack``): N rows."""
+
+    p: np.ndarray            # (N, 3) position, NED [m]
+    R: np.ndarray            # (N, 3, 3) attitude, body -> NED
+    v: np.ndarray            # (N, 3) velocity, body [m/s]
+    omega: np.ndarray        # (N, 3) angular velocity, body [rad/s]
+
+
+@dataclass(frozen=True, eq=False)
+class TickLaws:
+    """What a tick's laws need besides the state: the vehicle model, the PF and CC gains, the
+    formation reference rate v_L [1/s] and the control period dt_s [s]."""
+
+    params: VehicleParams
+    gains_pf: PFGains
+    gains_cc: CCGains
+    v_L: float
+    dt_s: float
+
+
+def control_tick(body: Body, gamma: np.ndarray, z: np.ndarray, nbr_gamma_at: np.ndarray,
+                 nbr_count: np.ndarray, paths: FleetPaths, laws: TickLaws) -> TickResult:
+    """``gamma``, ``z`` (N,) law (10)'s states; ``nbr_gamma_at`` (N, 3): each vehicle's sum of
+    predicted neighbour gamma_j at the CC step's RK4 nodes (``VehicleCoordinator.
+    neighbour_input``); ``nbr_count`` (N,) |N_i,p|; ``paths`` row i vehicle i's path."""
+    gamma_dot, gamma_next, z_next = cc_step(gamma, z, nbr_gamma_at, nbr_count, laws.v_L,
+                                            laws.gains_cc, laws.dt_s)
+    p, R, v, omega = body
+    out = pf_control_fast(p, R, v, omega, paths.eval(gamma), laws.v_L, 0.0, 0.0, gamma_dot,
+                          laws.params, laws.gains_pf)
     return TickResult(np.column_stack([out.u1, out.u2]), gamma_dot, gamma_next, z_next, out)
 
 
-def warm_up(paths: FleetPaths, params: VehicleParams, pf_gains: PFGains, cc_gains: CCGains) -> None:
+def warm_up(paths: FleetPaths, laws: TickLaws) -> None:
     """Run one tick on a dummy state so the compiled kernels are loaded before the loop starts
     (the first call costs a few hundred ms: a realtime loop would start late)."""
     n = paths.n
     R = np.tile(np.eye(3), (n, 1, 1))
     zeros, ones = np.zeros((n, 3)), np.ones(n)
-    control_tick(zeros, R, zeros, zeros, ones, 0 * ones, np.ones((n, 3)), ones, paths, 0.5,
-                 params, pf_gains, cc_gains, 0.1)
+    control_tick(Body(zeros, R, zeros, zeros), ones, 0 * ones, np.ones((n, 3)), ones, paths,
+                 laws)

@@ -32,7 +32,7 @@ from cpf.timeseries.rows import RowDetail, TickRows
 from cpf.vehicle import VehicleParams
 from cpf.wire import CoordinationPacket
 from vehicle_agent.cc_law import CCGains
-from vehicle_agent.control import control_tick
+from vehicle_agent.control import Body, TickLaws, control_tick
 from vehicle_agent.coordinator import VehicleCoordinator
 from vehicle_agent.envelope import Divergence, Envelope
 from vehicle_agent.mission_setup import cc_gains, mission_envelope, pf_gains
@@ -40,14 +40,10 @@ from vehicle_agent.pf_law import PFGains
 
 
 @dataclass(frozen=True, eq=False)
-class FleetLaws:
-    """What the agents of a mission share: the vehicle model, the gains, the rates."""
+class FleetLaws(TickLaws):
+    """What the agents of a mission share: the tick's laws (the vehicle model, the gains, v_L,
+    the rate) and the mission's envelope."""
 
-    params: VehicleParams
-    gains_pf: PFGains
-    gains_cc: CCGains
-    v_L: float          # formation reference rate [1/s]
-    dt_s: float         # control period [s]
     envelope: Envelope
 
     @classmethod
@@ -111,8 +107,7 @@ class FleetAgents:
         gamma = np.array([a.gamma for a in agents])
         z = np.array([a.z for a in agents])
         p, R, v, omega = unpack(x)
-        res = control_tick(p, R, v, omega, gamma, z, nbr_at, nbr_count, self.paths, laws.v_L,
-                           laws.params, laws.gains_pf, laws.gains_cc, laws.dt_s)
+        res = control_tick(Body(p, R, v, omega), gamma, z, nbr_at, nbr_count, self.paths, laws)
         diverged = self._check(t, gamma, z, p, res)
         if diverged is not None:
             return FleetTick(None, [None] * len(agents), None, diverged)

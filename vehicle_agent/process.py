@@ -27,7 +27,7 @@ from cpf.clock import WALL, Clock, RealtimeClock, Ticker
 from cpf.paths import build_paths
 from cpf.proc import EpochListener, Runtime, open_bus, settle_heap, wait_alive
 from cpf.scenario import load_scenario
-from cpf.schedule import Ended, run_lockstep, run_realtime
+from cpf.schedule import Ended, WaitBounds, run_lockstep, run_realtime
 from cpf.vehicle import load_vehicle_file
 from cpf.wire import realtime_limit
 from vehicle_agent.backend import BackendContext, backend_kind
@@ -58,7 +58,7 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
     p0 = np.array([v.initial.p_ned_m for v in sc.vehicles])
     fleet = FleetAgents.build(sc, params, fleet_paths, initial_gamma(sc, fleet_paths, p0),
                               vehicles=(vehicle,))
-    warm_up(fleet.paths, params, fleet.laws.gains_pf, fleet.laws.gains_cc)
+    warm_up(fleet.paths, fleet.laws)
     lockstep = rt.clock == "lockstep"
     with open_bus(rt, stop, bus) as bus, ExitStack() as stack:
         backend = stack.enter_context(kind.open(BackendContext(
@@ -87,7 +87,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         node = AgentsNode(fleet, backend, bus, inbox, outputs, gate=gate, name=f"agent {vehicle}")
         settle_heap()                       # set up: the loop's collections skip all of it
         if lockstep:
-            ended = run_lockstep(node, range(K), fleet.laws.dt_s, stop, stall_s=sc.clock.stall_s)
+            ended = run_lockstep(node, range(K), fleet.laws.dt_s, stop,
+                                 bounds=WaitBounds(stall_s=sc.clock.stall_s))
         else:
             node.epoch = epoch
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, EPOCH_TIMEOUT_S, stop):

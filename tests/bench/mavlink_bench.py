@@ -111,7 +111,7 @@ def bench_lockstep_loop() -> dict:
     from cpf.state import unpack
     from sim_backend.plant_setup import initial_state
     from vehicle_agent.backend_mavlink import MavlinkBackend
-    from vehicle_agent.control import control_tick, warm_up
+    from vehicle_agent.control import Body, TickLaws, control_tick, warm_up
     from vehicle_agent.mission_setup import cc_gains, initial_gamma, pf_gains
 
     sc = load_scenario(PAPER)
@@ -119,7 +119,8 @@ def bench_lockstep_loop() -> dict:
     paths = build_paths(sc)
     own = FleetPaths((paths.paths[0],))
     gpf, gcc = pf_gains(sc, params), cc_gains(sc)
-    warm_up(own, params, gpf, gcc)
+    laws = TickLaws(params, gpf, gcc, sc.coordination.v_L, dt)
+    warm_up(own, laws)
     dt = 1.0 / sc.rates.control_hz
     K = int(round(sc.duration_s * sc.rates.control_hz))
     x0 = initial_state(sc)[0:1]
@@ -135,8 +136,8 @@ def bench_lockstep_loop() -> dict:
         for k in range(K):
             st = be.wait_state(k, 10.0, stop)
             p, R, v, w = unpack(st.x[None, :])
-            res = control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
-                               own, sc.coordination.v_L, params, gpf, gcc, dt)
+            res = control_tick(Body(p, R, v, w), np.array([gamma]), np.array([z]), zero3,
+                               zero, own, laws)
             be.send_command(k, st.t_s, res.u_cmd[0])
             gamma, z = float(res.gamma_next[0]), float(res.z_next[0])
         be.wait_state(K, 10.0, stop)

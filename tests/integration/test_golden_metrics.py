@@ -53,8 +53,29 @@ CASES = sorted([(p.stem, SCENARIOS / f"{p.stem}.yaml", p) for p in GOLDEN.glob("
                   for p in GOLDEN.glob("variant_*.json")])
 
 
+# The rings of 10 to 50 vehicles (400 s) came with the fleet-scale work, based on e5a499f too:
+# their numbers are those of that code (e46ac9e), over 30 s only (a full ring50 takes a minute).
+SHORT_ONLY = sorted(p.stem for p in (GOLDEN / "short30").glob("ring*.json")
+                    if not (GOLDEN / f"{p.stem}.json").exists())
+
+
 def test_every_scenario_has_its_numbers():
-    assert {p.stem for p in SCENARIOS.glob("*.yaml")} <= {c[0] for c in CASES}
+    assert {p.stem for p in SCENARIOS.glob("*.yaml")} <= {c[0] for c in CASES} | set(SHORT_ONLY)
+
+
+@pytest.mark.parametrize("name", SHORT_ONLY)
+def test_simulate_of_30_s_gives_the_numbers_of_before(name, tmp_path):
+    import yaml
+
+    raw = yaml.safe_load((SCENARIOS / f"{name}.yaml").read_text())
+    raw["duration_s"] = 30
+    vehicle_file = raw.get("vehicle_file")
+    if vehicle_file is not None and not Path(vehicle_file).is_absolute():
+        raw["vehicle_file"] = str((SCENARIOS / vehicle_file).resolve())
+    scenario = tmp_path / f"{name}.yaml"
+    scenario.write_text(yaml.safe_dump(raw))
+    want = json.loads((GOLDEN / "short30" / f"{name}.json").read_text())
+    assert_metrics_equal(simulated_metrics(scenario), want, name)
 
 
 @pytest.mark.parametrize("name,scenario,golden", CASES, ids=[c[0] for c in CASES])

@@ -29,7 +29,7 @@ from cpf.state import unpack
 from sim_backend.plant import fast_step
 from sim_backend.plant_setup import initial_state
 from vehicle_agent.backend_mavlink import MavlinkBackend, MavlinkBackendError
-from vehicle_agent.control import control_tick
+from vehicle_agent.control import Body, TickLaws, control_tick
 from vehicle_agent.mission_setup import cc_gains, initial_gamma, pf_gains
 
 mav = cm.mavlink
@@ -134,8 +134,8 @@ def lone_vehicle():
 
     def tick(x, gamma, z):
         p, R, v, w = unpack(x)
-        return control_tick(p, R, v, w, np.array([gamma]), np.array([z]), zero3, zero,
-                            own, sc.coordination.v_L, PARAMS, gpf, gcc, DT)
+        return control_tick(Body(p, R, v, w), np.array([gamma]), np.array([z]), zero3, zero,
+                            own, TickLaws(PARAMS, gpf, gcc, sc.coordination.v_L, DT))
 
     return sc, x0, gamma0, tick
 

@@ -18,13 +18,14 @@ from cpf.model import body_accel, skew
 from cpf.paths import FleetPaths, Helix, Translated
 from cpf.vehicle import load_vehicle_file
 from vehicle_agent.cc_law import RK4_NODES, CCGains, cc_step
-from vehicle_agent.control import TickResult, control_tick
+from vehicle_agent.control import Body, TickLaws, TickResult, control_tick
 from vehicle_agent.pf_law import PFGains, pf_control, vdot_formula
 
 PARAMS = load_vehicle_file()
 PF_GAINS = PFGains.from_scales(PARAMS)
 CC_GAINS = CCGains(a1=2.0, a2=0.5)
 V_L, DT = 0.5, 0.1
+LAWS = TickLaws(PARAMS, PF_GAINS, CC_GAINS, V_L, DT)
 HELIX = Helix(radius_m=20.0, climb_m=0.05, period=400.0, phase_rad=-0.75 * np.pi)
 PATHS = FleetPaths(tuple(Translated(HELIX, (0.0, 0.0, z)) for z in (-10.0, -5.0, 0.0)))
 
@@ -44,8 +45,7 @@ def state(rng: np.random.Generator, gamma: np.ndarray):
 
 
 def tick(p, R, v, omega, gamma, z, nbr, count) -> TickResult:
-    return control_tick(p, R, v, omega, gamma, z, nbr, count, PATHS, V_L, PARAMS, PF_GAINS,
-                        CC_GAINS, DT)
+    return control_tick(Body(p, R, v, omega), gamma, z, nbr, count, PATHS, LAWS)
 
 
 def disagreeing_case(seed: int = 3):
@@ -122,9 +122,9 @@ def test_each_row_is_the_tick_of_one_vehicle():
     p, R, v, omega, gamma, z, nbr, count = disagreeing_case(seed=11)
     fleet = tick(p, R, v, omega, gamma, z, nbr, count)
     for i in range(3):
-        one = control_tick(p[i:i + 1], R[i:i + 1], v[i:i + 1], omega[i:i + 1], gamma[i:i + 1],
-                           z[i:i + 1], nbr[i:i + 1], count[i:i + 1],
-                           FleetPaths((PATHS.paths[i],)), V_L, PARAMS, PF_GAINS, CC_GAINS, DT)
+        one = control_tick(Body(p[i:i + 1], R[i:i + 1], v[i:i + 1], omega[i:i + 1]),
+                           gamma[i:i + 1], z[i:i + 1], nbr[i:i + 1], count[i:i + 1],
+                           FleetPaths((PATHS.paths[i],)), LAWS)
         np.testing.assert_allclose(one.u_cmd[0], fleet.u_cmd[i], rtol=1e-13, atol=0)
         for name in ("gamma_dot", "gamma_next", "z_next"):
             assert getattr(one, name)[0] == getattr(fleet, name)[i]

@@ -9,7 +9,7 @@ import threading
 from cpf import keys
 from cpf.bus import InMemoryBus
 from cpf.proc import EpochListener
-from cpf.schedule import Ended, run_lockstep
+from cpf.schedule import Ended, WaitBounds, run_lockstep
 from vehicle_agent.node import ClockGate
 
 
@@ -38,8 +38,9 @@ class Starved:
 def test_a_tick_whose_inputs_never_come_ends_the_loop_as_stalled():
     lines: list[str] = []
     node = Starved(3)
-    ended = run_lockstep(node, range(10), 0.1, threading.Event(), guard_s=0.05, stall_s=0.2,
-                         start_s=0.0, say=lines.append)
+    ended = run_lockstep(node, range(10), 0.1, threading.Event(),
+                         bounds=WaitBounds(guard_s=0.05, stall_s=0.2, start_s=0.0),
+                         say=lines.append)
     assert ended.why == "stalled" and ended.k == 3
     assert node.stepped == [0, 1, 2]
     assert ended.detail.startswith("starved: stalled at tick 3: the moon for 0.2")
@@ -49,8 +50,9 @@ def test_a_tick_whose_inputs_never_come_ends_the_loop_as_stalled():
 
 def test_the_first_tick_may_wait_longer_while_the_fleet_starts():
     lines: list[str] = []
-    ended = run_lockstep(Starved(0), range(10), 0.1, threading.Event(), guard_s=0.05,
-                         stall_s=0.1, start_s=0.2, say=lines.append)
+    ended = run_lockstep(Starved(0), range(10), 0.1, threading.Event(),
+                         bounds=WaitBounds(guard_s=0.05, stall_s=0.1, start_s=0.2),
+                         say=lines.append)
     assert ended.why == "stalled" and ended.k == 0 and "for 0.3" in ended.detail
     assert len(lines) == 5
 
@@ -64,7 +66,8 @@ def test_without_a_stall_bound_the_loop_waits_on_until_stopped():
         if len(lines) == 4:
             stop.set()
 
-    ended = run_lockstep(Starved(0), range(10), 0.1, stop, guard_s=0.02, say=say)
+    ended = run_lockstep(Starved(0), range(10), 0.1, stop, bounds=WaitBounds(guard_s=0.02),
+                         say=say)
     assert ended.why == "stopped" and len(lines) == 4
 
 
