@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -199,3 +200,40 @@ def wait_alive(session, key: str, timeout_s: float = 20.0) -> None:
             raise AssertionError(f"no liveliness token {key} within {timeout_s:g} s")
     finally:
         sub.undeclare()
+
+
+class OutsideClient:
+    """A plain Zenoh client of its own (no cpf wire code) on a thread: ``send(session)`` is
+    called until the context exits; ``sent`` counts what it put, ``error`` what it raised."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.endpoint = endpoint
+        self.stop = threading.Event()
+        self.sent = 0
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join(30)
+
+    def send(self, session) -> None:
+        raise NotImplementedError
+
+    def _run(self) -> None:
+        import zenoh
+
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"client"')
+        cfg.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        try:
+            with zenoh.open(cfg) as session:
+                while not self.stop.is_set():
+                    self.send(session)
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            self.error = exc

@@ -8,13 +8,10 @@ conflict, reported (event, run DEGRADED with the reason), never "run ok"."""
 from __future__ import annotations
 
 import json
-import threading
-
-import zenoh
 
 from cpf import keys
 
-from .conftest import write_scenario
+from .conftest import OutsideClient, write_scenario
 
 STALL_S = 4.0
 DURATION_S = 30.0
@@ -22,40 +19,19 @@ NEIGHBOURS = {"1": 1, "2": 2, "3": 1}          # the paper's graph 1-2, 2-3
 FROM_K = 20          # forged from tick 20 on (the first tick's bound allows for the start-up)
 
 
-class ClockForger:
+class ClockForger(OutsideClient):
     """Publishes a forged clock message for every tick from FROM_K on, again and again."""
 
     def __init__(self, endpoint: str, fleet: str, delivered) -> None:
-        self.endpoint, self.fleet, self.delivered = endpoint, fleet, delivered
-        self.stop = threading.Event()
-        self.sent = 0
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, daemon=True)
+        super().__init__(endpoint)
+        self.fleet, self.delivered = fleet, delivered
 
-    def __enter__(self) -> "ClockForger":
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop.set()
-        self.thread.join(30)
-
-    def _run(self) -> None:
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"client"')
-        cfg.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        try:
-            with zenoh.open(cfg) as session:
-                K = int(DURATION_S * 10)
-                while not self.stop.is_set():
-                    for k in range(FROM_K, K + 1):
-                        session.put(f"cpf/{self.fleet}/clock", json.dumps(
-                            {"k": k, "t_s": k * 0.1, "delivered": self.delivered(k)}))
-                        self.sent += 1
-                    self.stop.wait(0.05)
-        except BaseException as exc:  # noqa: BLE001 - reported by the test
-            self.error = exc
+    def send(self, session) -> None:
+        for k in range(FROM_K, int(DURATION_S * 10) + 1):
+            session.put(f"cpf/{self.fleet}/clock", json.dumps(
+                {"k": k, "t_s": k * 0.1, "delivered": self.delivered(k)}))
+            self.sent += 1
+        self.stop.wait(0.05)
 
 
 def _forged_run(tmp_path, launch, name: str, delivered):

@@ -17,7 +17,7 @@ from cpf.scenario import load_scenario
 from mission.outputs import write_outputs
 from mission.simulate import MissionSetup, run_mission
 
-from .conftest import write_scenario
+from .conftest import OutsideClient, write_scenario
 
 POISON = 2**32 - 1
 
@@ -41,59 +41,39 @@ BAD_QUERIES = [b"null", b"1", b'"x"', b"[1]", b'{"op": "down", "edge": [1]}', b"
                b"[" * 5000, b'{"op": "down", "edge": [1, 1e400]}', b"\xff", b'{"op": 7}']
 
 
-class Outsider:
+class Outsider(OutsideClient):
     """A thread that keeps sending poison to the fleet until stopped; counts what it sent."""
 
     def __init__(self, endpoint: str, fleet: str, epochs: bool, queries: bool,
                  clock_ticks: int = 0) -> None:
-        self.endpoint, self.fleet, self.epochs, self.queries = endpoint, fleet, epochs, queries
+        super().__init__(endpoint)
+        self.fleet, self.epochs, self.queries = fleet, epochs, queries
         self.clock_ticks = clock_ticks       # > 0: forged lockstep clock messages for ticks < it
-        self.stop = threading.Event()
-        self.sent = 0
         self.replies: list[dict] = []
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.n = 0
 
-    def __enter__(self) -> "Outsider":
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop.set()
-        self.thread.join(30)
-
-    def _run(self) -> None:
-        cfg = zenoh.Config()
-        cfg.insert_json5("mode", '"client"')
-        cfg.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        try:
-            with zenoh.open(cfg) as session:
-                poison = _poisoned(self.fleet)
-                n = 0
-                while not self.stop.is_set():
-                    for key, payload in poison:
-                        session.put(key, payload)
-                        self.sent += 1
-                    if self.epochs:
-                        for epoch in (time.time() + 1e6, time.time() - 1e6, "x", None):
-                            session.put(f"cpf/{self.fleet}/clock",
-                                        json.dumps({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
-                            self.sent += 1
-                    if self.clock_ticks:
-                        for k in range(n % 7, self.clock_ticks, 7):     # impossible counts
-                            session.put(f"cpf/{self.fleet}/clock", json.dumps(
-                                {"k": k, "t_s": k * 0.1, "delivered": {"1": 10**9, "2": "x", "3": -5}}))
-                            self.sent += 1
-                    if self.queries and n % 5 == 0:
-                        q = BAD_QUERIES[(n // 5) % len(BAD_QUERIES)]
-                        for reply in session.get(f"cpf/{self.fleet}/ctl/links", payload=q, timeout=2.0):
-                            if reply.ok is not None:
-                                self.replies.append(json.loads(reply.ok.payload.to_bytes()))
-                    n += 1
-                    self.stop.wait(0.02)
-        except BaseException as exc:  # noqa: BLE001 - reported by the test
-            self.error = exc
+    def send(self, session) -> None:
+        n = self.n
+        for key, payload in _poisoned(self.fleet):
+            session.put(key, payload)
+            self.sent += 1
+        if self.epochs:
+            for epoch in (time.time() + 1e6, time.time() - 1e6, "x", None):
+                session.put(f"cpf/{self.fleet}/clock",
+                            json.dumps({"k": 0, "t_s": 0.0, "epoch_unix_s": epoch}))
+                self.sent += 1
+        if self.clock_ticks:
+            for k in range(n % 7, self.clock_ticks, 7):     # impossible counts
+                session.put(f"cpf/{self.fleet}/clock", json.dumps(
+                    {"k": k, "t_s": k * 0.1, "delivered": {"1": 10**9, "2": "x", "3": -5}}))
+                self.sent += 1
+        if self.queries and n % 5 == 0:
+            q = BAD_QUERIES[(n // 5) % len(BAD_QUERIES)]
+            for reply in session.get(f"cpf/{self.fleet}/ctl/links", payload=q, timeout=2.0):
+                if reply.ok is not None:
+                    self.replies.append(json.loads(reply.ok.payload.to_bytes()))
+        self.n += 1
+        self.stop.wait(0.02)
 
 
 def _simulate(scenario_path, tmp_path) -> dict:
