@@ -42,6 +42,7 @@ from foxglove import messages as fm
 from cpf.errors import ConfigError
 from cpf.graph import normalize_edges
 from cpf.paths import build_paths
+from cpf.wire import Telemetry
 
 WORLD_FRAME = "world"
 MAP_FRAME = "map"
@@ -159,14 +160,10 @@ class EdgeTracker:
     def for_scenario(cls, scenario) -> "EdgeTracker":
         return cls(tuple(tuple(sorted(e)) for e in normalize_edges(scenario.graph.edges)))
 
-    def on_telemetry(self, obj: dict) -> list[EdgeSample]:
+    def on_telemetry(self, m: Telemetry) -> list[EdgeSample]:
         """The edges of this vehicle whose other end already reported the same tick."""
-        try:
-            vid, k, t_s, gamma = int(obj["vehicle"]), int(obj["k"]), float(obj["t_s"]), \
-                float(obj["gamma"])
-            heard = frozenset(int(j) for j in obj.get("heard") or ())
-        except (KeyError, TypeError, ValueError):
-            return []
+        vid, k, t_s, gamma = m.vehicle, m.k, float(m.t_s), float(m.gamma)
+        heard = frozenset(m.heard)
         mine = self._ticks.setdefault(vid, {})
         if mine and k not in mine and k < next(reversed(mine)):     # out of order: keep k sorted
             mine[k] = (t_s, gamma, heard)
@@ -280,9 +277,10 @@ class FoxgloveScene:
         out.append(_msg(paths_topic(self.fleet), fm.SceneUpdate(entities=entities), t_ns))
         return out
 
-    def on_message(self, kind: str, vehicle: int | None, obj: dict,
+    def on_message(self, kind: str, vehicle: int | None, obj,
                    t_ns: int) -> list[FoxgloveMessage]:
-        """The Foxglove messages one decoded cpf message gives (none for most)."""
+        """The Foxglove messages one decoded cpf message gives (none for most): a state as
+        its decoded object, a telemetry typed (``recorder.schemas.typed_message``)."""
         if kind == "state" and vehicle is not None:
             pose = state_pose(obj)
             t_s = obj.get("t_s")

@@ -19,6 +19,7 @@ import numpy as np
 
 from cpf import keys
 from cpf.timeseries import MissionSeries
+from cpf.wire import Telemetry
 from ground_station.figures import vehicle_ids, new_figure, save_figure
 
 VEHICLES_SIZE_IN = (12.0, 8.0)
@@ -70,17 +71,14 @@ def timing_series(rec, fleet: str, ids) -> dict:
     out = {"ages": {}, "late": {}, "overruns": {}, "latency": []}
     for vid in ids:
         ages, late, over = {}, [], []
-        for m in rec.messages.get(keys.telemetry(fleet, vid), []):
-            t = m.get("t_s")
-            if not isinstance(t, (int, float)):
-                continue
-            for j, a in (m.get("ages_s") or {}).items() if isinstance(m.get("ages_s"), dict) else ():
-                if isinstance(a, (int, float)):
-                    ages.setdefault(str(j), []).append((t, a))
-            if isinstance(m.get("late_ms"), (int, float)):
-                late.append((t, m["late_ms"]))
-            if isinstance(m.get("overruns"), int):
-                over.append((t, m["overruns"]))
+        for m in rec.typed(keys.telemetry(fleet, vid), Telemetry):
+            t = m.t_s
+            for j, a in (m.ages_s or {}).items():
+                ages.setdefault(str(j), []).append((t, a))
+            if m.late_ms is not None:
+                late.append((t, m.late_ms))
+            if m.overruns is not None:
+                over.append((t, m.overruns))
         out["ages"][vid], out["late"][vid], out["overruns"][vid] = ages, late, over
     for m in rec.messages.get(keys.links(fleet), []):
         if m.get("event") == "delivered" and isinstance(m.get("delay_s"), (int, float)) \
@@ -140,8 +138,7 @@ def event_log(rec, fleet: str, ids, dt_s: float) -> list[dict]:
         for m in rec.messages.get(keys.events(fleet, vid), []):
             if isinstance(m.get("t_s"), (int, float)) and m.get("event") in ("diverged", "finished"):
                 events.append({"t_s": m["t_s"], "what": f"vehicle {vid} {m['event']}: {m.get('what', '')}"})
-        ticks = sorted(m["k"] for m in rec.messages.get(keys.telemetry(fleet, vid), [])
-                       if isinstance(m.get("k"), int) and not isinstance(m.get("k"), bool))
+        ticks = sorted(m.k for m in rec.typed(keys.telemetry(fleet, vid), Telemetry))
         for a, b in zip(ticks, ticks[1:]):
             if b - a > AGENT_SILENT_TICKS:
                 events.append({"t_s": (a + 1) * dt_s, "what": f"agent {vid} lost (no telemetry)"})

@@ -14,6 +14,7 @@ from pathlib import Path
 from cpf import keys
 from cpf.errors import ConfigError
 from ground_station.recorder import VIEW_POSE_HZ, classify
+from ground_station.recorder.schemas import typed_message
 from ground_station.recording import Recording, read_recording, recording_scenario
 from ground_station.rerun_out import RerunLog
 
@@ -21,7 +22,8 @@ REPLAY_NAME = "replay.rrd"
 
 
 def replay_messages(rec: Recording, fleet: str):
-    """(kind, vehicle, message) of every valid cpf message of a recording, in log-time order."""
+    """(kind, vehicle, message) of every valid cpf message of a recording, in log-time order
+    (telemetry typed: ``cpf.wire.Telemetry``; the others decoded objects)."""
     prefix = f"cpf/{fleet}/"
     rows = []
     for order, (topic, msgs) in enumerate(rec.messages.items()):
@@ -35,7 +37,7 @@ def replay_messages(rec: Recording, fleet: str):
             rows.append((t_ns, order, i, kind, vehicle, m))
     rows.sort(key=lambda r: r[:3])
     for _, _, _, kind, vehicle, m in rows:
-        yield kind, vehicle, m
+        yield kind, vehicle, typed_message(kind, m)
 
 
 def replay(mcap_path: str | Path, *, rrd_out: str | Path | None = None, serve: bool = False,

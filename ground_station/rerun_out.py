@@ -150,8 +150,9 @@ class RerunLog:
         self.rec.log(f"plots/e_norm/{vid}", rr.SeriesLines(names=f"|e_{vid}|", colors=[color]),
                      static=True)
 
-    def on_message(self, kind: str, vehicle: int | None, obj: dict) -> None:
-        """Log what one decoded cpf message (recorder.to_message) says; others are ignored."""
+    def on_message(self, kind: str, vehicle: int | None, obj) -> None:
+        """Log what one decoded cpf message (recorder.to_message) says, a telemetry typed
+        (``recorder.schemas.typed_message``); others are ignored."""
         rec = self.rec
         if kind == "state" and vehicle is not None:
             pose = state_pose(obj)
@@ -170,13 +171,10 @@ class RerunLog:
             self._buffered += 1
             self.tick()
         elif kind == "telemetry" and vehicle is not None:
-            t_s, e = obj.get("t_s"), obj.get("e_norm_m")
-            if not isinstance(t_s, (int, float)):
-                return
+            t_s, e = float(obj.t_s), float(obj.e_norm_m)
             if vehicle not in self.index:
                 self._vehicle_static(vehicle)
-            if isinstance(e, (int, float)):
-                self._scalar(f"plots/e_norm/{vehicle}", float(t_s), float(e))
+            self._scalar(f"plots/e_norm/{vehicle}", t_s, e)
             if self.edges is not None:
                 for s in self.edges.on_telemetry(obj):
                     i, j = s.edge

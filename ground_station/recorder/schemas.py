@@ -141,3 +141,11 @@ def to_message(kind: str, vehicle: int | None, payload: bytes) -> tuple[bytes, d
 def to_json(kind: str, vehicle: int | None, payload: bytes) -> bytes:
     """The JSON message recorded for one payload (never raises)."""
     return to_message(kind, vehicle, payload)[0]
+
+
+def typed_message(kind: str, obj: dict):
+    """A decoded telemetry message (``to_message``'s object, already checked against its
+    class) as the typed ``cpf.wire.Telemetry`` every reader uses; other kinds as they are."""
+    if kind == "telemetry":
+        return jsonmsg.from_obj(Telemetry, obj)
+    return obj

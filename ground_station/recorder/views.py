@@ -11,7 +11,7 @@ from pathlib import Path
 
 from cpf.scenario import Scenario
 from ground_station.recorder.mcap_file import McapSink
-from ground_station.recorder.schemas import channel_schema, schema_of
+from ground_station.recorder.schemas import channel_schema, schema_of, typed_message
 
 SHED_BACKLOG = 5000
 """Samples waiting beyond which the recorder skips the views (recording first)."""
@@ -95,6 +95,7 @@ class Views:
                 self.live.publish(key, self._json_schema(kind), "json", data, t_ns)
             if obj is None:
                 return
+            obj = typed_message(kind, obj)
             if self.scene is not None:
                 self._views(sink, self.scene.on_message(kind, vehicle, obj, t_ns))
             if self.rerun is not None:

@@ -13,6 +13,7 @@ from pathlib import Path
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cpf.wire import Telemetry
 from ground_station import foxglove_out as fx
 from ground_station.rerun_out import RerunLog
 
@@ -25,10 +26,10 @@ class PlainTracker:
     def __init__(self, edges):
         self.edges, self.ticks = edges, {}
 
-    def on_telemetry(self, obj):
-        vid, k = obj["vehicle"], obj["k"]
+    def on_telemetry(self, m):
+        vid, k = m.vehicle, m.k
         mine = self.ticks.setdefault(vid, {})
-        mine[k] = (obj["t_s"], obj["gamma"], frozenset(obj["heard"]))
+        mine[k] = (m.t_s, m.gamma, frozenset(m.heard))
         for old in [kk for kk in mine if kk < k - W]:
             del mine[old]
         out = []
@@ -43,9 +44,10 @@ class PlainTracker:
         return out
 
 
-def _telemetry(vid: int, k: int) -> dict:
-    return {"vehicle": vid, "k": k, "t_s": 0.1 * k, "gamma": float(k + vid),
-            "heard": [j for j in (1, 2, 3) if j != vid and (k + j) % 3]}
+def _telemetry(vid: int, k: int) -> Telemetry:
+    return Telemetry(vehicle=vid, k=k, t_s=0.1 * k, gamma=float(k + vid), gamma_dot=0.5, z=0.0,
+                     p_ned_m=[0.0, 0.0, 0.0], e_norm_m=0.0,
+                     heard=[j for j in (1, 2, 3) if j != vid and (k + j) % 3])
 
 
 @settings(max_examples=60, deadline=None)
