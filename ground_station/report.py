@@ -23,7 +23,6 @@ missing, empty or non-MCAP file, or one without the embedded scenario, raises Co
 from __future__ import annotations
 
 import datetime as _dt
-import json
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +35,7 @@ from cpf.errors import ConfigError, GraphError
 from cpf.scenario import Scenario
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
-from ground_station.figures import plot_errors, plot_trajectories
+from ground_station.outputs import MISSION_FILES, draw_here, mission_figure_jobs, write_metrics
 from ground_station.gains import CERTIFICATE_NAMES
 from ground_station.operator_figures import (event_log, plot_timing, plot_vehicles,
                                              scenario_disturbances, timing_series)
@@ -359,20 +358,15 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     metrics["report"]["events"] = sorted(
         event_log(rec, fleet, scenario.ids, dt_s) + scenario_disturbances(scenario),
         key=lambda e: (e["t_s"] is not None, e["t_s"] or 0.0))
-    files = {
-        "metrics.json": out_dir / "metrics.json",
-        "timeseries.npz": out_dir / "timeseries.npz",
-        "trajectories.png": out_dir / "trajectories.png",
-        "errors.png": out_dir / "errors.png",
+    files = {name: out_dir / name for name in MISSION_FILES} | {
         "links.png": out_dir / "links.png",
         "vehicles.png": out_dir / "vehicles.png",
         "timing.png": out_dir / "timing.png",
         "report.md": out_dir / "report.md",
     }
-    files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
+    write_metrics(metrics, files["metrics.json"])
     ts.save(files["timeseries.npz"])
-    plot_trajectories(ts, files["trajectories.png"])
-    plot_errors(ts, files["errors.png"], e_expected_m=metrics["e_norm_expected"])
+    draw_here(mission_figure_jobs(ts, out_dir, metrics["e_norm_expected"]))
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
     plot_vehicles(ts, params.u_max, files["vehicles.png"], metrics["report"]["events"])
@@ -386,7 +380,7 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
             rec, fleet, ts, channel, scenario.rates.control_hz)
         files["delivery_range.png"] = plot_delivery_by_range(
             metrics["report"]["delivery_by_range"], channel, out_dir / "delivery_range.png")
-        files["metrics.json"].write_text(json.dumps(metrics, indent=2) + "\n")
+        write_metrics(metrics, files["metrics.json"])
     files["report.md"].write_text(render_markdown(metrics))
     return ReportResult(out_dir=out_dir, metrics=metrics, files=files, notes=tuple(notes),
                         truncated=rec.truncated, series=ts)

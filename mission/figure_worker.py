@@ -38,11 +38,7 @@ class FigureError(CpfError):
     """A figure could not be drawn; the message names it and holds the worker's traceback."""
 
 
-def draw_here(jobs: Sequence[Job]) -> list[Path]:
-    """Draw the jobs in this process, one after the other (no worker); the paths written."""
-    import ground_station.figures as figures
-
-    return [Path(getattr(figures, name)(ts, path, **kw)) for name, ts, path, kw in jobs]
+from ground_station.outputs import draw_here  # noqa: E402,F401 - the jobs drawn in this process
 
 
 def _run_child(figures, job: Job, out_fd: int) -> None:

@@ -1,15 +1,16 @@
-"""The one place a mission's outputs are written: metrics.json (analysis.metrics.mission_metrics),
-timeseries.npz and the figures, for ``cpf simulate`` and ``cpf launch``."""
+"""A mission's outputs for ``cpf simulate`` and ``cpf launch``: metrics.json
+(analysis.metrics.mission_metrics), timeseries.npz and the figures, as ``ground_station.outputs``
+defines them (``cpf gs report`` writes the same through it)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from analysis.lag import expected_lag_m
 from analysis.metrics import mission_metrics
 from cpf.timeseries import MissionSeries
+from ground_station.outputs import draw_here, mission_figure_jobs, write_metrics
 from vehicle_agent.envelope import Divergence
 
 if TYPE_CHECKING:
@@ -25,9 +26,7 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     metrics.json (the launcher's ``run`` section); ``figures``: a worker started before the
     mission that draws the figures (``mission.figure_worker``), else they are drawn here."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    e_expected_m = expected_lag_m(setup.scenario, setup.params)
-    jobs = [("plot_errors", ts, out_dir / "errors.png", {"e_expected_m": e_expected_m}),
-            ("plot_trajectories", ts, out_dir / "trajectories.png", {})]
+    jobs = mission_figure_jobs(ts, out_dir, expected_lag_m(setup.scenario, setup.params))
     if figures is not None:
         figures.start(jobs)                 # drawn in the worker while the rest is written
     metrics = mission_metrics(ts, setup.scenario, setup.params,
@@ -36,11 +35,9 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
         metrics["packets_refused"] = {str(v): r for v, r in refused.items()}
     metrics.update(extra or {})
     ts.save(out_dir / "timeseries.npz")
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_metrics(metrics, out_dir / "metrics.json")
     if figures is not None:
         figures.finish()
     else:
-        from mission.figure_worker import draw_here
-
         draw_here(jobs)
     return metrics
