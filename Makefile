@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_ENDPOINT ?= tcp/127.0.0.1:7447
 
-.PHONY: demo test bench soak venv clean
+.PHONY: demo test bench soak golden-launch venv clean
 
 venv: $(STAMP)
 
@@ -30,6 +30,10 @@ SOAK_MISSION_S ?= 7200
 SOAK_TIME_SCALE ?= 20
 soak: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python -m tests.bench.soak --mission-s $(SOAK_MISSION_S) --time-scale $(SOAK_TIME_SCALE) --out SOAK.md
+
+# every scenario of deploy/scenarios launched in lockstep against its golden numbers (about a minute each)
+golden-launch: $(STAMP)
+	CPF_GOLDEN_ALL=1 MPLBACKEND=Agg $(BIN)/python -m pytest -q tests/integration/test_golden_launch.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -12,15 +12,20 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
 
 def _rec(telemetry: dict[int, list[dict]]) -> Recording:
+    """A recording of these telemetry messages (each completed into a valid cpf.Telemetry of
+    its vehicle: the health reads them typed)."""
+    base = {"t_s": 0.0, "gamma": 0.0, "gamma_dot": 0.5, "z": 0.0, "p_ned_m": [0.0, 0.0, 0.0],
+            "e_norm_m": 1.0, "heard": []}
     return Recording(path=Path("x.mcap"), fleet="f", scenario_path=None, scenario_text=None,
                      scenario_resolved=None, started_unix=None, schemas={},
-                     messages={f"cpf/f/v/{vid}/telemetry": msgs for vid, msgs in telemetry.items()},
+                     messages={f"cpf/f/v/{vid}/telemetry": [{**base, "vehicle": vid, **m} for m in msgs]
+                               for vid, msgs in telemetry.items()},
                      log_time_ns={}, truncated=False)
 
 
 def _tel(K, overrun_every=0, late_ms=1.0, rejected=None):
-    return [{"k": k, "overruns": (k // overrun_every if overrun_every else 0), "late_ms": late_ms,
-             "rejected": rejected or {}} for k in range(K)]
+    return [{"k": k, "t_s": 0.1 * k, "overruns": (k // overrun_every if overrun_every else 0),
+             "late_ms": late_ms, "rejected": rejected or {}} for k in range(K)]
 
 
 def test_a_sound_run_is_ok():
