@@ -585,7 +585,7 @@ class Scenario(_Strict):
     def neighbour_timeout_s(self) -> float:
         """How long a neighbour's last packet keeps it in N_i,p [s]. Default: half a control
         period plus the link's fixed delay and air time (plus 0.2 s, ~300 m of sound, when
-        propagation is modelled), so with an ideal link a neighbour counts only while the packet
+        propagation is modelled) rounded up to whole control periods, so with an ideal link a neighbour counts only while the packet
         stamped with the current tick got through (the paper's N_i,p(t)). A medium model adds
         the longest a modem holds a packet (the TDMA cycle; the air time under ALOHA); event
         mode adds ``transmit.max_silence_s`` (a neighbour may stay silent that long while it
@@ -596,9 +596,13 @@ class Scenario(_Strict):
         d = self.link.delay
         tx = self.coordination.transmit
         silence = tx.max_silence_s if tx.mode == "event" else 0.0
-        return (0.5 / self.rates.control_hz + silence + d.fixed_s
-                + self.link.air_time_s(PACKET_SIZE) + (0.2 if d.propagation else 0.0)
-                + self.link.mac_interval_s(len(self.vehicles), PACKET_SIZE))
+        dt = 1.0 / self.rates.control_hz
+        delay = (d.fixed_s + self.link.air_time_s(PACKET_SIZE) + (0.2 if d.propagation else 0.0)
+                 + self.link.mac_interval_s(len(self.vehicles), PACKET_SIZE))
+        # a packet is used at the tick it arrives by: a delay of 0.21 s at 10 Hz makes it
+        # 0.3 s old, so the delay counts in whole periods (to 1e-9 of one: 1.0 s stays 10)
+        periods = math.ceil(delay / dt - 1e-9) if delay > 0 else 0
+        return 0.5 * dt + silence + periods * dt
 
     @property
     def vehicle_path(self) -> Path:
