@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from analysis.graph_checks import link_subsets
+from cpf.checks import CC_GAIN_RANGE
 from cpf.errors import ConfigError
 from cpf.graph import Edge, M_bar, laplacian
 
@@ -23,10 +24,12 @@ RTOL_13 = 1e-9  # relative slack when checking (13) by eigenvalues (round-off on
 
 
 def check_gains(a1: float, a2: float) -> None:
-    """ConfigError unless the gains a1, a2 [1/s] (scalars or per-vehicle arrays) are > 0."""
+    """ConfigError unless the gains a1, a2 [1/s] (scalars or per-vehicle arrays) are in
+    CC_GAIN_RANGE (positive, and far enough from overflow and underflow for eq. (14))."""
+    lo, hi = CC_GAIN_RANGE
     for name, a in (("a1", a1), ("a2", a2)):
-        if not (np.all(np.isfinite(a)) and np.all(np.asarray(a) > 0)):
-            raise ConfigError(f"gain {name} must be positive and finite, got {a}")
+        if not np.all((np.asarray(a) >= lo) & (np.asarray(a) <= hi)):      # also refuses NaN
+            raise ConfigError(f"gain {name} must be positive, in [{lo:g}, {hi:g}], got {a}")
 
 
 def A_c(L_p: np.ndarray, a1: float, a2: float) -> np.ndarray:

@@ -5,7 +5,6 @@ sweeps)."""
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -13,7 +12,6 @@ from typing import Optional
 import typer
 
 from cli.app import ClockOpt, QuietOpt, ScaleOpt, ScenarioArg, command, done, serve, subgroup
-from cpf.errors import ConfigError
 
 SeedOpt = typer.Option(None, "--seed", help="override the scenario's seed (link models, [int >= 0])")
 DurationOpt = typer.Option(None, "--duration", help="override the scenario's duration_s [s]")
@@ -46,12 +44,11 @@ def with_overrides(scenario: Path, out: Path, *, seed: int | None, duration_s: f
 def clock_choice(scenario, clock: str | None, time_scale: float | None) -> tuple[str, float]:
     """The clock of a run: the command line's, else the scenario file's ``clock:`` block;
     ConfigError naming the option if it is not usable."""
+    from cpf.checks import check_runtime
+
     clock = scenario.clock.mode if clock is None else clock
     time_scale = scenario.clock.time_scale if time_scale is None else time_scale
-    if clock not in ("lockstep", "realtime"):
-        raise ConfigError(f"--clock {clock!r}: expected lockstep or realtime")
-    if not (math.isfinite(time_scale) and time_scale > 0):
-        raise ConfigError(f"--time-scale {time_scale}: must be a finite number > 0")
+    check_runtime(clock, time_scale)
     return clock, float(time_scale)
 
 

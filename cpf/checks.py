@@ -12,7 +12,12 @@ from pathlib import Path
 from cpf.errors import ConfigError
 
 CLOCKS = ("lockstep", "realtime")
+MIN_TIME_SCALE = 1e-3           # mission seconds per wall second
 MAX_TIME_SCALE = 10_000.0
+MAX_FLEET_NAME_CHARS = 128      # a scenario's name, --fleet: one chunk of every key expression
+# The gains a1, a2 of law (10) [1/s]: far beyond any mission either way, near enough that the
+# products of eq. (14) (a1^2 a2, 2 a1 a2) neither overflow nor vanish.
+CC_GAIN_RANGE = (1e-9, 1e9)
 
 # Zenoh locators: <protocol>/<address>[?<metadata>][#<config>] (only what cpf uses is checked:
 # an IP or host name and a port for the IP transports).
@@ -25,8 +30,16 @@ def check_runtime(clock: str, time_scale: float) -> None:
     """--clock and --time-scale."""
     if clock not in CLOCKS:
         raise ConfigError(f"--clock {clock!r}: expected {' or '.join(CLOCKS)}")
-    if not (0 < time_scale <= MAX_TIME_SCALE):      # also refuses NaN
-        raise ConfigError(f"--time-scale {time_scale}: must be > 0 and at most {MAX_TIME_SCALE:g}")
+    if not (MIN_TIME_SCALE <= time_scale <= MAX_TIME_SCALE):      # also refuses NaN
+        raise ConfigError(f"--time-scale {time_scale}: must be at least {MIN_TIME_SCALE:g} and "
+                          f"at most {MAX_TIME_SCALE:g}")
+
+
+def check_fleet_name(name: str | None, option: str = "--fleet") -> None:
+    """A fleet name (``--fleet``), which every key expression of the fleet carries."""
+    if name is not None and len(name) > MAX_FLEET_NAME_CHARS:
+        raise ConfigError(f"{option}: a name of {len(name)} characters (at most "
+                          f"{MAX_FLEET_NAME_CHARS})")
 
 
 RT_PRIORITY_RANGE = (1, 99)     # SCHED_FIFO's priorities on Linux

@@ -6,6 +6,7 @@ sorted id list. Edges are undirected pairs (i, j) with i < j.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -13,6 +14,7 @@ import numpy as np
 from cpf.errors import GraphError
 
 Edge = tuple[int, int]
+MAX_VEHICLE_ID = 65535          # ids travel as 16-bit numbers (cpf.wire)
 
 
 def normalize_edges(edges: Iterable[Sequence[int]]) -> tuple[Edge, ...]:
@@ -34,9 +36,13 @@ def parse_edges(text: str) -> tuple[Edge, ...]:
         if not item:
             continue
         parts = item.split("-")
-        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-            raise GraphError(f"edge {item!r}: expected two vehicle ids like 1-2")
-        edges.append((int(parts[0]), int(parts[1])))
+        shown = item if len(item) <= 40 else item[:37] + "..."
+        if len(parts) != 2 or not all(re.fullmatch(r"[0-9]+", p.strip()) for p in parts):
+            raise GraphError(f"edge {shown!r}: expected two vehicle ids like 1-2")
+        ids = [int(p) if len(p.strip()) <= 6 else MAX_VEHICLE_ID + 1 for p in parts]
+        if not all(1 <= vid <= MAX_VEHICLE_ID for vid in ids):
+            raise GraphError(f"edge {shown!r}: vehicle ids are 1-{MAX_VEHICLE_ID}")
+        edges.append((ids[0], ids[1]))
     if not edges:
         raise GraphError("no edges given")
     return normalize_edges(edges)

@@ -69,13 +69,15 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError,
+from pydantic import (ConfigDict, Discriminator, Field, Tag, ValidationError,
                       field_validator, model_validator)
 
+from cpf.checks import CC_GAIN_RANGE, MAX_FLEET_NAME_CHARS, MAX_TIME_SCALE, MIN_TIME_SCALE
+from cpf.graph import MAX_VEHICLE_ID
 from cpf.errors import ScenarioError
+from cpf.schema import CheckedModel, format_validation_error
 from cpf.yamlfile import read_yaml_file
 from cpf.wire import PACKET_SIZE
-from cpf.vehicle import format_validation_error
 
 # Ranges: far beyond any AUV mission, near enough that nothing overflows downstream.
 MAX_DISTANCE_M = 1e6                   # |coordinate|, radius, length [m]
@@ -84,7 +86,19 @@ MAX_RATE_RAD_S = 100.0                 # |initial angular velocity| per axis [ra
 MAX_GAMMA = 1e9                        # |initial gamma|
 MAX_GAIN = 1e9                         # controller gains and scales
 MAX_ANGLE_RAD = 1e3                    # |path angles| [rad]
+MAX_TIME_S = 1e9                       # any time, duration or delay [s]
+MIN_SIZE_M = 1e-3                      # the least radius, leg or spacing of a path [m]
+MIN_PERIOD = 1e-6                      # the least helix period [gamma per turn]
+MAX_GAMMA_RATE = 1e6                   # |v_L| [gamma/s]
+MAX_SUBSTEPS = 1000                    # plant steps per control period
+MIN_BIT_RATE_BPS = 1.0                 # the slowest modem (a packet's air time 248 s) [bit/s]
+MIN_SOUND_SPEED_M_S = 1.0              # [m/s]
+MAX_SEED = 2**63 - 1
 _Meters = Annotated[float, Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)]
+_Size = Annotated[float, Field(ge=MIN_SIZE_M, le=MAX_DISTANCE_M)]     # a radius, a length [m]
+_Seconds = Annotated[float, Field(ge=0, le=MAX_TIME_S)]               # a time or delay [s]
+_PositiveSeconds = Annotated[float, Field(gt=0, le=MAX_TIME_S)]       # [s]
+_BitRate = Annotated[float, Field(ge=MIN_BIT_RATE_BPS, le=1e12)]      # [bit/s]
 Vec3 = tuple[_Meters, _Meters, _Meters]            # positions, offsets, directions [m]
 _Speed = Annotated[float, Field(ge=-MAX_SPEED_M_S, le=MAX_SPEED_M_S)]
 _Rate = Annotated[float, Field(ge=-MAX_RATE_RAD_S, le=MAX_RATE_RAD_S)]
@@ -145,8 +159,9 @@ def _eval_angle(text: str) -> float:
         raise ValueError(f"angle expression {shown!r} is not a finite real number") from None
 
 
-class _Strict(BaseModel):
-    """Every scenario section: unknown keys refused, and no .inf or .nan for any number."""
+class _Strict(CheckedModel):
+    """Every scenario section: unknown keys refused, no .inf or .nan for any number, no
+    boolean for a number and no text beyond ``cpf.schema.MAX_TEXT_CHARS``."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -168,9 +183,9 @@ class _AngleMixin(_Strict):
 
 class HelixSpec(_AngleMixin):
     type: Literal["helix"]
-    radius_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    radius_m: _Size
     climb_m: float = Field(ge=-MAX_DISTANCE_M, le=MAX_DISTANCE_M)
-    period: float = Field(gt=0, le=MAX_DISTANCE_M)
+    period: float = Field(ge=MIN_PERIOD, le=MAX_DISTANCE_M)
     phase_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     center_m: Vec3 = (0.0, 0.0, 0.0)
 
@@ -191,23 +206,23 @@ class LineSpec(_Strict):
 class ArcSpec(_AngleMixin):
     type: Literal["arc"]
     center_m: Vec3
-    radius_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    radius_m: _Size
     start_angle_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
     turn: Literal[1, -1] = 1
     climb_per_m: float = Field(default=0.0, ge=-1e3, le=1e3)
-    reference_radius_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    reference_radius_m: _Size | None = None
 
 
 class LawnmowerSpec(_AngleMixin):
     type: Literal["lawnmower"]
     origin_m: Vec3
     heading_rad: float = Field(default=0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
-    leg_length_m: float = Field(gt=0, le=MAX_DISTANCE_M)
-    spacing_m: float = Field(gt=0, le=MAX_DISTANCE_M)
+    leg_length_m: _Size
+    spacing_m: _Size
     n_legs: int = Field(ge=1, le=MAX_LAWNMOWER_LEGS)
     turn: Literal[1, -1] = 1
-    reference_leg_length_m: float | None = Field(default=None, gt=0, le=MAX_DISTANCE_M)
-    reference_turn_radius_m: float | None = Field(default=None, gt=0, le=MAX_DISTANCE_M)
+    reference_leg_length_m: _Size | None = None
+    reference_turn_radius_m: _Size | None = None
 
 
 PathSpec = Annotated[Union[HelixSpec, LineSpec, ArcSpec, LawnmowerSpec], Field(discriminator="type")]
@@ -305,10 +320,10 @@ class LinkOverride(_Strict):
 class DelaySpec(_Strict):
     """How long a delivered packet takes: fixed + air time + propagation [s]."""
 
-    fixed_s: float = Field(default=0.0, ge=0)
-    bit_rate_bps: float | None = Field(default=None, gt=0)   # air time = 8 * size / bit rate
+    fixed_s: _Seconds = 0.0
+    bit_rate_bps: _BitRate | None = None                     # air time = 8 * size / bit rate
     propagation: bool = False                                # distance / sound speed
-    sound_speed_m_s: float = Field(default=1500.0, gt=0)
+    sound_speed_m_s: float = Field(default=1500.0, ge=MIN_SOUND_SPEED_M_S)
 
     def air_time_s(self, size_bytes: int) -> float:
         return 8.0 * size_bytes / self.bit_rate_bps if self.bit_rate_bps else 0.0
@@ -326,7 +341,7 @@ class ChannelSpec(_Strict):
     wind_m_s: float = Field(default=1.0, ge=0)              # surface wind [m/s]
     shipping: float = Field(default=0.0, ge=0, le=1)        # shipping activity [0, 1]
     modulation: Literal["bpsk", "bfsk"] = "bfsk"
-    bit_rate_bps: float = Field(default=80.0, gt=0)         # also sets the air time
+    bit_rate_bps: _BitRate = 80.0                           # also sets the air time
     max_range_m: float | None = Field(default=None, gt=0)   # hard cut beyond it [m]
 
 
@@ -394,13 +409,13 @@ class LinkSpec(_Strict):
 
 class ClockSpec(_Strict):
     mode: Literal["lockstep", "realtime"] = "lockstep"
-    time_scale: float = Field(default=1.0, gt=0, le=1e4)
+    time_scale: float = Field(default=1.0, ge=MIN_TIME_SCALE, le=MAX_TIME_SCALE)
 
 
 class RatesSpec(_Strict):
     control_hz: float = Field(default=10.0, gt=0, le=1000)
     plant_hz: float = Field(default=100.0, gt=0, le=10000)
-    state_hz: float | None = Field(default=None, gt=0)   # realtime state publication; default plant_hz
+    state_hz: float | None = Field(default=None, ge=1e-3, le=10000)   # realtime state publication; default plant_hz
 
     @model_validator(mode="after")
     def _multiple(self) -> "RatesSpec":
@@ -408,6 +423,9 @@ class RatesSpec(_Strict):
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
                 f"plant_hz ({self.plant_hz}) must be a whole multiple of control_hz ({self.control_hz})")
+        if ratio > MAX_SUBSTEPS:
+            raise ValueError(f"plant_hz ({self.plant_hz}) is {ratio:.3g} plant steps per control "
+                             f"period of 1/{self.control_hz:g} s (at most {MAX_SUBSTEPS})")
         return self
 
     @property
@@ -432,7 +450,7 @@ class TransmitSpec(_Strict):
     c0: float = Field(default=1e-3, ge=0, allow_inf_nan=False)            # [-]
     c1: float = Field(default=0.05, ge=0, allow_inf_nan=False)            # [-]
     alpha_per_s: float = Field(default=0.05, ge=0, allow_inf_nan=False)   # [1/s]
-    max_silence_s: float = Field(default=2.0, gt=0, allow_inf_nan=False)  # [s]
+    max_silence_s: _PositiveSeconds = 2.0                                 # [s]
 
 
 class EnvelopeSpec(_Strict):
@@ -444,10 +462,10 @@ class EnvelopeSpec(_Strict):
 
 
 class CoordinationSpec(_Strict):
-    v_L: float = Field(gt=0, allow_inf_nan=False)
-    a1: float = Field(gt=0, allow_inf_nan=False)
-    a2: float = Field(gt=0, allow_inf_nan=False)
-    neighbour_timeout_s: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    v_L: float = Field(gt=0, le=MAX_GAMMA_RATE)
+    a1: float = Field(ge=CC_GAIN_RANGE[0], le=CC_GAIN_RANGE[1])
+    a2: float = Field(ge=CC_GAIN_RANGE[0], le=CC_GAIN_RANGE[1])
+    neighbour_timeout_s: _PositiveSeconds | None = None
     estimator: Literal["symmetric", "reference_rate", "reported_rate", "hold"] = "symmetric"
     transmit: TransmitSpec = TransmitSpec()
     envelope: EnvelopeSpec = EnvelopeSpec()
@@ -481,7 +499,7 @@ class InitialSpec(_Strict):
 
 
 class VehicleSpec(_Strict):
-    id: int = Field(ge=1, le=65535)
+    id: int = Field(ge=1, le=MAX_VEHICLE_ID)
     path: VehiclePath
     initial: InitialSpec
 
@@ -508,7 +526,7 @@ class ThrustLossSpec(_Window):
     """One vehicle loses ``fraction`` of its surge thrust (a fouled or damaged propeller)."""
 
     type: Literal["thrust_loss"]
-    vehicle: int = Field(ge=1, le=65535)
+    vehicle: int = Field(ge=1, le=MAX_VEHICLE_ID)
     fraction: float = Field(ge=0, le=1, allow_inf_nan=False)
 
 
@@ -517,7 +535,7 @@ class PushSpec(_Strict):
     a line snagging); its velocity changes by J / (rigid-body + added mass), per body axis."""
 
     type: Literal["push"]
-    vehicle: int = Field(ge=1, le=65535)
+    vehicle: int = Field(ge=1, le=MAX_VEHICLE_ID)
     t_s: float = Field(ge=0, allow_inf_nan=False)
     impulse_ned_n_s: Vec3
 
@@ -547,9 +565,9 @@ def parse_disturbance(raw: Any, now_s: float, *, source: str = "disturbance"):
 class Scenario(_Strict):
     """A validated mission (see the module docstring)."""
 
-    name: str
-    duration_s: float = Field(gt=0, le=1e9)
-    seed: int = Field(default=0, ge=0)
+    name: str = Field(max_length=MAX_FLEET_NAME_CHARS)
+    duration_s: float = Field(gt=0, le=MAX_TIME_S)
+    seed: int = Field(default=0, ge=0, le=MAX_SEED)
     clock: ClockSpec = ClockSpec()
     rates: RatesSpec = RatesSpec()
     coordination: CoordinationSpec

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import ConfigDict, Field, ValidationError, field_validator
 
 from cpf.errors import VehicleFileError
+from cpf.schema import CheckedModel, format_validation_error
 from cpf.yamlfile import read_yaml_file
 
 DEFAULT_VEHICLE_FILE = Path(__file__).resolve().parent.parent / "deploy" / "vehicles" / "sirene.yaml"
@@ -54,24 +56,31 @@ class VehicleParams:
         return np.array([self.tau_u_max_N, self.tau_q_max_N_m, self.tau_r_max_N_m])
 
 
-class _Limits(BaseModel):
+# Every number of a vehicle file: far beyond any vehicle, near enough that the dynamics'
+# products (forces, inertias times rates squared) stay finite.
+MAX_COEFFICIENT = 1e9
+_Coefficient = Annotated[float, Field(ge=-MAX_COEFFICIENT, le=MAX_COEFFICIENT)]
+_Positive = Annotated[float, Field(gt=0, le=MAX_COEFFICIENT)]
+
+
+class _Limits(CheckedModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    tau_u_N: float = Field(gt=0)
-    tau_q_N_m: float = Field(gt=0)
-    tau_r_N_m: float = Field(gt=0)
+    tau_u_N: _Positive
+    tau_q_N_m: _Positive
+    tau_r_N_m: _Positive
 
 
-Vec3 = tuple[float, float, float]
+Vec3 = tuple[_Coefficient, _Coefficient, _Coefficient]
 
 
-class VehicleFile(BaseModel):
+class VehicleFile(CheckedModel):
     """Schema of a vehicle file (``deploy/vehicles/*.yaml``); unknown keys are refused."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
-    dry_mass_kg: float = Field(gt=0)
-    gravity_m_s2: float = Field(default=9.81, gt=0)
-    displaced_mass_kg: float = Field(gt=0)
+    dry_mass_kg: _Positive
+    gravity_m_s2: _Positive = 9.81
+    displaced_mass_kg: _Positive
     M_kg: Vec3
     J_kg_m2: Vec3
     D_lin_N_s_m: Vec3
@@ -112,27 +121,6 @@ class VehicleFile(BaseModel):
             tau_q_max_N_m=self.limits.tau_q_N_m,
             tau_r_max_N_m=self.limits.tau_r_N_m,
         )
-
-
-def format_validation_error(err: ValidationError, prefix: str = "",
-                            hidden: frozenset[str] = frozenset(),
-                            mappings: frozenset[str] = frozenset()) -> str:
-    """All problems on one line: ``key.path: reason; ...``. Location parts in ``hidden``
-    (union tags, synthetic levels) are left out so keys read as written in the file, except
-    right after a field named in ``mappings`` (there the part is a key the file chose, such as
-    a path template named ``helix``)."""
-    lines = []
-    for item in err.errors():
-        loc = [str(part) for part in item["loc"]]
-        key = ".".join(part for n, part in enumerate(loc)
-                       if part not in hidden or (n > 0 and loc[n - 1] in mappings))
-        if prefix:
-            key = f"{prefix}.{key}" if key else prefix
-        msg = item["msg"].removeprefix("Value error, ")
-        if item["type"] == "extra_forbidden":
-            msg = "unknown key"
-        lines.append(f"{key}: {msg}" if key else msg)
-    return "; ".join(lines)
 
 
 def load_vehicle_file(path: str | Path = DEFAULT_VEHICLE_FILE) -> VehicleParams:

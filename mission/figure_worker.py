@@ -90,7 +90,10 @@ def _serve(conn, parent_end) -> None:
         message = _read_all(read_fd)
         os.waitpid(pid, 0)
         results.append((name, message.decode(errors="replace")))
-    conn.send(results)
+    try:
+        conn.send(results)
+    except OSError:           # the parent stopped waiting (an error of its own): nobody to tell
+        pass
 
 
 class FigureWorker:

@@ -1,5 +1,6 @@
 """Build the on-board pieces of a mission from a validated scenario: paths, gains, gamma(0),
-and the mission-level check of the PF law's non-singularity condition."""
+and the mission-level checks: the PF law's non-singularity condition, and a graph the mission's
+certificate (``analysis.certify``, in every metrics.json) can be computed for."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cpf.errors import ScenarioError, SingularityError
+from analysis.graph_checks import check_graph
+from cpf.errors import GraphError, ScenarioError, SingularityError
 from cpf.paths import FleetPaths
 from cpf.scenario import Scenario
 from cpf.vehicle import VehicleParams
@@ -26,8 +28,13 @@ def cc_gains(scenario: Scenario) -> CCGains:
 
 
 def check_mission(scenario: Scenario, params: VehicleParams, paths: FleetPaths) -> None:
-    """Refuse the mission (ScenarioError naming the vehicle and the numbers) if Delta can be
-    singular on some vehicle's path at v_r = v_L."""
+    """Refuse the mission (ScenarioError naming the key, the vehicle and the numbers) if its
+    graph cannot be certified (disconnected, or too many links: the metrics would fail after
+    the run), or Delta can be singular on some vehicle's path at v_r = v_L."""
+    try:
+        check_graph(scenario.graph.edges, scenario.ids)
+    except GraphError as exc:
+        raise ScenarioError(f"graph.edges: {exc}") from None
     gains = pf_gains(scenario, params)
     speeds = paths.max_speed()
     for vid, speed in zip(scenario.ids, speeds):

@@ -69,6 +69,26 @@ INF, NAN = float("inf"), float("nan")
     (lambda r: r["vehicles"][0].update(path={"type": "lawnmower", "origin_m": [0, 0, 0],
                                              "leg_length_m": 10, "spacing_m": 5, "n_legs": 10**9}),
      "n_legs"),
+    # issue 23, item 8: tracebacks (OverflowError) before
+    (lambda r: r["coordination"].update(a1=1e308, a2=1e308), "coordination.a1"),
+    (lambda r: r["link"].setdefault("delay", {}).update(fixed_s=1e308), "link.delay.fixed_s"),
+    (lambda r: r["link"].setdefault("delay", {}).update(bit_rate_bps=1e-300), "link.delay.bit_rate_bps"),
+    (lambda r: r["coordination"].update(neighbour_timeout_s=1e308), "coordination.neighbour_timeout_s"),
+    (lambda r: r["coordination"].update(a1=1e-308), "coordination.a1"),
+    # item 8: refused after the whole mission had run, the figure worker's traceback first
+    (lambda r: r["graph"].update(edges=[[1, 2]]), "graph.edges: the graph on vehicles [1, 2, 3]"),
+    # item 8: a name of 100,000 characters (127 s to refuse; a panic inside Zenoh in launch)
+    (lambda r: r.update(name="x" * 100_000), "name: text of 100000 characters (at most 128)"),
+    # item 9: booleans taken as numbers
+    (lambda r: r.update(duration_s=True), "duration_s: expected a number, got a boolean"),
+    (lambda r: r["path_templates"]["helix"].update(radius_m=True),
+     "path_templates.helix.radius_m: expected a number, got a boolean"),
+    (lambda r: r["vehicles"][0]["initial"].update(p_ned_m=[5, False, 0]),
+     "vehicles.0.initial.p_ned_m.1: expected a number, got a boolean"),
+    (lambda r: r["graph"].update(edges=[[True, 2], [2, 3]]), "graph.edges.0.0: expected a number"),
+    # item 9: the key out of range is the one blamed (both blamed controller.delta1_m_s)
+    (lambda r: r["path_templates"]["helix"].update(period=1e-308), "path_templates.helix.period"),
+    (lambda r: r["coordination"].update(v_L=1e308), "coordination.v_L"),
 ])
 def test_bad_scenarios_are_one_line_for_simulate_and_launch(tmp_path, mutate, needle):
     path = _scenario(tmp_path, mutate)
@@ -92,6 +112,10 @@ def test_gravity_inf_in_the_vehicle_file_names_the_key(tmp_path):
     (b"name: x\nduration_s: [1, 2\nseed: 3\n", "not valid YAML at line 3, column 5"),
     (b"name: x\n  bad: indent\n", "not valid YAML at line 2"),
     (b"name: " + b"[" * 100_000, "not valid YAML"),
+    # issue 23, item 9: the last one silently won
+    (b"name: x\nseed: 1\nname: y\n", "not valid YAML at line 3, column 1: duplicate key 'name' "
+                                    "(first at line 1)"),
+    (b"name: x\nrates: {control_hz: 10,\n  control_hz: 20}\n", "duplicate key 'control_hz'"),
 ])
 def test_unreadable_scenario_files_name_the_file(tmp_path, content, needle):
     path = tmp_path / "s.yaml"
@@ -124,6 +148,11 @@ def good(tmp_path):
     (["gs", "record", "--out", "{tmp}/rec", "--foxglove-ws", "99999"], "--foxglove-ws 99999"),
     (["gs", "status", "--once", "--connect", "nope"], "--connect 'nope'"),
     (["gs", "report", "{file}", "--out", "{file}"], "--out"),
+    # issue 23, item 8: an OverflowError in eq. (14) before; item 9: accepted before
+    (["gains", "--edges", "1-2", "--a1", "1e308", "--a2", "1e308", "--lmi"], "gain a1 must be positive, in"),
+    (["gains", "--edges", "1-2", "--a1", "1e-308", "--a2", "1"], "gain a1 must be positive, in"),
+    (["gains", "--edges", "1-99999999999999999999", "--a1", "1", "--a2", "1"],
+     "edge '1-99999999999999999999': vehicle ids are 1-65535"),
 ])
 def test_bad_options_are_one_line_before_anything_starts(tmp_path, good, args, needle):
     afile = tmp_path / "afile"

@@ -78,3 +78,17 @@ def test_start_returns_before_the_figures_are_drawn_and_finish_waits(series, tmp
     assert written == [tmp_path / "e.png", tmp_path / "t.png"]
     assert all(p.stat().st_size > 10_000 for p in written)
     assert worker._process.exitcode == 0
+
+
+def test_a_caller_that_fails_after_start_leaves_no_traceback_from_the_worker(series, tmp_path, capfd):
+    """Issue 23: the caller's own error after start() (a disconnected graph refused while the
+    metrics were written) closes the worker without waiting: the worker then has nobody to
+    report to and says nothing (it printed a BrokenPipeError traceback before the caller's
+    one-line error)."""
+    with pytest.raises(RuntimeError, match="the caller's own error"):
+        with FigureWorker() as worker:
+            worker.start([("plot_trajectories", series, tmp_path / "t.png", {})])
+            raise RuntimeError("the caller's own error")
+    assert worker._process.exitcode == 0
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err

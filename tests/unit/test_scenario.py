@@ -114,5 +114,5 @@ def test_lawnmower_references_load_and_are_checked(tmp_path):
     raw["vehicle_file"] = str((SCENARIOS.parent / "vehicles" / "sirene.yaml").resolve())
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(raw))
-    with pytest.raises(ScenarioError, match=r"vehicles\.2\.path.*reference_turn_radius_m.*greater than 0"):
+    with pytest.raises(ScenarioError, match=r"vehicles\.2\.path.*reference_turn_radius_m.*greater than or equal to 0.001"):
         load_scenario(bad)
