@@ -19,21 +19,32 @@ from __future__ import annotations
 import json
 import os
 import queue
+import re
 import sys
 import threading
-import time
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import zenoh
 
+from cpf.clock import MONOTONIC
 from cpf.bus import Handler, drain_until, key_matches
 from cpf.wire import max_payload_bytes
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 MAX_PENDING = 200_000      # samples waiting for the owner's loop beyond which new ones are dropped
 MAX_QUERY_BYTES = 64 * 1024   # a query payload beyond this is answered ok: false unread
+
+
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_reason(exc: BaseException | str) -> str:
+    """What a Zenoh error (or log line) says, on one line without the Rust source locations
+    (``at /root/.cargo/.../tcp.rs:61.``) it carries."""
+    text = " ".join(_RUST_LOCATION.sub("", str(exc)).split())
+    return text.rstrip(". ") or "refused"
 
 
 def default_endpoints() -> list[str]:
@@ -75,6 +86,16 @@ def file_endpoints(config_file: str | None) -> list[str]:
     try:
         return list(json.loads(zenoh.Config.from_file(config_file).get_json("connect/endpoints")) or [])
     except (zenoh.ZError, ValueError, TypeError):
+        return []
+
+
+def file_listen_endpoints(config_file: str | None) -> list[str]:
+    """The ``listen/endpoints`` of a Zenoh configuration file ([] if none or no file)."""
+    if not config_file:
+        return []
+    try:
+        return config_endpoints(zenoh.Config.from_file(str(config_file)), ("listen",))
+    except zenoh.ZError:
         return []
 
 
@@ -138,7 +159,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
         where = f"--zenoh-config {config_file}" if config_file else \
             f"endpoints {', '.join(connect or default_endpoints())}"
         raise ConfigError(f"{where}: refused by Zenoh ({' '.join(str(exc).split())[:200]})") from None
-    deadline = time.monotonic() + retry_s
+    deadline = MONOTONIC.now() + retry_s
     waiter = stop or threading.Event()
     while True:
         try:
@@ -146,7 +167,7 @@ def open_client(connect: Iterable[str] | None = None, config_file: str | None = 
         except SessionError as exc:
             if waiter.is_set():
                 raise KeyboardInterrupt from None        # stopped while waiting: not an error
-            if time.monotonic() >= deadline:
+            if MONOTONIC.now() >= deadline:
                 raise RouterUnreachable(f"{exc} (tried for {retry_s:g} s; start a router with "
                                         f"`cpf router` or give --connect)") from None
             waiter.wait(0.2)

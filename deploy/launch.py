@@ -14,17 +14,19 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 
+from cpf.clock import MONOTONIC
 from cpf import keys
-from cpf.checks import check_endpoint, check_rt_priority, check_runtime, make_out_dir
+from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_rt_priority,
+                        check_runtime, make_out_dir)
 from cpf.errors import ConfigError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
+from vehicle_agent.backend import backend_kind
 from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
 
 RECORDED_TIMEOUT_S = 10.0   # how long the recorder may take to have the finished agents' last messages
@@ -36,7 +38,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
                    plant: str = "zenoh", log=sys.stdout, secure_dir: str | Path | None = None,
                    hosts_file: str | Path | None = None, host: str | None = None,
-                   rt_priority: int | None = None) -> int:
+                   rt_priority: int | None = None, mavlink_base_port: int | None = None) -> int:
     """``rt_priority``: SCHED_FIFO at it (``cpf.proc.set_rt_priority``) for the agents, and in
     lockstep for the router, netem and the plants as well (``deploy.services``).
 
@@ -47,7 +49,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     ``hosts_file`` and ``host`` (``deploy.hosts``): start only that host's router and services;
     the mission ends for it when its own vehicles have finished (and, on the recorder's host,
     when no vehicle of the fleet is left anywhere); outputs are written where the recorder is.
-    ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP."""
+    ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP, vehicle i
+    on 127.0.0.1 port ``mavlink_base_port`` + i (None: free ports the system picks)."""
     from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
@@ -58,15 +61,23 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
     check_rt_priority(rt_priority)
+    kind = backend_kind(plant)
+    if mavlink_base_port is not None and not kind.udp_link:
+        raise ConfigError("--mavlink-base-port goes with --plant mavlink")
     if listen is not None:           # None with --secure: the directory's endpoint
         check_endpoint(listen, "--listen", listen=True)
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
-    out_dir = make_out_dir(Path(out_dir).resolve())
+    out_dir = check_out_dir(Path(out_dir).resolve())     # made once everything is checked
     links = None
-    if plant == "mavlink":        # one UDP port per vehicle on this host
-        ports = {vid: _free_udp_port() for vid in scenario.ids}
+    if kind.udp_link:             # one UDP port per vehicle on this host
+        ports = {vid: _free_udp_port() if mavlink_base_port is None else mavlink_base_port + vid
+                 for vid in scenario.ids}
+        if mavlink_base_port is not None and not (1024 <= mavlink_base_port
+                                                  and max(ports.values()) <= 65535):
+            raise ConfigError(f"--mavlink-base-port {mavlink_base_port}: vehicle ports "
+                              f"{mavlink_base_port} + id must lie in 1024..65535")
         links = {vid: (f"udpin:127.0.0.1:{p}", f"udpout:127.0.0.1:{p}") for vid, p in ports.items()}
     supervisor_config = None
     if secure_dir is not None:
@@ -92,11 +103,14 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if secure_dir is not None:
         services = secure_services(services, secure_dir, keys.fleet_name(scenario.name), plant)
         supervisor_config = config_path(secure_dir, "launch")
+    for endpoint in _router_listen(services):     # a port in use: one line, nothing started
+        check_listen_free(endpoint, "--listen")
+    make_out_dir(out_dir)
     recorder_here = any(s.role == "recorder" for s in services)
     agents = [s.name for s in services if s.role == "agent"]
     # a realtime MAVLink vehicle runs until it is stopped, as a real one does
     vehicles = agents + [s.name for s in services if s.role == "plant"
-                         and not (plant == "mavlink" and clock == "realtime")]
+                         and not (kind.runs_until_stopped and clock == "realtime")]
     with Supervisor(services, connect=connect, log=log, zenoh_config=supervisor_config) as sup:
         try:
             if not sup.start(stop):
@@ -163,6 +177,12 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)
 
 
+def _router_listen(services) -> list[str]:
+    """The endpoints the launch's router(s) will listen on (their ``--listen`` arguments)."""
+    return [argv[n + 1] for s in services if s.role == "router"
+            for argv in (s.argv,) for n, a in enumerate(argv[:-1]) if a == "--listen"]
+
+
 def _free_udp_port() -> int:
     import socket
 
@@ -180,7 +200,7 @@ def keys_fleet(scenario) -> str:
 def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
                    ticks: int | None = None, timeout_s: float = RECORDED_TIMEOUT_S) -> None:
     """Until the recorder has written the last message of every agent here that finished
-    (its ``finished`` or ``diverged`` event) and, in lockstep (``ticks`` = K) when every agent
+    (its ``finished``, ``diverged`` or ``failed`` event) and, in lockstep (``ticks`` = K) when every agent
     finished, netem's clock messages of ticks 0..K: asked on its ``ctl/recorder`` query, which
     it answers after every sample that reached it before the question, so an answer also
     means it has what the exited plants published. Noted, not fatal, after ``timeout_s``."""
@@ -188,17 +208,17 @@ def _wait_recorded(sup: Supervisor, fleet: str, outcome, stop: threading.Event,
 
     agents = [name for name, c in sup.children.items() if c.service.role == "agent"]
     finished = [sup.children[name].service.vehicle for name, rc in outcome.exited.items()
-                if rc in (0, EXIT_DIVERGED) and name in agents]
+                if rc in (0, 1, EXIT_DIVERGED) and name in agents]   # 1: a stall's event
     wanted = {keys.events(fleet, v): 1 for v in finished}
     if ticks is not None and all(outcome.exited.get(name) == 0 for name in agents):
         wanted[keys.clock(fleet)] = ticks + 1
-    deadline = time.monotonic() + timeout_s
+    deadline = MONOTONIC.now() + timeout_s
     while not stop.is_set():
         replies = sup.query(keys.ctl(fleet, "recorder"), timeout_s=min(2.0, timeout_s))
         counts = json.loads(replies[0]).get("messages_by_channel", {}) if replies else None
         if counts is not None and all(counts.get(key, 0) >= n for key, n in wanted.items()):
             return
-        if time.monotonic() > deadline:
+        if MONOTONIC.now() > deadline:
             missing = "no answer" if counts is None else \
                 ", ".join(k for k, n in wanted.items() if counts.get(k, 0) < n)
             sup.note(f"the recorder lacks the last messages after {timeout_s:g} s ({missing})")
@@ -214,19 +234,19 @@ def _wait_fleet_gone(connect, zenoh_config, fleet: str, stop: threading.Event, s
 
     sup.note("waiting for the vehicles on the other hosts to finish")
     patterns = [keys.alive(fleet, "agent", "*"), keys.alive(fleet, "plant", "*")]
-    deadline = time.monotonic() + timeout_s
+    deadline = MONOTONIC.now() + timeout_s
     with open_session(client_config(connect, zenoh_config)) as session:
         bus = ZenohBus(session)
         try:
             for pattern in patterns:
                 bus.watch_alive(pattern)
             watched = lambda: any(bus.alive(p) for p in patterns)     # noqa: E731
-            while bus.wait_until(lambda: not watched(), deadline - time.monotonic(), stop):
+            while bus.wait_until(lambda: not watched(), deadline - MONOTONIC.now(), stop):
                 if not any(r.ok is not None for p in patterns          # confirmed by a query:
                            for r in session.liveliness().get(p, timeout=1.0)):
                     return
                 # the tokens' history had not come in yet: wait for it, then for them to go
-                bus.wait_until(watched, deadline - time.monotonic(), stop)
+                bus.wait_until(watched, deadline - MONOTONIC.now(), stop)
         finally:
             bus.close()
 

@@ -19,8 +19,9 @@ from cpf.proc import EpochListener
 from cpf.wire import (CommandMsg, CoordinationPacket, PacketDecoder, SealedDecoder, StateMsg,
                       encode_json, realtime_limit)
 from cpf.zbus import ZenohBus
-from netem.links import AlwaysUp, LinkPlan
-from netem.process import LinkControl
+from cpf.links import AlwaysUp
+from netem.links import LinkPlan
+from netem.control import LinkControl
 from netem.relay import AcousticRelay
 
 POISON = 2**32 - 1
