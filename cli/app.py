@@ -175,9 +175,28 @@ def main(argv: list[str] | None = None) -> int:
         profiler.dump_stats(str(Path(profile_dir) / f"{name.replace('/', '_')}-{os.getpid()}.prof"))
 
 
+#: options that name a file or directory: an empty value would be the current directory
+PATH_OPTIONS = ("--out", "--secure", "--ca-dir", "--zenoh-config", "--hosts", "--scenario")
+
+
+def _empty_path_option(args: list[str]) -> str | None:
+    """The first path option of ``args`` given an empty value (``--out ''``, ``--out=``)."""
+    for n, arg in enumerate(args):
+        name, eq, value = arg.partition("=")
+        if name in PATH_OPTIONS and ((eq and not value.strip())
+                                     or (not eq and n + 1 < len(args) and not args[n + 1].strip())):
+            return name
+    return None
+
+
 def _main(argv: list[str] | None) -> int:
     from typer.exceptions import TyperException
 
+    empty = _empty_path_option(sys.argv[1:] if argv is None else argv)
+    if empty is not None:
+        typer.echo(f"cpf: error: {empty} '': an empty path (it would be the current directory)",
+                   err=True)
+        return 2
     try:
         code = app(args=argv, prog_name="cpf", standalone_mode=False)
     except typer.Abort:

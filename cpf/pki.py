@@ -11,7 +11,8 @@ the client of the routers it connects to) and subject alternative names: DNS ``<
 plus the host names and IP addresses it is reached at (a router's listen addresses: Zenoh checks
 them on connect, ``verify_name_on_connect``).
 
-Files are PEM; private keys are written mode 0600.
+Files are PEM, written with explicit modes whatever the umask: private keys 0600,
+certificates 0644, the directories that hold keys 0700 (:func:`private_dir`).
 """
 
 from __future__ import annotations
@@ -44,21 +45,65 @@ class Identity:
         return self.cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value
 
     def write(self, cert_path: Path, key_path: Path) -> None:
-        """The certificate (0644) and the private key (0600, never readable by others)."""
+        """The certificate (0644) and the private key (0600, never readable by others), in
+        directories made 0700."""
         write_cert(self.cert, cert_path)
-        key_path.parent.mkdir(parents=True, exist_ok=True)
+        private_dir(key_path.parent)
         pem = self.key.private_bytes(serialization.Encoding.PEM,
                                      serialization.PrivateFormat.PKCS8,
                                      serialization.NoEncryption())
-        fd = os.open(key_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "wb") as f:
-            f.write(pem)
-        os.chmod(key_path, 0o600)
+        write_file(key_path, pem, KEY_MODE)
+
+
+KEY_MODE, PUBLIC_MODE, DIR_MODE = 0o600, 0o644, 0o700
+
+
+def private_dir(path: Path) -> Path:
+    """``path`` made (with its parents) and set to 0700 whatever the umask."""
+    path.mkdir(parents=True, exist_ok=True)
+    os.chmod(path, DIR_MODE)
+    return path
+
+
+def write_file(path: Path, data: bytes, mode: int) -> None:
+    """``data`` into ``path`` with exactly ``mode`` (not the umask's say, and not a moment
+    readable by others before the chmod: the file is created with the mode)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode & 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.chmod(path, mode)
 
 
 def write_cert(cert: x509.Certificate, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    private_dir(path.parent)
+    write_file(path, cert.public_bytes(serialization.Encoding.PEM), PUBLIC_MODE)
+
+
+def load_identity(cert_path: Path, key_path: Path) -> Identity:
+    """A CA (or any identity) from its PEM files; ValueError naming the file it cannot read."""
+    try:
+        key = serialization.load_pem_private_key(Path(key_path).read_bytes(), password=None)
+    except (OSError, ValueError, TypeError) as exc:
+        raise ValueError(f"{key_path}: not a readable unencrypted private key ({exc})") from None
+    try:
+        cert = load_cert(cert_path)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{cert_path}: not a readable PEM certificate ({exc})") from None
+    if cert.public_key() != key.public_key():
+        raise ValueError(f"{key_path}: not the key of {cert_path}")
+    return Identity(key, cert)
+
+
+def holds_key_of(cert: x509.Certificate, path: Path) -> bool:
+    """Whether the file ``path`` is a PEM private key whose public half is ``cert``'s."""
+    try:
+        data = Path(path).read_bytes()
+        if b"PRIVATE KEY" not in data:
+            return False
+        key = serialization.load_pem_private_key(data, password=None)
+    except (OSError, ValueError, TypeError):
+        return False
+    return key.public_key() == cert.public_key()
 
 
 def _now() -> _dt.datetime:

@@ -24,7 +24,7 @@ from cpf import keys
 from cpf.bus import Bus, InMemoryBus
 from cpf.clock import WALL
 from cpf.wire import decode_json
-from cpf.zbus import CONNECT_RETRY_S, ZenohBus, open_client
+from cpf.zbus import ZenohBus, open_client
 
 T = TypeVar("T")
 START_TIMEOUT_S = 60.0
@@ -40,7 +40,8 @@ class Runtime:
     time_scale: float = 1.0
     connect: tuple[str, ...] | None = None
     zenoh_config: str | None = None
-    connect_retry_s: float = CONNECT_RETRY_S   # how long to wait for the router at start
+    connect_retry_s: float | None = None       # how long to wait for the router at start [s]
+                                               # (None: $CPF_CONNECT_RETRY_S, else 10)
 
 
 def set_rt_priority(priority: int | None, who: str) -> bool:

@@ -131,28 +131,37 @@ def open_session(cfg: zenoh.Config) -> zenoh.Session:
 
 
 def connect_retry_s(default: float = 10.0) -> float:
-    """How long a process waits for its router at start [s]: ``$CPF_CONNECT_RETRY_S`` (a
-    positive number; anything else is ignored), else ``default``."""
-    try:
-        value = float(os.environ.get("CPF_CONNECT_RETRY_S", ""))
-    except ValueError:
+    """How long a process waits for its router at start [s]: ``$CPF_CONNECT_RETRY_S`` if set
+    (seconds, > 0 and < 1e6; ConfigError naming the variable for anything else), else
+    ``default``."""
+    from cpf.errors import ConfigError
+
+    text = os.environ.get("CPF_CONNECT_RETRY_S", "").strip()
+    if not text:
         return default
-    return value if 0.0 < value < 1e6 else default
-
-
-CONNECT_RETRY_S = connect_retry_s()
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 < value < 1e6:             # also refuses NaN
+        shown = text if len(text) <= 40 else text[:37] + "..."
+        raise ConfigError(f"CPF_CONNECT_RETRY_S={shown!r}: expected seconds, a number > 0 and "
+                          "< 1e6 (unset: 10)")
+    return value
 
 
 def open_client(connect: Iterable[str] | None = None, config_file: str | None = None,
-                retry_s: float = CONNECT_RETRY_S, stop: threading.Event | None = None) -> zenoh.Session:
+                retry_s: float | None = None, stop: threading.Event | None = None) -> zenoh.Session:
     """A client session to the router (``connect``, else $CPF_ZENOH_CONNECT, else the
     configuration file's own endpoints, else the default), retried for ``retry_s`` (the router
-    may be starting); ConfigError for endpoints or a configuration file Zenoh refuses,
+    may be starting; None: ``connect_retry_s()``); ConfigError for endpoints or a configuration
+    file Zenoh refuses, or a bad $CPF_CONNECT_RETRY_S,
     RouterUnreachable (naming the endpoints, and that under mutual TLS a missing or foreign
     certificate is refused the same way) when none let it in in time, KeyboardInterrupt when
     ``stop`` is set first."""
     from cpf.errors import ConfigError, RouterUnreachable
 
+    retry_s = connect_retry_s() if retry_s is None else retry_s
     try:
         cfg = client_config(connect, config_file)
     except zenoh.ZError as exc:

@@ -7,22 +7,27 @@ agents to finish the mission, stops everything, and turns the recording into
 section saying how the run went (ground_station.health: coverage, overruns, lateness, inputs
 refused, failed and lost processes). Its last line says "run ok" or "run DEGRADED" and why;
 exit code 3 if an agent diverged, 1 if a child failed or was lost, 4 if the run degraded
-otherwise, else 0.
+otherwise, else 0. A bad scenario or option is an error before anything starts (the CLI's
+exit 2); an error once the children have started is not a usage error: one line, exit 1.
 """
 
 from __future__ import annotations
 
+import contextvars
+import functools
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from cpf.clock import MONOTONIC
 from cpf import keys
+from cpf.zbus import connect_retry_s
 from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_rt_priority,
                         check_runtime, make_out_dir)
-from cpf.errors import ConfigError
+from cpf.errors import ConfigError, CpfError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
@@ -33,6 +38,30 @@ RECORDED_TIMEOUT_S = 10.0   # how long the recorder may take to have the finishe
 EXIT_DIVERGED = 3       # an agent that left the mission's envelope (vehicle_agent.process)
 
 
+_started: contextvars.ContextVar[bool] = contextvars.ContextVar("launch_started", default=False)
+
+
+def _exit_1_once_started(launch: Callable[..., int]) -> Callable[..., int]:
+    """A ConfigError or ValueError out of ``launch`` after its children started (in making the
+    outputs of a mission that ran) is one line and exit code 1, not a usage error's 2."""
+
+    @functools.wraps(launch)
+    def run(*args, **kwargs) -> int:
+        token = _started.set(False)
+        try:
+            return launch(*args, **kwargs)
+        except (CpfError, ValueError) as exc:
+            if not _started.get():
+                raise
+            print(f"cpf launch: the mission's processes ran, then: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            _started.reset(token)
+
+    return run
+
+
+@_exit_1_once_started
 def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str = "lockstep",
                    time_scale: float = 1.0, listen: str | None = "tcp/127.0.0.1:7447",
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
@@ -61,11 +90,15 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
     check_rt_priority(rt_priority)
+    connect_retry_s()                # $CPF_CONNECT_RETRY_S, which every child reads
     kind = backend_kind(plant)
     if mavlink_base_port is not None and not kind.udp_link:
         raise ConfigError("--mavlink-base-port goes with --plant mavlink")
     if listen is not None:           # None with --secure: the directory's endpoint
-        check_endpoint(listen, "--listen", listen=True)
+        check_endpoint(listen, "--listen")      # port 0: the children could not find the router
+        if listen.startswith("tls/") and secure_dir is None:
+            raise ConfigError(f"--listen {listen!r}: TLS needs the fleet's certificates "
+                              "(--secure DIR, made by `cpf secure init`)")
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
     setup = MissionSetup.build(scenario)            # refuses a bad mission before anything runs
@@ -111,6 +144,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     # a realtime MAVLink vehicle runs until it is stopped, as a real one does
     vehicles = agents + [s.name for s in services if s.role == "plant"
                          and not (kind.runs_until_stopped and clock == "realtime")]
+    _started.set(True)                  # from here on, no error is a usage error
     with Supervisor(services, connect=connect, log=log, zenoh_config=supervisor_config) as sup:
         try:
             if not sup.start(stop):

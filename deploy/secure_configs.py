@@ -8,7 +8,6 @@ Layout of DIR::
 
     manifest.json          fleet, scenario, router endpoint(s), every service and its files
     ca.pem                 the fleet's CA certificate (every service trusts only this CA)
-    ca-key.pem             the CA's private key (0600): only to issue more; keep it off the fleet
     <service>/cert.pem     certificate, CN = the service name (router, netem, recorder, gs,
                            launch, plant-<id>, agent-<id>)
     <service>/key.pem      its private key (0600)
@@ -16,6 +15,13 @@ Layout of DIR::
     plant-<id>/mavlink.key with ``--plant mavlink``: vehicle <id>'s MAVLink 2 signing key (32
     agent-<id>/mavlink.key bytes, 0600), the same in both: the agent and its vehicle sign every
                            frame and take only signed ones
+
+The CA's private key is never in DIR: with ``--ca-dir CADIR`` it is written to
+``CADIR/ca-key.pem`` (0600, beside a copy of ``ca.pem``), CADIR outside DIR, and a later ``cpf
+secure init DIR2 --ca-dir CADIR`` issues from that CA instead of making one; without it the key
+is dropped once the certificates are signed. ``cpf launch --secure DIR`` refuses a DIR holding
+any file with the CA's private key (:func:`check_no_ca_key`). Modes are set, not left to the
+umask: directories 0700, private keys 0600, certificates, configurations and the manifest 0644.
 
 Every configuration allows TLS links only (``transport/link/protocols: ["tls"]``), requires
 mutual TLS (``enable_mtls``, ``root_ca_certificate`` = ca.pem), checks the router's name on
@@ -235,9 +241,52 @@ def zenoh_config_dict(mode: str, *, ca: Path, cert: Path, key: Path, listen: Seq
 
 
 def _check_endpoint(endpoint: str, what: str = "--listen") -> str:
+    from cpf.checks import check_endpoint
+
     if not endpoint.startswith("tls/"):
         raise ConfigError(f"{what} {endpoint!r}: a secure fleet's links are tls/HOST:PORT only")
+    check_endpoint(endpoint, what)        # a host and a port 1-65535
     return endpoint
+
+
+def _fleet_ca(ca_dir: str | Path | None, fleet: str) -> pki.Identity:
+    """The CA that signs DIR's certificates: CADIR's if it holds one, else a new one (its key
+    written to CADIR if given, else nowhere)."""
+    if ca_dir is None:
+        return pki.make_ca(f"cpf fleet {fleet} CA")
+    ca_dir = Path(ca_dir).resolve()
+    if (ca_dir / CA_KEY).exists():
+        try:
+            return pki.load_identity(ca_dir / CA_CERT, ca_dir / CA_KEY)
+        except ValueError as exc:
+            raise SecureDirError(f"--ca-dir {ca_dir}: {exc}") from None
+    from cpf.checks import check_out_dir
+
+    check_out_dir(ca_dir, "--ca-dir")
+    ca = pki.make_ca(f"cpf fleet {fleet} CA")
+    try:
+        pki.private_dir(ca_dir)
+        ca.write(ca_dir / CA_CERT, ca_dir / CA_KEY)
+    except OSError as exc:
+        raise SecureDirError(f"--ca-dir {ca_dir}: cannot be written ({exc.strerror})") from None
+    return ca
+
+
+def check_no_ca_key(secure_dir: str | Path) -> None:
+    """SecureDirError if DIR holds the CA's private key (``ca-key.pem``, or any file there,
+    a service's folder included, whose key is the CA's): a fleet that runs from DIR could mint
+    any identity with it."""
+    d = Path(secure_dir)
+    found = d / CA_KEY if (d / CA_KEY).exists() else None
+    if found is None and (d / CA_CERT).is_file():
+        ca = pki.load_cert(d / CA_CERT)
+        candidates = [p for p in (*d.glob("*"), *d.glob("*/*")) if p.is_file()
+                      and p.stat().st_size < 64 * 1024]
+        found = next((p for p in candidates if pki.holds_key_of(ca, p)), None)
+    if found is not None:
+        raise SecureDirError(f"--secure {d}: holds the fleet CA's private key ({found}); move it "
+                             "off the fleet (`cpf secure init DIR --ca-dir CADIR` keeps it in "
+                             "CADIR)")
 
 
 def _endpoint_host(endpoint: str) -> str:
@@ -247,8 +296,11 @@ def _endpoint_host(endpoint: str) -> str:
 def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str = DEFAULT_LISTEN,
                 router_hosts: Sequence[str] = (), force: bool = False,
                 hosts_file: str | Path | None = None, paths_root: str | None = None,
-                plant: str = "zenoh") -> dict:
+                plant: str = "zenoh", ca_dir: str | Path | None = None) -> dict:
     """Write DIR (module docstring) for the scenario's mission; returns the manifest.
+
+    ``ca_dir``: where the CA's key is kept (and taken from, if it holds one); None: a new CA
+    whose key is not kept. DIR never holds it.
 
     ``plant="mavlink"``: for ``cpf launch --plant mavlink`` (the agents relay their vehicles'
     state; a signing key per vehicle).
@@ -281,9 +333,17 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
             addrs = tuple(dict.fromkeys(_endpoint_host(e) for e in h.listen))
             identities.insert(1, Identity(f"router-{h.name}", "router", None,
                                           ("127.0.0.1", "localhost", *addrs)))
-    out.mkdir(parents=True, exist_ok=True)
-    ca = pki.make_ca(f"cpf fleet {fleet} CA")
-    ca.write(out / CA_CERT, out / CA_KEY)
+    if ca_dir is not None and (out == Path(ca_dir).resolve() or out in Path(ca_dir).resolve().parents):
+        raise SecureDirError(f"--ca-dir {ca_dir}: inside DIR {out}; the CA key must stay off "
+                             "the fleet's directory")
+    try:
+        pki.private_dir(out)
+    except OSError as exc:
+        raise SecureDirError(f"DIR {out}: cannot be created ({exc.strerror})") from None
+    ca = _fleet_ca(ca_dir, fleet)
+    if force and (out / CA_KEY).exists():
+        (out / CA_KEY).unlink()           # a key an older version left in DIR
+    pki.write_cert(ca.cert, out / CA_CERT)
     acl = access_control(identities, fleet, plant)
     signing = {}
     if backend_kind(plant).signing_keys:
@@ -306,16 +366,15 @@ def secure_init(out_dir: str | Path, scenario_path: str | Path, *, listen: str =
             cfg = zenoh_config_dict("router", **files, listen=[listen], acl=acl)
         else:
             cfg = zenoh_config_dict("client", **files, connect=connect)
-        (d / ZCONFIG).write_text(json.dumps(cfg, indent=2) + "\n")
+        pki.write_file(d / ZCONFIG, (json.dumps(cfg, indent=2) + "\n").encode(), pki.PUBLIC_MODE)
         entries[ident.name] = {"role": ident.role, "vehicle": ident.vehicle,
                                "config": str(d / ZCONFIG)}
         if ident.vehicle in signing and ident.role in ("plant", "agent"):
-            (d / SIGNING_KEY).write_bytes(signing[ident.vehicle])
-            (d / SIGNING_KEY).chmod(0o600)
+            pki.write_file(d / SIGNING_KEY, signing[ident.vehicle], pki.KEY_MODE)
             entries[ident.name]["signing_key"] = str(named / ident.name / SIGNING_KEY)
     manifest = {"fleet": fleet, "scenario": str(Path(scenario_path).resolve()),
                 "listen": listen, "paths_root": str(named), "plant": plant, "services": entries}
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    pki.write_file(out / MANIFEST, (json.dumps(manifest, indent=2) + "\n").encode(), pki.PUBLIC_MODE)
     return manifest
 
 
@@ -334,6 +393,7 @@ def check_manifest(secure_dir: str | Path, fleet: str, plant: str = "zenoh") -> 
     """DIR's manifest, if DIR was made for this fleet and this kind of plant; SecureDirError
     (one line) if not."""
     manifest = load_manifest(secure_dir)
+    check_no_ca_key(secure_dir)
     if manifest.get("fleet") != fleet:
         raise SecureDirError(f"--secure {secure_dir}: made for fleet {manifest.get('fleet')!r}, "
                              f"this scenario's fleet is {fleet!r}")

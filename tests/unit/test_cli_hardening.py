@@ -153,6 +153,9 @@ def good(tmp_path):
     (["gains", "--edges", "1-2", "--a1", "1e-308", "--a2", "1"], "gain a1 must be positive, in"),
     (["gains", "--edges", "1-99999999999999999999", "--a1", "1", "--a2", "1"],
      "edge '1-99999999999999999999': vehicle ids are 1-65535"),
+    # item 10: usage errors (exit 1 from the router's failure, 31.7 s for port 0, before)
+    (["launch", "{good}", "--listen", "tls/127.0.0.1:17931"], "TLS needs the fleet's certificates"),
+    (["launch", "{good}", "--listen", "tcp/127.0.0.1:0"], "port 0 out of range"),
 ])
 def test_bad_options_are_one_line_before_anything_starts(tmp_path, good, args, needle):
     afile = tmp_path / "afile"
@@ -184,3 +187,25 @@ def test_waiting_for_the_router_ends_on_stop():
     stop.set()
     with pytest.raises(KeyboardInterrupt):          # the CLI turns it into exit code 0
         open_client([f"tcp/127.0.0.1:{port}"], retry_s=600.0, stop=stop)
+
+
+@pytest.mark.parametrize("args", [["--out", ""], ["--out="], ["--out", " "]])
+def test_an_empty_out_is_refused_not_the_current_directory(tmp_path, good, monkeypatch, capsys, args):
+    """Issue 23 item 9: ``--out ''`` wrote into the current directory."""
+    from cli.app import main
+
+    monkeypatch.chdir(tmp_path)
+    before = sorted(tmp_path.iterdir())
+    assert main(["simulate", str(good), "--quiet", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "cpf: error: --out '': an empty path (it would be the current directory)"
+    assert sorted(tmp_path.iterdir()) == before
+
+
+def test_a_bad_connect_retry_in_the_environment_is_refused_before_launch(tmp_path, good, monkeypatch):
+    """Issue 23 item 9: ``CPF_CONNECT_RETRY_S=abc`` was ignored (10 s)."""
+    monkeypatch.setenv("CPF_CONNECT_RETRY_S", "abc")
+    res = runner.invoke(app, ["launch", str(good), "--out", str(tmp_path / "launch"),
+                              "--listen", "tcp/127.0.0.1:17934"])
+    _one_line(res, "CPF_CONNECT_RETRY_S='abc': expected seconds")
+    assert not (tmp_path / "launch").exists()

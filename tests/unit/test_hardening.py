@@ -212,10 +212,18 @@ def test_the_zenoh_bus_drops_oversize_payloads_before_queueing():
     assert bus.dropped == {"oversize": 1}
 
 
-@pytest.mark.parametrize("value, expected", [("2.5", 2.5), ("", 10.0), ("soon", 10.0), ("0", 10.0),
-                                             ("-3", 10.0), ("nan", 10.0), ("inf", 10.0)])
+@pytest.mark.parametrize("value, expected", [("2.5", 2.5), ("", 10.0), (" ", 10.0), ("soon", None),
+                                             ("0", None), ("-3", None), ("nan", None), ("inf", None),
+                                             ("1e6", None)])
 def test_connect_retry_from_the_environment_takes_only_a_positive_number(monkeypatch, value, expected):
+    """Anything but a number of seconds is an error naming the variable (issue 23 item 9: it
+    was ignored)."""
+    from cpf.errors import ConfigError
     from cpf.zbus import connect_retry_s
 
     monkeypatch.setenv("CPF_CONNECT_RETRY_S", value)
-    assert connect_retry_s() == expected
+    if expected is None:
+        with pytest.raises(ConfigError, match="CPF_CONNECT_RETRY_S="):
+            connect_retry_s()
+    else:
+        assert connect_retry_s() == expected

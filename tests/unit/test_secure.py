@@ -74,7 +74,7 @@ def test_every_service_has_its_own_certificate_signed_by_the_fleet_ca(secure_dir
         assert ExtendedKeyUsageOID.CLIENT_AUTH in eku and ExtendedKeyUsageOID.SERVER_AUTH in eku
         mode = stat.S_IMODE((secure_dir / name / "key.pem").stat().st_mode)
         assert mode == 0o600, (name, oct(mode))
-    assert stat.S_IMODE((secure_dir / "ca-key.pem").stat().st_mode) == 0o600
+    assert not (secure_dir / "ca-key.pem").exists()        # issue 23 item 6: never in DIR
     san = pki.load_cert(secure_dir / "router" / "cert.pem").extensions.get_extension_for_class(
         x509.SubjectAlternativeName).value
     assert {str(ip) for ip in san.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "10.0.0.5"}
@@ -184,6 +184,94 @@ def test_init_refuses_to_replace_a_ca_and_plain_endpoints(secure_dir, tmp_path):
         secure_init(secure_dir, PAPER)
     with pytest.raises(ValueError, match="tls/"):
         secure_init(tmp_path / "x", PAPER, listen="tcp/127.0.0.1:7447")
+
+
+def _ca_keys_under(directory: Path, ca: x509.Certificate) -> list[Path]:
+    return [p for p in directory.rglob("*") if p.is_file() and pki.holds_key_of(ca, p)]
+
+
+def test_the_ca_key_is_never_in_the_fleet_directory(tmp_path):
+    """Issue 23 item 6: ``ca-key.pem`` sat beside ``ca.pem``, so whoever ran a service from DIR
+    could mint CN=netem. Now no file of DIR holds the CA's key: with --ca-dir it is in CADIR
+    (which signs a second directory instead of a new CA), without it nowhere."""
+    fleet, again, ca_dir = tmp_path / "fleet", tmp_path / "again", tmp_path / "ca"
+    secure_init(fleet, PAPER, ca_dir=ca_dir)
+    ca = pki.load_cert(fleet / "ca.pem")
+    assert _ca_keys_under(fleet, ca) == []
+    assert _ca_keys_under(ca_dir, ca) == [ca_dir / "ca-key.pem"]
+    assert stat.S_IMODE((ca_dir / "ca-key.pem").stat().st_mode) == 0o600
+    # a certificate issued later, from the CA kept elsewhere, is trusted by the fleet's ca.pem
+    secure_init(again, PAPER, ca_dir=ca_dir)
+    assert (again / "ca.pem").read_bytes() == (fleet / "ca.pem").read_bytes()
+    later = pki.load_cert(again / "netem" / "cert.pem")
+    ca.public_key().verify(later.signature, later.tbs_certificate_bytes,
+                           ec.ECDSA(later.signature_hash_algorithm))
+    assert _ca_keys_under(again, ca) == []
+    # without --ca-dir the key is not kept anywhere under tmp_path
+    secure_init(tmp_path / "nokey", PAPER)
+    assert _ca_keys_under(tmp_path / "nokey", pki.load_cert(tmp_path / "nokey" / "ca.pem")) == []
+    with pytest.raises(SecureDirError, match="--ca-dir .*inside DIR"):
+        secure_init(tmp_path / "in", PAPER, ca_dir=tmp_path / "in" / "ca")
+    assert not (tmp_path / "in").exists()
+
+
+@pytest.mark.parametrize("where", ["ca-key.pem", "gs/spare.pem"])
+def test_launch_refuses_a_fleet_directory_that_holds_the_ca_key(tmp_path, where):
+    """Issue 23 item 6: ``cpf launch --secure DIR`` with the CA key in DIR (by its old name,
+    or under any name in a service's folder) is one line, exit 2, before anything starts."""
+    import shutil
+
+    d, ca_dir = tmp_path / "fleet", tmp_path / "ca"
+    secure_init(d, PAPER, listen="tls/127.0.0.1:7996", ca_dir=ca_dir)
+    secure_services(_services(), d, F)                      # accepted as made
+    shutil.copy(ca_dir / "ca-key.pem", d / where)
+    with pytest.raises(SecureDirError, match="holds the fleet CA's private key"):
+        secure_services(_services(), d, F)
+    res = CliRunner().invoke(app, ["launch", str(PAPER), "--secure", str(d), "--out",
+                                   str(tmp_path / "run"), "--duration", "1"])
+    assert res.exit_code == 2, res.output
+    assert res.stderr.strip().splitlines() == [res.stderr.strip()]
+    assert "holds the fleet CA's private key" in res.stderr and str(d / where) in res.stderr
+    ran = [p.name for p in (tmp_path / "run").iterdir()]    # --duration's scenario file only
+    assert all(name.endswith(".yaml") for name in ran), ran
+
+
+def test_modes_are_set_whatever_the_umask(tmp_path):
+    """Issue 23 item 7: with umask 000 the directories came out 0777 and the router's ACL 0666.
+    Directories 0700, keys 0600, certificates, configurations and the manifest 0644."""
+    import os
+
+    old = os.umask(0)
+    try:
+        secure_init(tmp_path / "s", PAPER, ca_dir=tmp_path / "ca", plant="mavlink")
+    finally:
+        os.umask(old)
+    modes = {p.relative_to(tmp_path).as_posix(): stat.S_IMODE(p.stat().st_mode)
+             for p in tmp_path.rglob("*")}
+    for name, mode in modes.items():
+        if (tmp_path / name).is_dir():
+            expected = 0o700
+        elif name.endswith(("key.pem", "mavlink.key")):
+            expected = 0o600
+        else:
+            expected = 0o644
+        assert mode == expected, (name, oct(mode))
+    assert modes["s/router/zenoh.json5"] == 0o644 and modes["ca/ca-key.pem"] == 0o600
+    assert modes["s"] == 0o700 and modes["s/agent-1/mavlink.key"] == 0o600
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["/proc/cpf-secure-test"], "DIR /proc/cpf-secure-test: cannot be created"),      # item 8
+    (["{tmp}/a", "--listen", "tls/garbage"], "--listen 'tls/garbage': expected tls/<host>:<port>"),
+    (["{tmp}/b", "--listen", "tls/127.0.0.1:99999"], "port 99999 out of range"),     # item 9
+    (["{tmp}/c", "--ca-dir", "{tmp}/c/ca"], "inside DIR"),
+])
+def test_cli_secure_init_refuses_in_one_line(tmp_path, args, needle):
+    args = [a.format(tmp=tmp_path) for a in args]
+    res = CliRunner().invoke(app, ["secure", "init", *args, "--scenario", str(PAPER)])
+    assert res.exit_code == 2, (res.output, res.exception)
+    assert len(res.stderr.strip().splitlines()) == 1 and needle in res.stderr, res.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_cli_secure_init(tmp_path):
