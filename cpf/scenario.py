@@ -76,6 +76,7 @@ from cpf.checks import CC_GAIN_RANGE, MAX_FLEET_NAME_CHARS, MAX_TIME_SCALE, MIN_
 from cpf.graph import MAX_VEHICLE_ID
 from cpf.errors import ScenarioError
 from cpf.links import LINK_MODELS, AlwaysUp, LinkModelSpec
+from cpf.links.model import MAX_TIME_S   # any time, duration or delay [s]
 from cpf.schema import CheckedModel, format_validation_error
 from cpf.yamlfile import read_yaml_file
 from cpf.wire import PACKET_SIZE
@@ -87,7 +88,6 @@ MAX_RATE_RAD_S = 100.0                 # |initial angular velocity| per axis [ra
 MAX_GAMMA = 1e9                        # |initial gamma|
 MAX_GAIN = 1e9                         # controller gains and scales
 MAX_ANGLE_RAD = 1e3                    # |path angles| [rad]
-MAX_TIME_S = 1e9                       # any time, duration or delay [s]
 MIN_SIZE_M = 1e-3                      # the least radius, leg or spacing of a path [m]
 MIN_PERIOD = 1e-6                      # the least helix period [gamma per turn]
 MAX_GAMMA_RATE = 1e6                   # |v_L| [gamma/s]
@@ -296,8 +296,8 @@ class MacSpec(_Strict):
     """Medium access (``netem.mac``): none | aloha | tdma."""
 
     type: Literal["none", "aloha", "tdma"] = "none"
-    slot_s: float = Field(default=2.0, gt=0)                # tdma slot [s]
-    guard_s: float = Field(default=0.0, ge=0)               # tdma silent tail of a slot [s]
+    slot_s: _PositiveSeconds = 2.0                          # tdma slot [s]
+    guard_s: _Seconds = 0.0                                 # tdma silent tail of a slot [s]
     order: tuple[int, ...] = ()                             # tdma slot order; default by id
     half_duplex: bool = True                                # aloha/tdma
     capture_db: float = Field(default=10.0, ge=0)           # aloha/tdma capture threshold [dB]
@@ -363,8 +363,8 @@ class ClockSpec(_Strict):
 
 
 class RatesSpec(_Strict):
-    control_hz: float = Field(default=10.0, gt=0, le=1000)
-    plant_hz: float = Field(default=100.0, gt=0, le=10000)
+    control_hz: float = Field(default=10.0, ge=1e-3, le=1000)
+    plant_hz: float = Field(default=100.0, ge=1e-3, le=10000)
     state_hz: float | None = Field(default=None, ge=1e-3, le=10000)   # realtime state publication; default plant_hz
 
     @model_validator(mode="after")

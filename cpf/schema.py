@@ -19,6 +19,7 @@ from pydantic import BaseModel, ValidationError, model_validator
 MAX_TEXT_CHARS = 4096          # any text of a configuration file (PATH_MAX) [characters]
 MAX_PROBLEMS = 10              # problems named in one error line
 MAX_KEY_CHARS = 60             # of a key in an error line [characters]
+MAX_MESSAGE_CHARS = 200        # of one problem's reason [characters]
 
 _UNIONS = (Union, types.UnionType)
 
@@ -121,6 +122,8 @@ def format_validation_error(err: ValidationError, prefix: str = "",
         if prefix:
             key = f"{prefix}.{key}" if key else prefix
         msg = item["msg"].removeprefix("Value error, ")
+        if len(msg) > MAX_MESSAGE_CHARS:       # pydantic quotes the input (a tag of a megabyte)
+            msg = msg[:MAX_MESSAGE_CHARS] + "..."
         if isinstance(item.get("input"), Refused):
             msg = item["input"].reason
         elif item["type"] == "extra_forbidden":

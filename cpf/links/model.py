@@ -33,6 +33,8 @@ from cpf.schema import CheckedModel
 #: switching boundary counts as after it, so grid times like 200 * 0.1 = 19.999999999999996
 #: land on the intended side of the boundary at t = 20.
 TIME_EPS_S = 1e-9
+#: Any time, period or delay of a scenario [s]: far beyond a mission, far from overflow.
+MAX_TIME_S = 1e9
 
 
 class Strict(CheckedModel):

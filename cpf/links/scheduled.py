@@ -10,7 +10,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from cpf.graph import Edge, normalize_edges
-from cpf.links.model import TIME_EPS_S, LinkModel, Strict
+from cpf.links.model import MAX_TIME_S, TIME_EPS_S, LinkModel, Strict
 
 
 class AlwaysUp(LinkModel):
@@ -34,9 +34,9 @@ class Periodic(LinkModel):
     """
 
     model: Literal["periodic"] = "periodic"
-    period_s: float = Field(gt=0)              # [s]
+    period_s: float = Field(ge=1e-6, le=MAX_TIME_S)   # [s]
     down_fraction: float = Field(ge=0, le=1)   # of every period [-]
-    phase_s: float = 0.0                       # start of the first outage [s]
+    phase_s: float = Field(default=0.0, ge=-MAX_TIME_S, le=MAX_TIME_S)   # first outage [s]
     scheduled: ClassVar[bool] = True
 
     def is_up(self, t_s: float, memory: np.ndarray) -> np.ndarray:
@@ -54,8 +54,8 @@ class Periodic(LinkModel):
 class Window(Strict):
     """Undirected edges (vehicle ids) cut during [start_s, end_s); no edges: every edge."""
 
-    start_s: float = Field(ge=0)     # [s]
-    end_s: float                     # [s]
+    start_s: float = Field(ge=0, le=MAX_TIME_S)     # [s]
+    end_s: float = Field(le=MAX_TIME_S)             # [s]
     edges: tuple[Edge, ...] = ()     # each (i, j) with i < j, sorted; empty: every edge
 
     @field_validator("edges")

@@ -48,7 +48,7 @@ def _write(tmp_path, mutate):
 @pytest.mark.parametrize("mutate, key, reason", [
     (lambda r: r.update(colour="blue"), "colour", "unknown key"),
     (lambda r: r["coordination"].update(v_L="fast"), "coordination.v_L", "valid number"),
-    (lambda r: r["rates"].update(control_hz=-10), "rates.control_hz", "greater than 0"),
+    (lambda r: r["rates"].update(control_hz=-10), "rates.control_hz", "greater than or equal to 0.001"),
     (lambda r: r["graph"].update(edges=[[1, 2], [2, 7]]), "graph.edges", "vehicle 7"),
     (lambda r: r["link"].update(down_fraction=1.5), "link", "less than or equal to 1"),
     (lambda r: r["vehicles"][0]["initial"].update(speed=3), "vehicles.0.initial.speed", "unknown key"),
