@@ -35,13 +35,6 @@ def check_runtime(clock: str, time_scale: float) -> None:
                           f"at most {MAX_TIME_SCALE:g}")
 
 
-def check_fleet_name(name: str | None, option: str = "--fleet") -> None:
-    """A fleet name (``--fleet``), which every key expression of the fleet carries."""
-    if name is not None and len(name) > MAX_FLEET_NAME_CHARS:
-        raise ConfigError(f"{option}: a name of {len(name)} characters (at most "
-                          f"{MAX_FLEET_NAME_CHARS})")
-
-
 RT_PRIORITY_RANGE = (1, 99)     # SCHED_FIFO's priorities on Linux
 
 
