@@ -442,4 +442,7 @@ def config_path(secure_dir: str | Path, name: str, entries: dict | None = None) 
     if not path or not Path(path).is_file():
         raise SecureDirError(f"--secure {secure_dir}: no Zenoh configuration for {name!r} "
                              f"(services there: {', '.join(sorted(entries)) or 'none'})")
+    from cpf.checks import check_zenoh_config
+
+    check_zenoh_config(path, f"--secure {secure_dir}: {name}'s configuration")   # Zenoh reads it
     return path

@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 from cpf import keys, pki
 from cli import app
 from cpf.scenario import load_scenario
-from deploy.secure_configs import SecureDirError, secure_init, secure_services
+from cpf.errors import ConfigError
+from deploy.secure_configs import SecureDirError, config_path, secure_init, secure_services
 from deploy.services import mission_services
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
@@ -234,6 +235,21 @@ def test_launch_refuses_a_fleet_directory_that_holds_the_ca_key(tmp_path, where)
     assert "holds the fleet CA's private key" in res.stderr and str(d / where) in res.stderr
     ran = [p.name for p in (tmp_path / "run").iterdir()]    # --duration's scenario file only
     assert all(name.endswith(".yaml") for name in ran), ran
+
+
+@pytest.mark.parametrize("name", ["launch", "router", "agent-2"])
+def test_a_configuration_zenoh_cannot_read_is_refused_before_anything_starts(tmp_path, name):
+    """Issue 23 item 8: a DIR whose launch/zenoh.json5 Zenoh cannot parse gave a zenoh.ZError
+    traceback from the launcher after its router had started."""
+    d = tmp_path / "fleet"
+    secure_init(d, PAPER, listen="tls/127.0.0.1:7995")
+    (d / name / "zenoh.json5").write_text("{ not json5 ::: }")
+    with pytest.raises(ConfigError, match=f"{name}'s configuration .*refused by Zenoh"):
+        config_path(d, name)
+    res = CliRunner().invoke(app, ["launch", str(PAPER), "--secure", str(d), "--out",
+                                   str(tmp_path / "run"), "--duration", "1"])
+    assert res.exit_code == 2, res.output
+    assert len(res.stderr.strip().splitlines()) == 1 and "refused by Zenoh" in res.stderr
 
 
 def test_modes_are_set_whatever_the_umask(tmp_path):
