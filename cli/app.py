@@ -155,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
 
     ``CPF_PROFILE_DIR=<dir>`` in the environment runs the command under cProfile and writes
     ``<dir>/<command>-<pid>.prof`` at exit (every process of a launch profiles itself)."""
+    from cpf.launched import die_with_launcher
+
+    die_with_launcher()                  # a child of cpf launch ends with it, however it ends
     profile_dir = os.environ.get("CPF_PROFILE_DIR")
     if not profile_dir:
         code = _main(argv)

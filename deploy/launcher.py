@@ -58,6 +58,7 @@ from typing import Literal, TextIO
 import zenoh
 
 from cpf.clock import MONOTONIC
+from cpf.launched import LAUNCHER_PID_ENV
 from cpf.proc import STACKS_SIGNAL
 from cpf.zbus import ZenohBus, client_config
 from deploy.services import Service
@@ -253,7 +254,9 @@ class Supervisor:
         self.cwd = cwd
         self.zenoh_config = zenoh_config
         self.env = {**os.environ, "PYTHONUNBUFFERED": "1",
-                    "CPF_ZENOH_CONNECT": ",".join(self.connect), **(env or {})}
+                    "CPF_ZENOH_CONNECT": ",".join(self.connect),
+                    LAUNCHER_PID_ENV: str(os.getpid()),      # cpf.launched.die_with_launcher
+                    **(env or {})}
         self.children: dict[str, Child] = {}     # start order
         self._log_lock = threading.Lock()
         self._session: zenoh.Session | None = None

@@ -42,3 +42,30 @@ def test_an_error_after_the_children_started_is_exit_1_in_one_line(tmp_path):
     assert "cpf launch: the mission's processes ran, then: closest_gamma needs finite" in log, log[-3000:]
     assert "Traceback" not in log, log[-3000:]
     assert (out / "run.mcap").exists()             # the mission did run
+
+
+def test_a_launcher_killed_mid_mission_leaves_no_child_and_no_router_on_its_port(tmp_path, launch):
+    """Issue 23 item 8: a launcher that died (SIGKILL here; a panic inside Zenoh in the report)
+    left its children running, the router on its port, and the next launch there was refused
+    as "stale launch?". Each child now gets SIGTERM when its launcher dies."""
+    import signal
+    import socket
+    import time
+
+    from tests.integration.conftest import pid_alive
+
+    scenario = write_scenario(tmp_path, "paper", "orphans", duration_s=300.0)
+    run = launch(scenario, "run", "--no-views")
+    run.wait_for_line(r"all \d+ services up", 120)
+    children = run.child_pids()
+    assert len(children) == 9, children
+    os.kill(run.proc.pid, signal.SIGKILL)
+    run.proc.wait()
+    deadline = time.monotonic() + 60          # a failsafe only: each one ends on its SIGTERM
+    while any(pid_alive(p) for p in children.values()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = {name: pid for name, pid in children.items() if pid_alive(pid)}
+    assert left == {}, f"children left running after their launcher died: {left}"
+    with socket.socket() as s:                # the router's port is free again
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", run.port))
