@@ -25,16 +25,21 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import ConfigDict
+
+from cpf.schema import CheckedModel
 
 #: Time resolution [s] of the time-scheduled models: an instant within this much *before* a
 #: switching boundary counts as after it, so grid times like 200 * 0.1 = 19.999999999999996
 #: land on the intended side of the boundary at t = 20.
 TIME_EPS_S = 1e-9
+#: Any time, period or delay of a scenario [s]: far beyond a mission, far from overflow.
+MAX_TIME_S = 1e9
 
 
-class Strict(BaseModel):
-    """A part of the scenario's ``link:`` section: unknown keys refused, no .inf or .nan."""
+class Strict(CheckedModel):
+    """A part of the scenario's ``link:`` section: unknown keys refused, no .inf or .nan, no
+    boolean for a number (``cpf.schema``)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
