@@ -15,6 +15,24 @@ from cpf.errors import CpfError
 gs_app = subgroup("gs", "Ground station: recording, status, links, reports.")
 
 
+def alarm_rules(scenario):
+    """The alarm rules of a scenario (``alarms:``), the divergence envelope included when the
+    margin is watched (derived as every process of the mission derives it); None: no alarms."""
+    from ground_station.alarms import AlarmRules
+
+    spec = scenario.alarms
+    envelope = None
+    if spec.envelope_margin_min is not None:
+        from mission.simulate import MissionSetup
+        from vehicle_agent.mission_setup import mission_envelope
+
+        setup = MissionSetup.build(scenario)
+        env = mission_envelope(scenario, setup.params, setup.paths, setup.gamma0)
+        envelope = (env.gamma_spread_max, env.e_norm_max_m)
+    rules = AlarmRules.from_spec(spec, envelope)
+    return rules if rules.enabled else None
+
+
 @command(gs_app, "record")
 def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run.mcap, run.rrd)"),
               scenario: Optional[Path] = typer.Option(None, "--scenario", help="scenario to embed"),
@@ -36,11 +54,17 @@ def gs_record(out: Path = typer.Option(..., "--out", help="output directory (run
         check_port(rerun_port, "--rerun-port")
         check_out_dir(out)
         rt = runtime(scenario, "lockstep", 1.0, connect, zenoh_config, fleet)
+        rules = None
+        if scenario is not None:
+            from cpf.scenario import load_scenario
+
+            rules = alarm_rules(load_scenario(scenario))
         summary = record(out, fleet=rt.fleet, scenario_path=str(scenario) if scenario else None,
                          connect=list(rt.connect) if rt.connect else None,
                          zenoh_config_file=rt.zenoh_config, stop=stop, views=views,
                          rerun_serve=rerun_serve, rerun_grpc_port=rerun_port,
-                         foxglove_ws_port=foxglove_ws, foxglove_ws_host=foxglove_host)
+                         foxglove_ws_port=foxglove_ws, foxglove_ws_host=foxglove_host,
+                         alarm_rules=rules)
         typer.echo(f"recorded {summary.total} messages to {summary.path}")
         return 0
 
@@ -74,8 +98,12 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
               as_json: bool = typer.Option(False, "--json", help="JSON instead of a table"),
               fleet: Optional[str] = FleetOpt, connect: Optional[list[str]] = ConnectOpt,
               refresh_s: float = typer.Option(0.5, "--refresh", help="refresh period [s]"),
+              scenario: Optional[Path] = typer.Option(
+                  None, "--scenario", help="the mission's scenario: its alarms: are raised here "
+                                           "(default: the alarms the fleet's recorder evaluates)"),
               zenoh_config: Optional[Path] = ZConfigOpt, quiet: bool = QuietOpt) -> None:
-    """The fleet: gamma, gamma_dot, |e|, neighbours heard and their age, overruns, alive/lost."""
+    """The fleet: gamma, gamma_dot, |e|, neighbours heard and their age, overruns, alive/lost,
+    and the alarms raised."""
     from cpf import keys
     from cpf.proc import stop_on_signals
     from ground_station.status import status
@@ -85,10 +113,17 @@ def gs_status(once: bool = typer.Option(False, "--once", help="one snapshot, the
     check_client(connect, zenoh_config)
     if not refresh_s > 0:
         raise CpfError(f"--refresh {refresh_s}: must be > 0")
+    rules = None
+    if scenario is not None:
+        from cpf.scenario import load_scenario
+
+        sc = load_scenario(scenario)
+        rules = alarm_rules(sc)
+        fleet = fleet or sc.name
     with quiet_stdout(quiet):           # --once --quiet: the exit code says if it runs
         code = status(keys.fleet_name(fleet) if fleet else None, connect=connect, once=once,
                       as_json=as_json, refresh_s=refresh_s, stop=stop_on_signals(),
-                      zenoh_config=str(zenoh_config) if zenoh_config else None)
+                      zenoh_config=str(zenoh_config) if zenoh_config else None, alarm_rules=rules)
     raise typer.Exit(code)
 
 

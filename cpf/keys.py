@@ -5,6 +5,7 @@ the functions below build them, ``parse`` reads one back.
     cpf/<fleet>/v/<id>/mavlink/<MESSAGE>                            relayed MAVLink
     cpf/<fleet>/acoustic/tx/<src> | idle/<src> | rx/<dst>/<src>     coordination packets
     cpf/<fleet>/net/links    cpf/<fleet>/clock                      netem
+    cpf/<fleet>/gs/alarms                                           recorded alarms
     cpf/<fleet>/alive/<role>[/<id>]    cpf/<fleet>/ctl/<what>       tokens, queryables
 """
 
@@ -63,6 +64,12 @@ def clock(fleet: str) -> str:
     return f"cpf/{fleet}/clock"
 
 
+def alarms(fleet: str) -> str:
+    """The ground station's alarm events (``cpf.wire.AlarmEvent``), as the recorder writes them
+    into a recording (not a key anyone publishes on)."""
+    return f"cpf/{fleet}/gs/alarms"
+
+
 def alive(fleet: str, role: str, vid: int | str | None = None) -> str:
     """Liveliness token of a process: ``cpf/<fleet>/alive/<role>[/<id>]``."""
     return f"cpf/{fleet}/alive/{role}" + (f"/{vid}" if vid is not None else "")
@@ -81,7 +88,7 @@ def fleet_name(name: str) -> str:
 
 class Key(NamedTuple):
     """A key of the bus read back (``parse``). ``kind``: one of VEHICLE_KINDS, "mavlink",
-    "acoustic_tx", "acoustic_idle", "acoustic_rx", "links", "clock", "alive", "ctl"."""
+    "acoustic_tx", "acoustic_idle", "acoustic_rx", "links", "clock", "alarms", "alive", "ctl"."""
 
     fleet: str
     kind: str
@@ -132,6 +139,8 @@ def parse(key: str) -> Key | None:
         return Key(fleet, "links")
     if rest == ["clock"]:
         return Key(fleet, "clock")
+    if rest == ["gs", "alarms"]:
+        return Key(fleet, "alarms")
     if head == "alive" and n in (2, 3) and rest[1]:
         vid = _vid(rest[2]) if n == 3 else None
         if n == 3 and vid is None:

@@ -31,6 +31,8 @@ Unknown keys and bad values are refused with the key and the reason (``ScenarioE
     disturbances: [{type: current, v_ned_m_s, start_s, end_s, vehicles} |
                    {type: thrust_loss, vehicle, fraction, start_s, end_s} |
                    {type: push, vehicle, t_s, impulse_ned_n_s}]   (applied by the plant)
+    alarms:       {link_silent_s, e_norm_max_m, depth_m: [min, max], envelope_margin_min,
+                   process_lost}   (raised by the ground station: ground_station.alarms)
 
 Path specs: ``{type: helix, radius_m, climb_m, period, phase_rad, center_m}``,
 ``{type: line, start_m, direction}``, ``{type: arc, center_m, radius_m, start_angle_rad, turn,
@@ -69,8 +71,8 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError,
-                      field_validator, model_validator)
+from pydantic import (BaseModel, ConfigDict, Discriminator, Field, StrictBool, Tag,
+                      ValidationError, field_validator, model_validator)
 
 from cpf.errors import ScenarioError
 from cpf.yamlfile import read_yaml_file
@@ -443,6 +445,38 @@ class EnvelopeSpec(_Strict):
     e_norm_max_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)      # [m]
 
 
+MAX_ALARM_S = 1e6          # a silence threshold beyond this is no alarm [s]
+MAX_ALARM_M = 1e5          # an |e| or depth threshold beyond this is no alarm [m]
+
+
+class AlarmsSpec(_Strict):
+    """What the ground station raises alarms on (``ground_station.alarms``); a key left out
+    (or null) is no alarm. Thresholds in mission units:
+
+    link_silent_s:        a neighbour's newest packet older than this [s, mission time]
+    e_norm_max_m:         a vehicle's path-following error |e| above this [m]
+    depth_m:              [min, max]: a vehicle's depth z (NED, down positive) outside [m]
+    envelope_margin_min:  what is left of the divergence envelope (1 - the larger of
+                          |e|/e_norm_max_m and max|gamma_i - gamma_j|/gamma_spread_max) below
+                          this fraction [-]
+    process_lost:         a process's liveliness token gone while the mission runs
+    """
+
+    link_silent_s: float | None = Field(default=None, gt=0, le=MAX_ALARM_S)
+    e_norm_max_m: float | None = Field(default=None, gt=0, le=MAX_ALARM_M)
+    depth_m: tuple[Annotated[float, Field(ge=-MAX_ALARM_M, le=MAX_ALARM_M)],
+                   Annotated[float, Field(ge=-MAX_ALARM_M, le=MAX_ALARM_M)]] | None = None
+    envelope_margin_min: float | None = Field(default=None, gt=0, lt=1)
+    process_lost: StrictBool = False
+
+    @field_validator("depth_m")
+    @classmethod
+    def _band(cls, value):
+        if value is not None and not value[0] < value[1]:
+            raise ValueError(f"[{value[0]}, {value[1]}]: expected [min, max] with min < max")
+        return value
+
+
 class CoordinationSpec(_Strict):
     v_L: float = Field(gt=0, allow_inf_nan=False)
     a1: float = Field(gt=0, allow_inf_nan=False)
@@ -560,6 +594,7 @@ class Scenario(_Strict):
     path_templates: dict[str, PathSpec] = {}
     vehicles: tuple[VehicleSpec, ...] = Field(min_length=2)
     disturbances: tuple[DisturbanceSpec, ...] = ()
+    alarms: AlarmsSpec = AlarmsSpec()
     base_dir: str = Field(default=".", exclude=True)
 
     @model_validator(mode="after")

@@ -295,6 +295,8 @@ ESTIMATORS = ("symmetric", "reference_rate", "reported_rate", "hold")
 TRANSMIT_MODES = ("periodic", "event")
 LINK_EVENTS = ("delivered", "dropped", "edge_up", "edge_down", "control")
 VEHICLE_EVENTS = ("finished", "diverged")
+ALARMS = ("link_silent", "e_norm", "depth", "envelope_margin", "process_lost")
+ALARM_STATES = ("raised", "cleared")
 
 
 def _opt(description: str, **kw):
@@ -349,6 +351,21 @@ class VehicleEvent:
     t_s: float = doc("mission time [s]")
     vehicle: int = doc("vehicle id")
     what: str = doc("the quantity and its limit")
+
+
+@message("cpf.AlarmEvent", "An alarm of the ground station raised or cleared (a threshold of "
+         "the scenario's alarms: crossed by what the fleet published).")
+@dataclass(kw_only=True, slots=True)
+class AlarmEvent:
+    """Ground station (recorder, ``cpf gs status``) -> the recording (``keys.alarms``)."""
+
+    t_s: float = doc("mission time [s]")
+    alarm: str = doc("which threshold", enum=ALARMS)
+    subject: str = doc("what it is about: 'vehicle 2', '2<-1' (2 hears 1), 'fleet', 'agent 2'")
+    state: str = doc("raised or cleared", enum=ALARM_STATES)
+    value: float | None = _opt("the quantity when it crossed (s, m, fraction)")
+    limit: float | None = _opt("the threshold it crossed (s, m, fraction)")
+    what: str = doc("the alarm in words")
 
 
 @message("cpf.LinkEvent", "An acoustic-link event decided by netem.")

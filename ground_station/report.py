@@ -36,6 +36,9 @@ from cpf.errors import ConfigError, GraphError
 from cpf.scenario import Scenario
 from cpf.timeseries import MissionSeries
 from cpf.vehicle import DEFAULT_VEHICLE_FILE, VehicleParams, load_vehicle_file
+from cpf.jsonmsg import from_obj
+from cpf.wire import AlarmEvent
+from ground_station.alarms import AlarmRules, alarm_table
 from ground_station.figures import plot_errors, plot_trajectories
 from ground_station.gains import CERTIFICATE_NAMES
 from ground_station.operator_figures import (event_log, plot_timing, plot_vehicles,
@@ -107,6 +110,19 @@ def link_event_counts(rec: Recording, fleet: str) -> dict:
     return {"delivered": dict(sorted(delivered.items())), "dropped": dict(sorted(dropped.items())),
             "dropped_by_reason": dict(sorted(by_reason.items())),
             "other_events": dict(sorted(other.items()))}
+
+
+def recorded_alarms(rec: Recording, fleet: str) -> tuple[AlarmEvent, ...]:
+    """The alarm events the recorder wrote (``keys.alarms``), in order."""
+    return tuple(from_obj(AlarmEvent, m) for m in rec.messages.get(keys.alarms(fleet), [])
+                 if m.get("valid") is not False)
+
+
+def alarm_section(scenario: Scenario, events: tuple[AlarmEvent, ...]) -> dict:
+    """The ``alarms`` key of the report: what the scenario watches and every alarm raised,
+    with the times it was raised and cleared (``ground_station.alarms.alarm_table``)."""
+    watched = AlarmRules.from_spec(scenario.alarms).describe()
+    return {"rules": None if watched == "none" else watched, "raised": alarm_table(events)}
 
 
 def report_section(rec: Recording, scenario: Scenario, fleet: str, ts: MissionSeries,
@@ -288,6 +304,23 @@ def render_markdown(metrics: dict) -> str:
             f"| guaranteed by Lemma 4, λ/2 with λ = (1 − α̂)λ_c − α̂λ_d | {_g(guaranteed)} |",
             "", f"Measured decay: {verdict}."]
 
+    out += ["", "## Alarms", ""]
+    alarms = r.get("alarms") or {"rules": None, "raised": []}
+    if alarms["rules"] is None:
+        out.append("The scenario watches nothing (no `alarms:`).")
+    else:
+        out.append(f"Watched: {alarms['rules']}.")
+        out.append("")
+        if alarms["raised"]:
+            out += ["| raised at t [s] | cleared at t [s] | alarm | subject | what |",
+                    "|---|---|---|---|---|"]
+            out += [f"| {_g(a['raised_t_s'])} | "
+                    f"{'still raised' if a['cleared_t_s'] is None else _g(a['cleared_t_s'])} | "
+                    f"{a['alarm']} | {a['subject']} | {a['what'].replace('|', '/')} |"
+                    for a in alarms["raised"]]
+        else:
+            out.append("No alarm was raised.")
+
     out += ["", "## Event log", ""]
     events = r.get("events") or []
     if events:
@@ -356,8 +389,11 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     metrics["report"] = report_section(rec, scenario, fleet, ts, metrics, notes,
                                        vehicle_file, vehicle_source)
     dt_s = 1.0 / scenario.rates.control_hz
+    alarms = recorded_alarms(rec, fleet)
+    metrics["report"]["alarms"] = alarm_section(scenario, alarms)
     metrics["report"]["events"] = sorted(
-        event_log(rec, fleet, scenario.ids, dt_s) + scenario_disturbances(scenario),
+        event_log(rec, fleet, scenario.ids, dt_s) + scenario_disturbances(scenario)
+        + [{"t_s": a.t_s, "what": f"alarm {a.state}: {a.what}"} for a in alarms],
         key=lambda e: (e["t_s"] is not None, e["t_s"] or 0.0))
     files = {
         "metrics.json": out_dir / "metrics.json",

@@ -20,8 +20,11 @@ from cpf import keys
 from cpf.errors import ScenarioError
 from cpf.proc import settle_heap, tame_malloc
 from cpf.scenario import Scenario, load_scenario
-from cpf.wire import max_payload_bytes
+from cpf.jsonmsg import from_obj, to_obj
+from cpf.wire import Telemetry, VehicleEvent, encode_json, max_payload_bytes
 from cpf.zbus import open_client
+from ground_station.alarms import AlarmRules, AlarmState, Liveliness
+from ground_station.alarms import step as alarm_step
 from ground_station.recorder.mcap_file import RECORDING_NAME, RERUN_NAME, McapSink
 from ground_station.recorder.views import Views
 
@@ -39,6 +42,18 @@ MALLOC_ARENAS = 2
 Zenoh's threads and freed on the loop. 1.8 million soak messages fed to a recorder
 process at 30,000/s: RSS +4-5 % with glibc's defaults (8 arenas: +5.3 %), +0.9 % with two arenas
 and a fixed mmap threshold."""
+
+
+LIVELINESS_SAMPLES = 4096
+"""Liveliness changes waiting for the loop (for the alarms)."""
+
+
+def _take_liveliness(subscriber) -> list[Liveliness]:
+    """The liveliness changes waiting on ``subscriber`` (None: none watched)."""
+    out = []
+    while subscriber is not None and (sample := subscriber.try_recv()) is not None:
+        out.append(Liveliness(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+    return out
 
 
 @dataclass(frozen=True)
@@ -103,6 +118,40 @@ def _scenario_header(scenario_path: str | None) -> tuple[str | None, dict | None
     return text, resolved, scenario
 
 
+class AlarmWatch:
+    """The recorder's alarms (``ground_station.alarms``): every telemetry and vehicle event it
+    records, and every liveliness change of the fleet, through the evaluator; each alarm raised
+    or cleared is written on ``keys.alarms`` (owner thread only)."""
+
+    def __init__(self, rules: AlarmRules, fleet: str) -> None:
+        self.rules, self.fleet = rules, fleet
+        self.state = AlarmState()
+        self.topic = keys.alarms(fleet)
+
+    def observe(self, sink: McapSink, obs) -> None:
+        self.state, events = alarm_step(self.rules, self.state, obs)
+        for event in events:
+            sink.write(time.time_ns(), self.topic, encode_json(to_obj(event)))
+
+    def on_record(self, sink: McapSink, kind: str, obj: dict | None) -> None:
+        """A message just recorded (its kind and decoded object: checked against its class)."""
+        if obj is None:
+            return
+        if kind == "telemetry":
+            self.observe(sink, from_obj(Telemetry, obj))
+        elif kind == "event":
+            self.observe(sink, from_obj(VehicleEvent, obj))
+
+
+def _query_op(q: zenoh.Query) -> str | None:
+    """The ``op`` of a query to ctl/recorder (None: a plain counts query)."""
+    try:
+        body = json.loads(q.payload.to_bytes()) if q.payload else None
+    except ValueError:
+        return None
+    return body.get("op") if isinstance(body, dict) else None
+
+
 def _counts_reply(sink: McapSink, intake: Intake | None = None) -> bytes:
     dropped = collections.Counter(sink.dropped)
     if intake is not None:
@@ -119,7 +168,8 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
            chunk_size: int = 256 * 1024, flush_interval_s: float = 1.0,
            views: bool = False, rerun_serve: bool = False, rerun_grpc_port: int = 9876,
            foxglove_ws_port: int | None = None,
-           foxglove_ws_host: str = "127.0.0.1") -> RecordSummary:
+           foxglove_ws_host: str = "127.0.0.1",
+           alarm_rules: AlarmRules | None = None) -> RecordSummary:
     """Record every sample under ``cpf/<fleet>/**`` into ``out_dir/run.mcap`` until ``stop``.
 
     ``ready`` is set once the subscriber and then the liveliness token
@@ -131,6 +181,10 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
     docstring). ``rerun_serve``: serve the Rerun view on ``rerun_grpc_port`` (all interfaces);
     ``foxglove_ws_port``: a Foxglove WebSocket server on ``foxglove_ws_host:port`` (0: any free
     port). Both servers print their address on stdout and stop before this returns.
+
+    ``alarm_rules``: the alarms evaluated on what is recorded (``AlarmWatch``; the fleet's
+    liveliness changes too), written on ``keys.alarms``; a query ``{"op": "alarm_rules"}`` on
+    ctl/recorder is answered with them (``cpf gs status`` evaluates the same ones).
     """
     text, resolved, scenario = _scenario_header(scenario_path)
     tame_malloc(MALLOC_ARENAS)        # before the session's threads allocate
@@ -145,6 +199,9 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
         queries.put(q)
 
     held: list[zenoh.Query] = []       # queries waiting for the puts that came before them
+    alarms = AlarmWatch(alarm_rules, fleet) if alarm_rules is not None and alarm_rules.enabled else None
+    liveliness = None                  # the fleet's liveliness changes (for the alarms)
+    rules_reply = json.dumps({"alarm_rules": alarm_rules.to_dict() if alarm_rules else None}).encode()
 
     def drain(sink: McapSink, lens: Views | None) -> int:
         """One pass: the samples waiting (written, then their views), then the queries that had
@@ -156,19 +213,30 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 held.append(queries.get_nowait())
             except queue.Empty:
                 break
+        changes = _take_liveliness(liveliness)   # before the samples: those came first
         batch = intake.take()
         waiting = len(batch)
         for t_ns, key, payload in batch:
             waiting -= 1
+            if alarms is not None and key == alarms.topic:
+                sink.dropped["reserved_key"] += 1       # the recorder's own alarms only
+                continue
             written = sink.write(t_ns, key, payload)
-            if written is not None and lens is not None and lens.keep_up(waiting):
+            if written is None:
+                continue
+            if alarms is not None:
+                alarms.on_record(sink, written[0], written[3])
+            if lens is not None and lens.keep_up(waiting):
                 kind, vehicle, data, obj, log_ns = written
                 lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
+        for change in changes:
+            alarms.observe(sink, change)
         if len(batch) < PASS_SAMPLES:          # the channel was emptied after they came
             while held:
                 q = held.pop(0)
                 try:
-                    q.reply(q.key_expr, _counts_reply(sink, intake))
+                    q.reply(q.key_expr, rules_reply if _query_op(q) == "alarm_rules"
+                            else _counts_reply(sink, intake))
                 finally:
                     q.drop()
         return len(batch)
@@ -193,6 +261,11 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 handles = [subscriber, session.declare_queryable(
                     keys.ctl(fleet, "recorder"), on_query, complete=True)]
                 handles.append(session.liveliness().declare_token(keys.alive(fleet, "recorder")))
+                if alarms is not None:
+                    liveliness = session.liveliness().declare_subscriber(
+                        keys.alive(fleet, "**"), zenoh.handlers.FifoChannel(LIVELINESS_SAMPLES),
+                        history=True)
+                    handles.insert(1, liveliness)
                 settle_heap()       # set up: the loop's collections skip all of it
                 if ready is not None:
                     ready.set()
@@ -203,8 +276,9 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                         lens.tick()
                     if sink.dirty:
                         sink.sync(time.monotonic() - sink.chunk_opened >= flush_interval_s)
-                for h in reversed(handles[1:]):     # the token, the queryable
+                for h in reversed(handles[1:]):     # the token, the queryable (the liveliness)
                     h.undeclare()
+                liveliness = None
                 while drain(sink, lens) == PASS_SAMPLES:   # what arrived before the stop
                     pass
                 subscriber.undeclare()       # (its channel goes with it)

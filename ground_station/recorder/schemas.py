@@ -1,7 +1,7 @@
 """What each channel of a recording holds: the kind of a key, its JSON Schema (from the message
 classes of ``cpf.wire``), and the JSON message recorded for a payload.
 
-Kinds: telemetry, event, disturb, links, clock (JSON messages, checked against their class),
+Kinds: telemetry, event, disturb, links, clock, alarm (JSON messages, checked against their class),
 state, cmd, acoustic (binary payloads, decoded and written as JSON), ``mavlink:<NAME>`` (the
 MAVLink dialect's schema), raw (a key that is not cpf's: the payload as hex). A payload that does
 not decode is recorded as ``{"raw_hex", "valid": false, "reason"}``, a form every channel's schema
@@ -13,13 +13,13 @@ from __future__ import annotations
 import functools
 
 from cpf import jsonmsg, keys
-from cpf.wire import (ClockTick, CommandMsg, LinkEvent, PacketDecoder, PacketRecord, RawRecord,
-                      SealedDecoder, StateMsg, Telemetry, Undecodable, VehicleEvent, decode_json,
-                      encode_json, schema_problem)
+from cpf.wire import (AlarmEvent, ClockTick, CommandMsg, LinkEvent, PacketDecoder, PacketRecord,
+                      RawRecord, SealedDecoder, StateMsg, Telemetry, Undecodable, VehicleEvent,
+                      decode_json, encode_json, schema_problem)
 
 MESSAGE_CLASSES = {"telemetry": Telemetry, "event": VehicleEvent, "links": LinkEvent,
                    "clock": ClockTick, "state": StateMsg, "cmd": CommandMsg, "acoustic": PacketRecord,
-                   "raw": RawRecord}
+                   "alarm": AlarmEvent, "raw": RawRecord}
 """The message class of each kind of channel cpf defines (disturb and mavlink: see schema_of)."""
 
 SCHEMAS = {kind: jsonmsg.json_schema(cls) for kind, cls in MESSAGE_CLASSES.items()}
@@ -27,7 +27,8 @@ CLASS_BY_TITLE = {schema["title"]: MESSAGE_CLASSES[kind] for kind, schema in SCH
 """Schema title (as a recording names it) -> message class."""
 
 _INVALID_PROPERTIES = jsonmsg.json_schema(Undecodable)["properties"]
-_JSON_KINDS = {"telemetry": Telemetry, "event": VehicleEvent, "links": LinkEvent, "clock": ClockTick}
+_JSON_KINDS = {"telemetry": Telemetry, "event": VehicleEvent, "links": LinkEvent, "clock": ClockTick,
+               "alarm": AlarmEvent}
 
 
 def channel_schema(schema: dict) -> dict:
@@ -58,6 +59,8 @@ def classify(fleet: str, key: str) -> tuple[str, int | None]:
         return "acoustic", None
     if kind in ("links", "clock"):
         return kind, None
+    if kind == "alarms":
+        return "alarm", None
     return "raw", None
 
 

@@ -1,19 +1,24 @@
 """What ``cpf gs status`` knows of a fleet, without any I/O: the snapshot types
 (``VehicleStatus``, ``FleetStatus``) and ``FleetModel``, which takes in liveliness changes,
 telemetry (one typed decode: ``cpf.wire.Telemetry``) and vehicle events and gives snapshots.
-A malformed message is counted in ``FleetModel.rejected`` and dropped.
+A malformed message is counted in ``FleetModel.rejected`` and dropped. With alarm rules
+(``ground_station.alarms``) the same inputs go through the alarm evaluator: the snapshot has
+the alarms raised now and the latest alarm events.
 """
 
 from __future__ import annotations
 
-from collections import Counter, OrderedDict
+from collections import Counter, OrderedDict, deque
 from dataclasses import dataclass, field
 
 from cpf import keys
-from cpf.jsonmsg import JsonDecoder
-from cpf.wire import Telemetry, VehicleEvent
+from cpf.jsonmsg import JsonDecoder, to_obj
+from cpf.wire import AlarmEvent, Telemetry, VehicleEvent
+from ground_station import alarms as alarm_eval
+from ground_station.alarms import Alarm, AlarmRules, AlarmState, Liveliness
 
 GAMMA_HISTORY_TICKS = 256      # per vehicle, to find a tick every vehicle has reported
+ALARM_LOG = 50                 # alarm events a snapshot keeps (the latest)
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,9 @@ class FleetStatus:
     coordination_t_s: float | None = None  # its mission time [s]
     coordination_gamma: dict[int, float] = field(default_factory=dict)  # gamma_i at that time
     coordination_error: float | None = None  # max_ij |gamma_i - gamma_j| [-]
+    alarm_rules: str | None = None           # what is watched (None: no alarm rules)
+    alarms: tuple[Alarm, ...] = ()           # raised now, oldest first
+    alarm_events: tuple[AlarmEvent, ...] = ()  # the latest raised / cleared, in order
 
     def vehicle(self, vid: int) -> VehicleStatus:
         return next(v for v in self.vehicles if v.vehicle == vid)
@@ -91,6 +99,9 @@ class FleetStatus:
                                  "gamma": {str(v): g for v, g in sorted(self.coordination_gamma.items())},
                                  "max_abs_gamma_diff": self.coordination_error},
                 "mission_over": self.mission_over,
+                "alarms": {"rules": self.alarm_rules,
+                           "active": [a.to_dict() for a in self.alarms],
+                           "events": [to_obj(e) for e in self.alarm_events]},
                 "vehicles": {str(v.vehicle): v.to_dict() for v in self.vehicles}}
 
     def renderable(self):
@@ -117,8 +128,11 @@ class FleetModel:
     """The fleet as its messages show it (owner thread only; liveliness through ``on_alive``,
     which the watcher calls under its lock)."""
 
-    def __init__(self, fleet: str) -> None:
+    def __init__(self, fleet: str, alarm_rules: AlarmRules | None = None) -> None:
         self.fleet = fleet
+        self.alarm_rules = alarm_rules
+        self.alarm_state = AlarmState()
+        self.alarm_log: deque[AlarmEvent] = deque(maxlen=ALARM_LOG)
         self.tokens: set[str] = set()
         self.seen_agents: set[int] = set()
         self.telemetry: dict[int, _Seen] = {}
@@ -136,6 +150,24 @@ class FleetModel:
                 self.seen_agents.add(vid)
         else:
             self.tokens.discard(key)
+
+    def observe(self, obs: alarm_eval.Observation) -> None:
+        """One input of the alarm evaluator (owner thread; liveliness changes after the
+        messages that came before them)."""
+        if self.alarm_rules is not None:
+            self.alarm_state, events = alarm_eval.step(self.alarm_rules, self.alarm_state, obs)
+            self.alarm_log.extend(events)
+
+    def on_liveliness(self, key: str, present: bool) -> None:
+        """A liveliness change, for the alarms (``on_alive`` keeps the tokens)."""
+        self.observe(Liveliness(key, present))
+
+    def alarm_snapshot(self) -> dict:
+        """The alarm fields of a FleetStatus."""
+        if self.alarm_rules is None:
+            return {}
+        return {"alarm_rules": self.alarm_rules.describe(), "alarms": self.alarm_state.raised(),
+                "alarm_events": tuple(self.alarm_log)}
 
     def on_telemetry(self, key: str, payload: bytes, now_s: float) -> None:
         """One telemetry payload received at monotonic time now_s [s]."""
@@ -157,6 +189,7 @@ class FleetModel:
         hist[tel.k] = (float(tel.t_s), float(tel.gamma), float(tel.gamma_dot))
         while len(hist) > GAMMA_HISTORY_TICKS:
             hist.popitem(last=False)
+        self.observe(tel)
 
     def on_event(self, key: str, payload: bytes) -> None:
         event = self.events.decode(payload)
@@ -167,6 +200,7 @@ class FleetModel:
             self.rejected["key_mismatch"] += 1
             return
         self.outcome[event.vehicle] = event.event
+        self.observe(event)
 
     def vehicles(self, tokens: set[str], seen_agents: set[int], now_s: float) -> tuple[VehicleStatus, ...]:
         """Every vehicle a token, a telemetry or a neighbour's table names."""

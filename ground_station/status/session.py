@@ -83,3 +83,21 @@ def ask_links(session: zenoh.Session, fleet: str, request: dict, timeout_s: floa
         if isinstance(reply, dict):
             return reply, None
     return {}, f"netem did not answer on {keys.ctl(fleet, 'links')} within {timeout_s:g} s"
+
+
+def ask_alarm_rules(session: zenoh.Session, fleet: str, timeout_s: float):
+    """The alarm rules the fleet's recorder evaluates (``ground_station.alarms.AlarmRules``),
+    asked on its ``ctl/recorder`` queryable; None if it has none or does not answer."""
+    from ground_station.alarms import AlarmRules
+
+    try:
+        replies = query(session, keys.ctl(fleet, "recorder"), b'{"op": "alarm_rules"}', timeout_s)
+    except zenoh.ZError:
+        return None
+    for payload in replies:
+        try:
+            rules = json.loads(payload).get("alarm_rules")
+            return AlarmRules.from_dict(rules) if rules is not None else None
+        except (ValueError, AttributeError):
+            continue
+    return None

@@ -11,21 +11,26 @@ import zenoh
 
 from cpf import keys
 from cpf.zbus import ZenohBus
+from ground_station.alarms import AlarmRules
 from ground_station.status.model import FleetModel, FleetStatus, coordination_point, role_id
-from ground_station.status.session import ask_links, endpoints
+from ground_station.status.session import ask_alarm_rules, ask_links, endpoints
 
 LINKS_QUERY_TIMEOUT_S = 2.0
+RULES_QUERY_TIMEOUT_S = 1.0     # the recorder's alarm rules [s]
 
 
 class FleetWatch:
     """Listens to one fleet on an open session and gives snapshots (``snapshot``)."""
 
-    def __init__(self, session: zenoh.Session, fleet: str, connect: Iterable[str] | None = None) -> None:
+    def __init__(self, session: zenoh.Session, fleet: str, connect: Iterable[str] | None = None,
+                 alarm_rules: AlarmRules | None = None) -> None:
         self.session, self.fleet = session, fleet
         self.endpoints = tuple(endpoints(connect))
         self.bus = ZenohBus(session)
-        self.model = FleetModel(fleet)
+        self.model = FleetModel(fleet, alarm_rules)
+        self._ask_rules = alarm_rules is None    # the recorder's, once it is up
         self._lock = threading.Lock()        # the model's tokens: written on the zenoh thread
+        self._changes: list[tuple[str, bool]] = []   # liveliness changes for the alarms
         self._liveliness = session.liveliness().declare_subscriber(
             keys.alive(fleet, "**"), self._on_alive, history=True)
         self.bus.subscribe(keys.telemetry(fleet, "*"),
@@ -34,21 +39,36 @@ class FleetWatch:
 
     # zenoh thread: record and return
     def _on_alive(self, sample: zenoh.Sample) -> None:
+        change = (str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
         with self._lock:
-            self.model.on_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            self.model.on_alive(*change)
+            self._changes.append(change)
+
+    def _take_in(self, timeout_s: float | None) -> None:
+        """The messages waiting (up to timeout_s for the first), then the liveliness changes
+        that had come before them (a token goes after its process's last message)."""
+        with self._lock:
+            changes, self._changes = self._changes, []
+            recorder_up = keys.alive(self.fleet, "recorder") in self.model.tokens
+        if self._ask_rules and recorder_up:          # the recorder's rules, once it is up
+            self._ask_rules = False
+            self.model.alarm_rules = ask_alarm_rules(self.session, self.fleet, RULES_QUERY_TIMEOUT_S)
+        self.bus.drain(timeout_s)
+        for key, present in changes:
+            self.model.on_liveliness(key, present)
 
     def listen(self, duration_s: float) -> None:
         """Take in what arrives for duration_s wall seconds."""
         deadline = time.monotonic() + duration_s
         while (left := deadline - time.monotonic()) > 0:
-            self.bus.drain(min(left, 0.05))
+            self._take_in(min(left, 0.05))
 
     def tokens(self) -> set[str]:
         with self._lock:
             return set(self.model.tokens)
 
     def snapshot(self, query_links: bool = True) -> FleetStatus:
-        self.bus.drain()
+        self._take_in(None)
         with self._lock:
             tokens, seen_agents = set(self.model.tokens), set(self.model.seen_agents)
         vehicles = self.model.vehicles(tokens, seen_agents, time.monotonic())
@@ -66,7 +86,8 @@ class FleetWatch:
             link_model=links.get("model"), cut=tuple(tuple(int(x) for x in e) for e in links.get("cut", ())),
             link_stats=dict(links.get("stats", {})), links_error=links_error,
             coordination_k=k_c, coordination_t_s=t_c, coordination_gamma=gammas,
-            coordination_error=(max(gammas.values()) - min(gammas.values())) if len(gammas) >= 2 else None)
+            coordination_error=(max(gammas.values()) - min(gammas.values())) if len(gammas) >= 2 else None,
+            **self.model.alarm_snapshot())
 
     def close(self) -> None:
         try:
