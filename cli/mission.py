@@ -127,10 +127,15 @@ def gains(
 ) -> None:
     """Certify coordination gains: spectra of Lemma 3, eq. (14), the Lemma 4 bound."""
     from analysis.certify import certify
-    from cpf.graph import parse_edges
-    from ground_station.gains import certificate_dict, certificate_text
+    from analysis.graph_checks import check_enumerable, check_graph
+    from ground_station.gains import certificate_dict, certificate_text, lmi_announce
 
-    cert = certify(parse_edges(edges), a1, a2, alpha=alpha, lmi=lmi)
+    ids, graph = check_graph(edges)
+    progress = None
+    if lmi:                   # every link subset: say how big and how long, then show progress
+        check_enumerable(graph)
+        progress = lmi_announce(len(ids), len(graph))
+    cert = certify(graph, a1, a2, alpha=alpha, lmi=lmi, progress=progress)
     typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
 
 
@@ -203,6 +208,9 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            views: bool = typer.Option(True, "--views/--no-views",
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
            plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           mavlink_base_port: Optional[int] = typer.Option(
+               None, "--mavlink-base-port", help="with --plant mavlink: vehicle i listens on UDP "
+                                                 "127.0.0.1:N+i (default: free ports)"),
            secure: Optional[Path] = typer.Option(
                None, "--secure", help="a `cpf secure init` directory: mutual TLS and access "
                                       "control, each service with its own certificate"),
@@ -222,6 +230,7 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     from cpf.checks import check_endpoint, check_listen_free, check_rt_priority
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission
+    from vehicle_agent.backend import backend_kind
 
     check_rt_priority(rt_priority)              # checked before anything starts
     listen = listen or (None if secure else "tcp/127.0.0.1:7447")
@@ -229,9 +238,10 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
         check_listen_free(check_endpoint(listen, "--listen", listen=True), "--listen")
     scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
     clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
-    if plant not in ("zenoh", "mavlink"):
-        raise ValueError(f"--plant {plant!r}: expected zenoh or mavlink")
+    if not backend_kind(plant).launchable:
+        raise ValueError(f"--plant {plant!r}: runs in-process only (cpf simulate)")
     serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen, secure_dir=secure,
-        hosts_file=hosts, host=host, rt_priority=rt_priority), quiet, fast_exit=True)
+        hosts_file=hosts, host=host, rt_priority=rt_priority,
+        mavlink_base_port=mavlink_base_port), quiet, fast_exit=True)

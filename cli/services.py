@@ -78,7 +78,8 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = VehicleOpt, clock: str = 
           zenoh_config: Optional[Path] = ZConfigOpt, fleet: Optional[str] = FleetOpt,
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="serve it as a MAVLink 2 vehicle on ENDPOINT (udpin:HOST:PORT, udpout:HOST:PORT, tcp:..., serial) instead of Zenoh"),
           signing_key: Optional[Path] = SigningKeyOpt,
-          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the system id whose commands are taken"),
+          controller_sysid: int = typer.Option(255, "--controller-sysid", help="MAVLink: the controller's system id (its setpoints are taken; it may command)"),
+          gcs_sysids: Optional[str] = typer.Option(None, "--gcs-sysids", help="MAVLink: LO-HI, the ground stations' system ids that may command (default 245-255)"),
           origin: Optional[str] = typer.Option(None, "--origin", help="MAVLink: LAT,LON,ALT of the NED origin [deg, deg, m]"),
           tlog: Optional[Path] = TlogOpt,
           rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
@@ -94,7 +95,7 @@ def plant(scenario: Path = ScenarioArg, vehicle: int = VehicleOpt, clock: str = 
         return serve(lambda stop: run_mavlink_plant(
             str(scenario), vehicle, mavlink, clock=clock, time_scale=time_scale, stop=stop,
             signing_key=str(signing_key) if signing_key else None, controller_sysid=controller_sysid,
-            origin=origin, tlog=str(tlog) if tlog else None), quiet)
+            gcs_sysids=gcs_sysids, origin=origin, tlog=str(tlog) if tlog else None), quiet)
     rt = runtime(scenario, clock, time_scale, connect, zenoh_config, fleet)
     serve(lambda stop: run_plant(str(scenario), vehicle, rt, stop), quiet)
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import sys
 import threading
-import time
 from collections.abc import Iterable
 
+from cpf.clock import MONOTONIC
 from cpf.zbus import file_endpoints
 from ground_station.status.model import FleetStatus
 from ground_station.alarms import AlarmRules
@@ -78,10 +78,10 @@ def _live(fleet, connect, as_json, refresh_s, stop, console, listen_s, zenoh_con
         name = fleet or discover_fleet(session, connect, listen_s)
         watch = FleetWatch(session, name, connect, alarm_rules)
         try:
-            deadline = time.monotonic() + listen_s
+            deadline = MONOTONIC.now() + listen_s
             watch.listen(min(listen_s, max(refresh_s, 0.1)))
-            while not watch.tokens() and not stop.is_set() and time.monotonic() < deadline:
-                watch.listen(min(refresh_s, max(0.0, deadline - time.monotonic())))
+            while not watch.tokens() and not stop.is_set() and MONOTONIC.now() < deadline:
+                watch.listen(min(refresh_s, max(0.0, deadline - MONOTONIC.now())))
             if not watch.tokens():
                 raise no_tokens(name)
             if as_json:          # a JSON line per refresh (for piping)

@@ -4,11 +4,11 @@ telemetry, vehicle events) and gives snapshots, asking netem for the link model.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Iterable
 
 import zenoh
 
+from cpf.clock import MONOTONIC
 from cpf import keys
 from cpf.zbus import ZenohBus
 from ground_station.alarms import AlarmRules
@@ -34,7 +34,7 @@ class FleetWatch:
         self._liveliness = session.liveliness().declare_subscriber(
             keys.alive(fleet, "**"), self._on_alive, history=True)
         self.bus.subscribe(keys.telemetry(fleet, "*"),
-                           lambda key, payload: self.model.on_telemetry(key, payload, time.monotonic()))
+                           lambda key, payload: self.model.on_telemetry(key, payload, MONOTONIC.now()))
         self.bus.subscribe(keys.events(fleet, "*"), self.model.on_event)
 
     # zenoh thread: record and return
@@ -59,8 +59,8 @@ class FleetWatch:
 
     def listen(self, duration_s: float) -> None:
         """Take in what arrives for duration_s wall seconds."""
-        deadline = time.monotonic() + duration_s
-        while (left := deadline - time.monotonic()) > 0:
+        deadline = MONOTONIC.now() + duration_s
+        while (left := deadline - MONOTONIC.now()) > 0:
             self._take_in(min(left, 0.05))
 
     def tokens(self) -> set[str]:
@@ -71,7 +71,7 @@ class FleetWatch:
         self._take_in(None)
         with self._lock:
             tokens, seen_agents = set(self.model.tokens), set(self.model.seen_agents)
-        vehicles = self.model.vehicles(tokens, seen_agents, time.monotonic())
+        vehicles = self.model.vehicles(tokens, seen_agents, MONOTONIC.now())
         netem = keys.alive(self.fleet, "netem") in tokens
         links: dict = {}
         links_error = None if netem else "netem is not running"
