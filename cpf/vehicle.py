@@ -131,6 +131,13 @@ def format_validation_error(err: ValidationError, prefix: str = "",
         msg = item["msg"].removeprefix("Value error, ")
         if item["type"] == "extra_forbidden":
             msg = "unknown key"
+        elif item["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            ctx = item.get("ctx") or {}     # a discriminated union: name the tag and the choices
+            tag = str(ctx.get("discriminator", "type")).strip("'")
+            key = f"{key}.{tag}" if key else tag
+            expected = str(ctx.get("expected_tags", "")).replace("'", "")
+            msg = (f"{ctx.get('tag')!r} is not one of {expected}" if item["type"] == "union_tag_invalid"
+                   else "missing" + (f" (one of {expected})" if expected else ""))
         lines.append(f"{key}: {msg}" if key else msg)
     return "; ".join(lines)
 

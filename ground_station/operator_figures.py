@@ -89,7 +89,9 @@ def timing_series(rec, fleet: str, ids) -> dict:
     return out
 
 
-def timing_figure(timing: dict, name: str):
+def timing_figure(timing: dict, name: str, clock_mode: str = "realtime"):
+    """(a) neighbour ages, (b) packet latency, (c) agent lateness and overruns: measured in a
+    realtime run; in lockstep every tick waits for the clock, and panel (c) says so."""
     fig = new_figure(TIMING_SIZE_IN)
     fig.set_layout_engine("constrained")
     ax_age, ax_lat, ax_late = fig.subplots(3, 1, sharex=True)
@@ -101,8 +103,9 @@ def timing_figure(timing: dict, name: str):
     if timing["latency"]:
         t, d = np.array(timing["latency"]).T
         ax_lat.plot(t, d, ls="none", marker=".", ms=2, color="C0", label="delivered packets")
+    realtime = clock_mode == "realtime"
     ax_over = ax_late.twinx()
-    for n, vid in enumerate(timing["late"]):
+    for n, vid in enumerate(timing["late"] if realtime else ()):
         if timing["late"][vid]:
             t, late = np.array(timing["late"][vid]).T
             ax_late.plot(t, late, color=f"C{n % 10}", lw=0.8, label=f"lateness {vid}")
@@ -111,7 +114,14 @@ def timing_figure(timing: dict, name: str):
             ax_over.plot(t, o, color=f"C{n % 10}", ls="--", lw=0.8, label=f"overruns {vid}")
     ax_age.set_title("(a) age of each neighbour's newest packet [s]")
     ax_lat.set_title("(b) packet latency (netem: delay of each delivered packet) [s]")
-    ax_late.set_title("(c) agent lateness [ms] (solid) and overruns (dashed, right axis) — realtime")
+    if realtime:
+        ax_late.set_title("(c) agent lateness [ms] (solid) and overruns (dashed, right axis)")
+    else:
+        ax_late.set_title("(c) agent lateness and overruns")
+        ax_late.text(0.5, 0.5, f"none in a {clock_mode} run: each tick waits for the clock",
+                     ha="center", va="center", transform=ax_late.transAxes, color="0.35")
+        ax_late.set_yticks([])
+        ax_over.set_yticks([])
     for a in (ax_age, ax_lat, ax_late):
         a.grid(True, lw=0.3)
         if a.get_legend_handles_labels()[0]:
@@ -152,7 +162,7 @@ def event_log(rec, fleet: str, ids, dt_s: float) -> list[dict]:
                 params = {k: v for k, v in m.items() if k != "type"}
                 t = None if rec.started_unix is None else max(0.0, log_ns / 1e9 - rec.started_unix)
                 events.append({"t_s": t, "what": f"disturbance sent live to plant {vid}: "
-                                                 f"{m['type']} {params}"})
+                                                 f"{m['type']} {spec_words(params)}"})
     events.sort(key=lambda e: (e["t_s"] is not None, e["t_s"] or 0.0))
     return events
 
@@ -163,7 +173,44 @@ def scenario_disturbances(scenario) -> list[dict]:
     for d in scenario.disturbances:
         spec = d.model_dump()
         t = spec.pop("t_s", None) if d.type == "push" else spec.pop("start_s")
-        rows.append({"t_s": t, "what": f"disturbance ({d.type}): {spec}"})
+        rows.append({"t_s": t, "what": f"disturbance ({d.type}): {spec_words(spec)}"})
+    return rows
+
+
+def spec_words(spec: dict) -> str:
+    """A disturbance's keys as an operator reads them: ``t_s=232.4, vehicle=1`` (numbers to
+    four significant digits, not 232.4425458908081)."""
+    def num(x) -> str:
+        if isinstance(x, float):
+            return f"{x:.4g}"
+        if isinstance(x, (list, tuple)):
+            return "[" + ", ".join(num(v) for v in x) + "]"
+        return str(x)
+
+    return ", ".join(f"{k}={num(v)}" for k, v in spec.items() if v is not None)
+
+
+def group_edge_changes(events: list[dict]) -> list[dict]:
+    """The event log as the report lists it: every event but the edges' ups and downs, which
+    come one row per edge (how many, from when to when) at the time of the first; those are
+    the link model's periodic changes and would bury the operator's events."""
+    edges: dict[str, list[dict]] = {}
+    rows = []
+    for e in events:
+        what = e["what"]
+        if what.startswith("edge ") and what.endswith((" up", " down")):
+            edges.setdefault(what.split()[1], []).append(e)
+        else:
+            rows.append(e)
+    for edge, changes in edges.items():
+        if len(changes) == 1:
+            rows.append(changes[0])
+            continue
+        downs = sum(c["what"].endswith(" down") for c in changes)
+        t0, t1 = changes[0]["t_s"], changes[-1]["t_s"]
+        rows.append({"t_s": t0, "what": f"edge {edge}: down {downs}, up {len(changes) - downs} "
+                                        f"times until t = {t1:.4g} s (the link model's changes)"})
+    rows.sort(key=lambda e: (e["t_s"] is not None, e["t_s"] or 0.0))
     return rows
 
 
@@ -172,5 +219,5 @@ def plot_vehicles(ts: MissionSeries, u_max: np.ndarray, path: str | Path,
     return save_figure(vehicles_figure(ts, u_max, events), path)
 
 
-def plot_timing(timing: dict, name: str, path: str | Path) -> Path:
-    return save_figure(timing_figure(timing, name), path)
+def plot_timing(timing: dict, name: str, path: str | Path, clock_mode: str = "realtime") -> Path:
+    return save_figure(timing_figure(timing, name, clock_mode), path)

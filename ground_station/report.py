@@ -41,8 +41,8 @@ from cpf.wire import AlarmEvent
 from ground_station.alarms import AlarmRules, alarm_table
 from ground_station.figures import plot_errors, plot_trajectories
 from ground_station.gains import CERTIFICATE_NAMES
-from ground_station.operator_figures import (event_log, plot_timing, plot_vehicles,
-                                             scenario_disturbances, timing_series)
+from ground_station.operator_figures import (event_log, group_edge_changes, plot_timing,
+                                             plot_vehicles, scenario_disturbances, timing_series)
 from ground_station.link_figure import plot_links
 from ground_station.recording import (Recording, divergence_from_recording, read_recording,
                                       recording_scenario, series_from_recording)
@@ -322,7 +322,7 @@ def render_markdown(metrics: dict) -> str:
             out.append("No alarm was raised.")
 
     out += ["", "## Event log", ""]
-    events = r.get("events") or []
+    events = group_edge_changes(r.get("events") or [])
     if events:
         out += ["| t [s] | event |", "|---|---|"]
         out += [f"| {'live' if e['t_s'] is None else _g(e['t_s'])} | {e['what'].replace('|', '/')} |"
@@ -412,7 +412,8 @@ def make_report(mcap_path: str | Path, out_dir: str | Path, *,
     plot_links(ts, files["links.png"], alpha_hat=metrics["alpha_measured"],
                T0_s=metrics["T0_measured"])
     plot_vehicles(ts, params.u_max, files["vehicles.png"], metrics["report"]["events"])
-    plot_timing(timing_series(rec, fleet, scenario.ids), scenario.name, files["timing.png"])
+    plot_timing(timing_series(rec, fleet, scenario.ids), scenario.name, files["timing.png"],
+                scenario.clock.mode)
     if scenario.link.channel is not None:           # the physical channel: measured vs model
         from cpf.acoustics import ChannelParams
         from ground_station.delivery_range import delivery_by_range, plot_delivery_by_range

@@ -68,9 +68,18 @@ def delay_sweep(scenario_path: str | Path, out_dir: str | Path, *,
 
 
 def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
-    from ground_station.figures import new_figure, save_figure
+    from ground_station.figures import save_figure
 
-    fig = new_figure((8.0, 5.0))
+    return save_figure(delay_sweep_figure(rows, title), path)
+
+
+def delay_sweep_figure(rows: list[dict], title: str):
+    """Coordination error against delay per estimator, the air times marked; the legend sits
+    beside the axes so that it hides no air-time label."""
+    from ground_station.figures import new_figure
+
+    fig = new_figure((9.5, 5.0))
+    fig.set_layout_engine("constrained")
     ax = fig.subplots()
     finite = [r["coordination_error"] for r in rows if r["coordination_error"] and not r["diverged"]]
     top = max(finite + [1.0]) * 10
@@ -94,5 +103,5 @@ def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
     ax.set_ylabel("coordination error, last 25 % (max |γ_i − γ_j|) [-]")
     ax.set_title(title)
     ax.grid(True, which="both", lw=0.3)
-    ax.legend(loc="lower right", fontsize="small")
-    return save_figure(fig, path)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    return fig

@@ -4,7 +4,7 @@ seed: 3
 rates: {control_hz: 10, plant_hz: 100}
 coordination: {v_L: 0.5, a1: 1.0, a2: 1.6}
 controller: {k_e: 800, delta1_m_s: -0.5, K_phi_scale: 0.2, K_z_scale: 1.0, kappa: 2000}
-vehicle_file: /work/main/deploy/vehicles/sirene.yaml
+vehicle_file: ../vehicles/sirene.yaml
 graph:
   edges: [[1, 2], [2, 3], [3, 4], [4, 5], [5, 1]]
 link:
