@@ -123,7 +123,12 @@ def open_session(cfg: zenoh.Config) -> zenoh.Session:
     try:
         return zenoh.open(cfg)
     except zenoh.ZError as exc:
+        from cpf.refusal import link_refusal
+
         where = ", ".join(config_endpoints(cfg)) or "(no endpoint configured)"
+        why = link_refusal(cfg, config_endpoints(cfg))
+        if why is not None:              # a router is there and refused this client
+            raise SessionError(f"cannot open a Zenoh session to {where}: {why}") from None
         reason = str(exc).split(" at /", 1)[0].strip().splitlines()[0] if str(exc) else "refused"
         raise SessionError(f"cannot open a Zenoh session to {where}: no router answers there, "
                            f"or it refused this client (TLS: no certificate, or one from another "

@@ -15,6 +15,7 @@ import zenoh
 
 from cpf import keys
 from cpf.errors import ConfigError
+from cpf.refusal import acl_denial
 from cpf.scenario import parse_disturbance
 from cpf.zbus import file_endpoints
 from ground_station.links import DISCOVERY_TIMEOUT_S, parse_params
@@ -50,10 +51,14 @@ def disturb_command(fleet: str | None, vehicle: int, kind: str, params: Iterable
             name = fleet or discover_fleet(session, connect, DISCOVERY_TIMEOUT_S)
             plant = keys.alive(name, "plant", vehicle)
             if not any(True for _ in session.liveliness().get(plant, timeout=2.0)):
-                return fail(f"no plant {vehicle} is running in fleet {name!r}")
+                return fail(acl_denial(zenoh_config, "liveliness_query", plant)
+                            or f"no plant {vehicle} is running in fleet {name!r}")
+            denied = acl_denial(zenoh_config, "put", keys.disturb(name, vehicle))
+            if denied:               # the router would drop it without a word
+                return fail(denied)
             session.put(keys.disturb(name, vehicle), json.dumps(message).encode(),
                         congestion_control=zenoh.CongestionControl.BLOCK)
     except FleetNotRunning as exc:
-        return fail(no_fleet_message(fleet, connect, exc))
+        return fail(no_fleet_message(fleet, connect, exc, zenoh_config))
     print(f"disturbance sent to plant {vehicle} of fleet {name!r}: {json.dumps(message)}")
     return 0

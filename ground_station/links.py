@@ -26,6 +26,7 @@ from collections.abc import Iterable
 from cpf import keys
 from cpf.scenario import parse_link
 from cpf.zbus import file_endpoints
+from cpf.refusal import acl_denial
 from ground_station.status import (FleetNotRunning, ask_links, discover_fleet, endpoints,
                                    no_fleet_message, open_session)
 
@@ -129,9 +130,12 @@ def links_command(fleet: str | None, op: str, *, connect: Iterable[str] | None, 
     try:
         with open_session(connect, zenoh_config) as session:
             name = fleet or discover_fleet(session, connect, DISCOVERY_TIMEOUT_S)
+            denied = acl_denial(zenoh_config, "query", keys.ctl(name, "links"))
+            if denied:
+                return fail(denied)
             reply, why = ask_links(session, name, request, QUERY_TIMEOUT_S)
     except FleetNotRunning as exc:
-        return fail(no_fleet_message(fleet, connect, exc))
+        return fail(no_fleet_message(fleet, connect, exc, zenoh_config))
     except ValueError as exc:
         return fail(f"error: {exc}")
     if why is not None:

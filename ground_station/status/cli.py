@@ -60,7 +60,7 @@ def status(fleet: str | None, *, connect: Iterable[str] | None, once: bool, as_j
         return _live(fleet, connect, as_json, refresh_s, stop, console, listen_s, zenoh_config,
                      alarm_rules)
     except FleetNotRunning as exc:
-        message = no_fleet_message(fleet, connect, exc)
+        message = no_fleet_message(fleet, connect, exc, zenoh_config)
         if as_json:          # a JSON consumer gets JSON, whatever happened
             console.out(json.dumps({"fleet": fleet, "running": False, "error": message}), highlight=False)
         print(f"cpf: {message}", file=sys.stderr, flush=True)

@@ -10,6 +10,7 @@ import zenoh
 
 from cpf import keys
 from cpf.errors import CpfError
+from cpf.refusal import acl_denial, link_refusal
 from cpf.zbus import client_config, default_endpoints, file_endpoints, query
 
 OPEN_TIMEOUT_MS = 1000         # a half-open endpoint (no Zenoh answering) fails after this long
@@ -17,7 +18,13 @@ OPEN_TIMEOUT_MS = 1000         # a half-open endpoint (no Zenoh answering) fails
 
 class FleetNotRunning(CpfError):
     """No fleet answers at the endpoint; the message is the reason (no router there, or no
-    liveliness token of the fleet)."""
+    liveliness token of the fleet). ``key``: the liveliness key expression that had no token
+    (None: no session); ``refused``: the router is there and refused this client (the message
+    says why: ``cpf.refusal``)."""
+
+    def __init__(self, message: str, *, key: str | None = None, refused: bool = False) -> None:
+        super().__init__(message)
+        self.key, self.refused = key, refused
 
 
 def endpoints(connect: Iterable[str] | None) -> list[str]:
@@ -34,6 +41,9 @@ def open_session(connect: Iterable[str] | None, zenoh_config: str | None = None)
     try:
         return zenoh.open(cfg)
     except zenoh.ZError as exc:
+        why = link_refusal(cfg, eps)
+        if why is not None:
+            raise FleetNotRunning(why, refused=True) from None
         raise FleetNotRunning("no router there") from exc
 
 
@@ -52,21 +62,31 @@ def discover_fleet(session: zenoh.Session, connect: Iterable[str] | None, timeou
     fleets = sorted({parsed.fleet for key in alive_tokens(session, "cpf/*/alive/**", timeout_s)
                      if (parsed := keys.parse(key)) is not None})
     if not fleets:
-        raise FleetNotRunning("no liveliness token under cpf/*/alive/**")
+        raise FleetNotRunning("no liveliness token under cpf/*/alive/**", key="cpf/*/alive/**")
     if len(fleets) > 1:
         raise ValueError(f"several fleets are running at {', '.join(endpoints(connect))}: "
                          f"{', '.join(fleets)}; pick one with --fleet")
     return fleets[0]
 
 
-def no_fleet_message(fleet: str | None, connect: Iterable[str] | None, reason: object) -> str:
-    """The one line: ``no fleet 'paper' is running at tcp/127.0.0.1:7447 (no router there)``."""
+def no_fleet_message(fleet: str | None, connect: Iterable[str] | None, reason: object,
+                     zenoh_config: str | None = None) -> str:
+    """The one line: ``no fleet 'paper' is running at tcp/127.0.0.1:7447 (no router there)``;
+    or, when that is what happened, the router's refusal of this client, or the access its
+    ACL denies this client's identity (``zenoh_config``: the client's secure configuration)."""
+    if isinstance(reason, FleetNotRunning):
+        if reason.refused:
+            return str(reason)
+        denied = reason.key and acl_denial(zenoh_config, "liveliness_query", reason.key)
+        if denied:
+            return denied
     which = "no fleet" if fleet is None else f"no fleet {fleet!r}"
     return f"{which} is running at {', '.join(endpoints(connect))} ({reason})"
 
 
 def no_tokens(fleet: str) -> FleetNotRunning:
-    return FleetNotRunning(f"no liveliness token under {keys.alive(fleet, '**')}")
+    key = keys.alive(fleet, "**")
+    return FleetNotRunning(f"no liveliness token under {key}", key=key)
 
 
 def ask_links(session: zenoh.Session, fleet: str, request: dict, timeout_s: float) -> tuple[dict, str | None]:

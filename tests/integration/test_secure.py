@@ -147,7 +147,8 @@ def test_attacks_with_valid_identities_reach_nobody(tmp_path, launch):
                               cwd=ROOT, capture_output=True, text=True, timeout=60)
 
     res = gs_links("plant-1", "down", "1-2")
-    assert res.returncode == 2 and "no netem is answering" in res.stderr, res.stderr
+    assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr   # named (issue 25 item 6)
+    assert f"access denied for plant-1 on {keys.ctl(fleet, 'links')} (query" in res.stderr
     res = gs_links("gs", "show", "--json")
     assert res.returncode == 0 and json.loads(res.stdout)["cut"] == [], res.stderr
     with _session(pki_dir, "plant-1", endpoint) as s:
