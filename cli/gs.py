@@ -157,6 +157,46 @@ def gs_disturb(vehicle: int = typer.Argument(..., metavar="VEHICLE", help="vehic
     raise typer.Exit(code)
 
 
+def _operator(op: str, vehicles, fleet, connect, zenoh_config, quiet) -> None:
+    from cpf.checks import check_client
+    from ground_station.command import operator_command
+
+    check_client(connect, zenoh_config)
+    with quiet_stdout(quiet):
+        code = operator_command(fleet, op, vehicles or [], connect=connect,
+                                zenoh_config=str(zenoh_config) if zenoh_config else None)
+    raise typer.Exit(code)
+
+
+VehiclesArg = typer.Argument(None, metavar="VEHICLES",
+                             help="vehicle ids (default: every agent that is alive)")
+
+
+@command(gs_app, "abort")
+def gs_abort(vehicles: Optional[list[int]] = VehiclesArg, fleet: Optional[str] = FleetOpt,
+             connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
+             quiet: bool = QuietOpt) -> None:
+    """All-stop: zero thrust from the agent's next tick to the end of the mission; waits for
+    each agent's acknowledgement (recorded as an event)."""
+    _operator("abort", vehicles, fleet, connect, zenoh_config, quiet)
+
+
+@command(gs_app, "hold")
+def gs_hold(vehicles: Optional[list[int]] = VehiclesArg, fleet: Optional[str] = FleetOpt,
+            connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
+            quiet: bool = QuietOpt) -> None:
+    """Zero thrust until ``cpf gs resume``; waits for each agent's acknowledgement."""
+    _operator("hold", vehicles, fleet, connect, zenoh_config, quiet)
+
+
+@command(gs_app, "resume")
+def gs_resume(vehicles: Optional[list[int]] = VehiclesArg, fleet: Optional[str] = FleetOpt,
+              connect: Optional[list[str]] = ConnectOpt, zenoh_config: Optional[Path] = ZConfigOpt,
+              quiet: bool = QuietOpt) -> None:
+    """Control again after ``cpf gs hold`` (not after an abort); waits for the acknowledgements."""
+    _operator("resume", vehicles, fleet, connect, zenoh_config, quiet)
+
+
 @command(gs_app, "links")
 def gs_links(op: str = typer.Argument(..., metavar="OP", help="show | down I-J | up I-J | set MODEL [KEY=VALUE ...] | partition 1,2/3 | heal"),
              args: Optional[list[str]] = typer.Argument(None, metavar="ARGS...", help="the edge, groups, or MODEL KEY=VALUE ... of OP"),

@@ -1,7 +1,7 @@
 """Key expressions of the bus, in one place (the in-memory bus and Zenoh use the same keys):
 the functions below build them, ``parse`` reads one back.
 
-    cpf/<fleet>/v/<id>/state | cmd | telemetry | event | disturb     per vehicle
+    cpf/<fleet>/v/<id>/state | cmd | telemetry | event | disturb | operator   per vehicle
     cpf/<fleet>/v/<id>/mavlink/<MESSAGE>                            relayed MAVLink
     cpf/<fleet>/acoustic/tx/<src> | idle/<src> | rx/<dst>/<src>     coordination packets
     cpf/<fleet>/net/links    cpf/<fleet>/clock                      netem
@@ -45,6 +45,11 @@ def mavlink(fleet: str, vid: int | str, message: str) -> str:
 def disturb(fleet: str, vid: int | str) -> str:
     """A disturbance sent live to vehicle vid's plant (JSON: a ``disturbances:`` entry)."""
     return f"cpf/{fleet}/v/{vid}/disturb"
+
+
+def operator(fleet: str, vid: int | str) -> str:
+    """The operator's commands to vehicle vid's agent (``cpf.wire.OperatorCommand``)."""
+    return f"cpf/{fleet}/v/{vid}/operator"
 
 
 def events(fleet: str, vid: int | str) -> str:
@@ -98,7 +103,7 @@ class Key(NamedTuple):
     name: str | None = None      # mavlink: the message; alive: the role; ctl: what
 
 
-VEHICLE_KINDS = ("state", "cmd", "telemetry", "event", "disturb")
+VEHICLE_KINDS = ("state", "cmd", "telemetry", "event", "disturb", "operator")
 """The last chunk of ``cpf/<fleet>/v/<id>/<kind>``."""
 
 

@@ -294,7 +294,8 @@ def decode_json(data: bytes) -> dict | None:
 ESTIMATORS = ("symmetric", "reference_rate", "reported_rate", "hold")
 TRANSMIT_MODES = ("periodic", "event")
 LINK_EVENTS = ("delivered", "dropped", "edge_up", "edge_down", "control")
-VEHICLE_EVENTS = ("finished", "diverged", "failed", "conflict")
+OPERATOR_OPS = ("abort", "hold", "resume")
+VEHICLE_EVENTS = ("finished", "diverged", "failed", "conflict") + OPERATOR_OPS   # + the acks
 ALARMS = ("link_silent", "e_norm", "depth", "envelope_margin", "process_lost")
 ALARM_STATES = ("raised", "cleared")
 
@@ -352,6 +353,15 @@ class VehicleEvent:
     t_s: float = doc("mission time [s]")
     vehicle: int = doc("vehicle id")
     what: str = doc("the quantity and its limit, or the failure or conflict in one line")
+
+
+@message("cpf.OperatorCommand", "The operator's command to a vehicle's agent (cpf gs abort, "
+         "hold, resume); acknowledged by a VehicleEvent of the same name.")
+@dataclass(kw_only=True, slots=True)
+class OperatorCommand:
+    """Ground station -> agent (``keys.operator``; see ``vehicle_agent.operator``)."""
+
+    op: str = doc("abort: zero thrust to the end; hold: zero thrust until resume", enum=OPERATOR_OPS)
 
 
 @message("cpf.AlarmEvent", "An alarm of the ground station raised or cleared (a threshold of "

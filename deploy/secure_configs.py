@@ -138,7 +138,8 @@ def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None,
         return Grants(
             publish=(keys.cmd(f, v), keys.acoustic_tx(f, v), keys.acoustic_idle(f, v),
                      keys.telemetry(f, v), keys.events(f, v), *relayed),
-            subscribe=(keys.state(f, v), keys.acoustic_rx(f, v, "*"), keys.clock(f)),
+            subscribe=(keys.state(f, v), keys.acoustic_rx(f, v, "*"), keys.clock(f),
+                       keys.operator(f, v)),        # the ground station's abort/hold/resume
             token=(keys.alive(f, "agent", v),), watch=alive_all)
     if role == "plant" and not kind.plant_on_bus:
         return Grants()              # e.g. a MAVLink vehicle: not on the bus at all
@@ -161,8 +162,9 @@ def grants_for(name: str, role: str, fleet: str, vehicle: int | None = None,
     if role == "gs":
         # status discovers a running fleet with a liveliness query on cpf/*/alive/**
         # and the only identity that may put a live disturbance on a plant
-        return Grants(publish=(keys.disturb(f, "*"),), subscribe=(f"cpf/{f}/**",),
-                      watch=alive_all + ("cpf/*/alive/**",), ask=(keys.ctl(f, "**"),))
+        # and operator commands (abort, hold, resume) to the agents
+        return Grants(publish=(keys.disturb(f, "*"), keys.operator(f, "*")),
+                      subscribe=(f"cpf/{f}/**",), watch=alive_all + ("cpf/*/alive/**",), ask=(keys.ctl(f, "**"),))
     if role == "launch":
         # and ask the recorder whether it has the last messages before stopping it
         return Grants(watch=alive_all, ask=(keys.ctl(f, "recorder"),))

@@ -272,7 +272,9 @@ def _telemetry(rules: AlarmRules, state: AlarmState, tel: Telemetry) -> tuple[Al
 
 def _vehicle_event(rules: AlarmRules, state: AlarmState,
                    event: VehicleEvent) -> tuple[AlarmState, list[_Check]]:
-    return replace(state, t_s=max(state.t_s, float(event.t_s)), ended=state.ended | {event.vehicle},
+    ends = event.event in ("finished", "diverged", "failed")    # not a conflict, not an ack
+    return replace(state, t_s=max(state.t_s, float(event.t_s)),
+                   ended=state.ended | ({event.vehicle} if ends else set()),
                    diverged=state.diverged or event.event == "diverged",
                    agents=state.agents | {event.vehicle}), []
 

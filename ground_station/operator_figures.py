@@ -148,7 +148,8 @@ def event_log(rec, fleet: str, ids, dt_s: float) -> list[dict]:
                                              f"{'up' if ev == 'edge_up' else 'down'}"})
     for vid in ids:
         for m in rec.messages.get(keys.events(fleet, vid), []):
-            if isinstance(m.get("t_s"), (int, float)) and m.get("event") in ("diverged", "finished"):
+            if isinstance(m.get("t_s"), (int, float)) and m.get("event") in (
+                    "diverged", "finished", "abort", "hold", "resume"):   # and the operator's
                 events.append({"t_s": m["t_s"], "what": f"vehicle {vid} {m['event']}: {m.get('what', '')}"})
         ticks = sorted(m["k"] for m in rec.messages.get(keys.telemetry(fleet, vid), [])
                        if isinstance(m.get("k"), int) and not isinstance(m.get("k"), bool))

@@ -23,6 +23,7 @@ from cpf.timeseries.rows import TickRows
 from cpf.wire import AcousticIdle, ClockTick, CoordinationPacket
 from vehicle_agent.envelope import Divergence
 from vehicle_agent.fleet import FleetAgents
+from vehicle_agent.operator import OperatorInbox, hold_commands
 
 
 class Inboxes:
@@ -117,15 +118,20 @@ class Outputs(Protocol):
     def telemetry(self, rows: TickRows, extras: TickExtras) -> None: ...
     def diverged_at(self, d: Divergence) -> None: ...
     def event(self, event: str, t_s: float, what: str) -> None: ...
+    def acknowledge(self, vehicle: int, op: str, t_s: float, what: str) -> None: ...
 
 
 class AgentsNode:
     """The fleet step as a node; ``gate`` (lockstep agent process): netem's clock;
-    ``realtime``: (mission clock, plant period [s]) when the node runs on deadlines."""
+    ``realtime``: (mission clock, plant period [s]) when the node runs on deadlines;
+    ``operator``: the operator's abort/hold/resume (``vehicle_agent.operator``), taken at the
+    start of each tick and acknowledged, a stopped vehicle's commands zero."""
 
     def __init__(self, fleet: FleetAgents, plant, bus, inbox: Inboxes, outputs: Outputs, *,
-                 gate: ClockGate | None = None, realtime=None, name: str = "agents") -> None:
+                 gate: ClockGate | None = None, realtime=None, name: str = "agents",
+                 operator: OperatorInbox | None = None) -> None:
         self.fleet, self.plant, self.bus, self.inbox = fleet, plant, bus, inbox
+        self.operator = operator
         self.outputs, self.gate, self.realtime, self.name = outputs, gate, realtime, name
         self.ticker = None                    # realtime: set by the loop (overruns, lateness)
         self.epoch = None                     # realtime: the EpochListener (its conflicts)
@@ -162,7 +168,12 @@ class AgentsNode:
         if tick.diverged is not None:
             self.outputs.diverged_at(tick.diverged)
             return Ended("diverged", k, tick.diverged.line())
-        self.plant.send_command(k, t_s, tick.u_cmd)
+        u_cmd = tick.u_cmd
+        if self.operator is not None:
+            for n, op, what in self.operator.take():
+                self.outputs.acknowledge(self.fleet.agents[n].vid, op, t_s, f"tick {k}: {what}")
+            u_cmd = hold_commands(u_cmd, self.operator.modes)
+        self.plant.send_command(k, t_s, u_cmd)
         self.outputs.packets(k, tick.packets)
         extras = None
         if self.outputs.detail:         # what a telemetry message says beyond the rows
@@ -245,6 +256,13 @@ class BusOutputs:
         for vid in self.agents.ids:
             self.bus.publish(keys.events(self.fleet, vid), jsonmsg.encode(VehicleEvent(
                 event=event, t_s=t_s, vehicle=vid, what=what)))
+
+    def acknowledge(self, vehicle: int, op: str, t_s: float, what: str) -> None:
+        """An operator command taken (``vehicle_agent.operator``): a VehicleEvent named by it."""
+        from cpf.wire import VehicleEvent
+
+        self.bus.publish(keys.events(self.fleet, vehicle), jsonmsg.encode(VehicleEvent(
+            event=op, t_s=t_s, vehicle=vehicle, what=what)))
 
     def finished(self, t_s: float, ticks: int) -> None:
         from cpf.wire import VehicleEvent

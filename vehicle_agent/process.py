@@ -35,6 +35,7 @@ from vehicle_agent.control import warm_up
 from vehicle_agent.fleet import FleetAgents
 from vehicle_agent.mission_setup import check_mission, initial_gamma
 from vehicle_agent.node import AgentsNode, BusOutputs, ClockGate, Inboxes
+from vehicle_agent.operator import OperatorInbox
 
 EXIT_DIVERGED = 3
 START_TIMEOUT_S = 60.0     # the plant's first state
@@ -84,7 +85,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
             fleet.agents[0].gamma = float(initial_gamma(sc, fleet_paths, at)[sc.ids.index(vehicle)])
         outputs = BusOutputs(bus, rt.fleet, fleet, lockstep)
         outputs.opening(fleet.opening_packets())
-        node = AgentsNode(fleet, backend, bus, inbox, outputs, gate=gate, name=f"agent {vehicle}")
+        node = AgentsNode(fleet, backend, bus, inbox, outputs, gate=gate, name=f"agent {vehicle}",
+                          operator=OperatorInbox(bus, rt.fleet, (vehicle,)))
         settle_heap()                       # set up: the loop's collections skip all of it
         if lockstep:
             ended = run_lockstep(node, range(K), fleet.laws.dt_s, stop, stall_s=sc.clock.stall_s)

@@ -13,13 +13,13 @@ from __future__ import annotations
 import functools
 
 from cpf import jsonmsg, keys
-from cpf.wire import (AlarmEvent, ClockTick, CommandMsg, LinkEvent, PacketDecoder, PacketRecord,
-                      RawRecord, SealedDecoder, StateMsg, Telemetry, Undecodable, VehicleEvent,
+from cpf.wire import (AlarmEvent, ClockTick, CommandMsg, LinkEvent, OperatorCommand, PacketDecoder,
+                      PacketRecord, RawRecord, SealedDecoder, StateMsg, Telemetry, Undecodable, VehicleEvent,
                       decode_json, encode_json, schema_problem)
 
 MESSAGE_CLASSES = {"telemetry": Telemetry, "event": VehicleEvent, "links": LinkEvent,
                    "clock": ClockTick, "state": StateMsg, "cmd": CommandMsg, "acoustic": PacketRecord,
-                   "alarm": AlarmEvent, "raw": RawRecord}
+                   "alarm": AlarmEvent, "operator": OperatorCommand, "raw": RawRecord}
 """The message class of each kind of channel cpf defines (disturb and mavlink: see schema_of)."""
 
 SCHEMAS = {kind: jsonmsg.json_schema(cls) for kind, cls in MESSAGE_CLASSES.items()}
@@ -28,7 +28,7 @@ CLASS_BY_TITLE = {schema["title"]: MESSAGE_CLASSES[kind] for kind, schema in SCH
 
 _INVALID_PROPERTIES = jsonmsg.json_schema(Undecodable)["properties"]
 _JSON_KINDS = {"telemetry": Telemetry, "event": VehicleEvent, "links": LinkEvent, "clock": ClockTick,
-               "alarm": AlarmEvent}
+               "alarm": AlarmEvent, "operator": OperatorCommand}
 
 
 def channel_schema(schema: dict) -> dict:

@@ -18,6 +18,7 @@ from ground_station import alarms as alarm_eval
 from ground_station.alarms import Alarm, AlarmRules, AlarmState, Liveliness
 
 GAMMA_HISTORY_TICKS = 256      # per vehicle, to find a tick every vehicle has reported
+OUTCOMES = ("finished", "diverged", "failed")   # the events that end a vehicle's mission
 ALARM_LOG = 50                 # alarm events a snapshot keeps (the latest)
 
 
@@ -199,7 +200,8 @@ class FleetModel:
         if parsed is None or parsed.kind != "event" or parsed.vehicle != event.vehicle:
             self.rejected["key_mismatch"] += 1
             return
-        self.outcome[event.vehicle] = event.event
+        if event.event in OUTCOMES:              # not an operator's acknowledgement
+            self.outcome[event.vehicle] = event.event
         self.observe(event)
 
     def vehicles(self, tokens: set[str], seen_agents: set[int], now_s: float) -> tuple[VehicleStatus, ...]:

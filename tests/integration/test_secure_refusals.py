@@ -13,6 +13,7 @@ from rich.console import Console
 
 from cpf.zbus import SessionError, client_config, open_session
 from deploy.secure_configs import secure_init
+from ground_station.command import operator_command
 from ground_station.links import links_command
 from ground_station.status import status
 
@@ -61,6 +62,12 @@ def test_an_identity_the_acl_denies_is_named_with_the_key(secure_router, capsys)
     assert links_command("paper", "show", connect=None, console=console,
                          zenoh_config=str(agent)) == 2
     assert "access denied for agent-1 on cpf/paper/ctl/links (query" in capsys.readouterr().err
+    # only the ground station's identity may command the agents (issue 25 item 10)
+    assert operator_command("paper", "abort", [1], connect=None, zenoh_config=str(agent)) == 2
+    assert "access denied for agent-1 on cpf/paper/v/1/operator (put" in capsys.readouterr().err
+    assert operator_command("paper", "abort", [1], connect=None,
+                            zenoh_config=str(pki / "gs" / "zenoh.json5")) == 2
+    assert "no agent of vehicle 1 is running in fleet 'paper'" in capsys.readouterr().err
     # the ground station's own identity may: no fleet runs, and that is what it hears
     line = _status_line(capsys, None, pki / "gs" / "zenoh.json5")
     assert "no fleet is running" in line and "no liveliness token" in line
