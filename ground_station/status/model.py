@@ -44,6 +44,7 @@ class VehicleStatus:
     estimator: str | None = None     # coordination.estimator the agent runs
     transmit_mode: str | None = None # periodic | event
     packets_sent: int | None = None  # coordination packets sent up to tick k
+    operator: str | None = None      # "hold" | "abort" acknowledged by the agent (None: runs)
 
     @property
     def packets_saved(self) -> float | None:
@@ -61,7 +62,7 @@ class VehicleStatus:
                 "telemetry_age_s": self.telemetry_age_s, "outcome": self.outcome,
                 "estimator": self.estimator,
                 "transmit_mode": self.transmit_mode, "packets_sent": self.packets_sent,
-                "packets_saved": self.packets_saved}
+                "packets_saved": self.packets_saved, "operator": self.operator}
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,7 @@ class FleetModel:
         self.telemetry: dict[int, _Seen] = {}
         self.gamma: dict[int, OrderedDict] = {}
         self.outcome: dict[int, str] = {}
+        self.operator: dict[int, str | None] = {}   # the operator's hold / abort, acknowledged
         self.decoder = JsonDecoder(Telemetry)
         self.events = JsonDecoder(VehicleEvent)
         self.rejected: Counter = Counter()   # besides the decoders': key_mismatch, ages_key
@@ -202,6 +204,8 @@ class FleetModel:
             return
         if event.event in OUTCOMES:              # not an operator's acknowledgement
             self.outcome[event.vehicle] = event.event
+        elif event.event in ("abort", "hold", "resume") and self.operator.get(event.vehicle) != "abort":
+            self.operator[event.vehicle] = None if event.event == "resume" else event.event
         self.observe(event)
 
     def vehicles(self, tokens: set[str], seen_agents: set[int], now_s: float) -> tuple[VehicleStatus, ...]:
@@ -214,7 +218,8 @@ class FleetModel:
         for vid in sorted(agents | plants | seen):
             last = self.telemetry.get(vid)
             common = dict(vehicle=vid, alive=vid in agents, lost=vid not in agents and vid in seen,
-                          plant_alive=vid in plants, outcome=self.outcome.get(vid))
+                          plant_alive=vid in plants, outcome=self.outcome.get(vid),
+                          operator=self.operator.get(vid))
             if last is None:
                 out.append(VehicleStatus(**common))
                 continue

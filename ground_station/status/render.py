@@ -35,6 +35,8 @@ def _fmt(value, spec: str) -> str:
 
 
 def agent_state(v: VehicleStatus) -> str:
+    if v.alive and v.operator is not None:       # the operator's hold or abort: zero thrust
+        return "[yellow]HELD[/]" if v.operator == "hold" else "[red]ABORTED[/]"
     if v.alive:
         return "[green]alive[/]"
     if v.outcome == "finished":

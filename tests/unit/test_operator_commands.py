@@ -46,8 +46,8 @@ def test_the_inbox_takes_commands_in_order_and_counts_junk():
 
 
 def test_an_acknowledgement_does_not_end_the_vehicles_mission():
-    """gs status and the alarms read the acks off the event key: an abort is not 'finished',
-    and an agent lost after its abort is still a lost process."""
+    """gs status and the alarms read the acks off the event key: an abort is not 'finished'
+    (gs status says ABORTED), and an agent lost after its abort is still a lost process."""
     from cpf.wire import VehicleEvent
     from ground_station.alarms import AlarmRules, Liveliness, run
     from ground_station.status import FleetModel
@@ -57,9 +57,28 @@ def test_an_acknowledgement_does_not_end_the_vehicles_mission():
     model.on_event(keys.events("f", 2), orjson.dumps(
         {"event": "abort", "t_s": 1.0, "vehicle": 2, "what": "tick 10: aborted"}))
     (two,) = model.vehicles(set(model.tokens), model.seen_agents, 2.0)
-    assert two.outcome is None and two.alive
+    assert two.outcome is None and two.alive and two.operator == "abort"
+    from ground_station.status.render import agent_state
+    assert agent_state(two) == "[red]ABORTED[/]"
     token = keys.alive("f", "agent", 2)
     _, events = run(AlarmRules(process_lost=True), [
         Liveliness(token, True), VehicleEvent(event="abort", t_s=1.0, vehicle=2, what="tick 10"),
         Liveliness(token, False)])
     assert [(e.alarm, e.subject, e.state) for e in events] == [("process_lost", "agent 2", "raised")]
+
+
+def test_gs_status_says_held_until_resumed():
+    from ground_station.status import FleetModel
+    from ground_station.status.render import agent_state
+
+    model = FleetModel("f")
+    model.on_alive(keys.alive("f", "agent", 1), True)
+
+    def ack(op):
+        model.on_event(keys.events("f", 1), orjson.dumps(
+            {"event": op, "t_s": 1.0, "vehicle": 1, "what": "tick 10"}))
+        return agent_state(model.vehicles(set(model.tokens), model.seen_agents, 2.0)[0])
+
+    assert ack("hold") == "[yellow]HELD[/]"
+    assert ack("resume") == "[green]alive[/]"
+    assert ack("abort") == "[red]ABORTED[/]" and ack("resume") == "[red]ABORTED[/]"
