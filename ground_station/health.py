@@ -9,7 +9,8 @@ vehicle's telemetry present); ``complete``; per vehicle ``ticks_reported``, ``ov
 dropped, by reason); ``failed`` and ``lost`` processes (from the launcher); ``events``: what the
 agents reported (``failed``: e.g. a lockstep stall, with who waited for what; ``conflict``: e.g.
 two clock messages for one tick, two mission epochs), each ``{vehicle, event, t_s, what}``;
-``degraded``: the reasons, empty when the run is sound.
+``degraded``: the reasons, empty when the run is sound; ``operator``: the operator's abort,
+hold and resume the agents acknowledged (named in the last line too).
 
 Thresholds: a run is degraded when its series covers less than ``MIN_COVERAGE`` of the planned
 ticks, when some vehicle overran more than ``MAX_OVERRUN_FRACTION`` of its ticks, when a
@@ -68,7 +69,18 @@ def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: in
     degraded += sorted({f"vehicle {e['vehicle']}: {e['event']}: {e['what']}" for e in events})
     return {"clock": clock, "ticks_planned": planned, "ticks_covered": int(ticks_covered),
             "complete": ticks_covered >= planned, "vehicles": vehicles,
-            "failed": list(failed), "lost": list(lost), "events": events, "degraded": degraded}
+            "failed": list(failed), "lost": list(lost), "events": events, "degraded": degraded,
+            "operator": operator_events(rec, scenario, fleet)}
+
+
+def operator_events(rec: Recording, scenario: Scenario, fleet: str) -> list[dict]:
+    """The operator's commands the agents acknowledged (``cpf gs abort|hold|resume``), in
+    time order, each {vehicle, event, t_s, what}: not a degradation, but the run's numbers
+    after an abort are not the mission's."""
+    out = [{"vehicle": vid, "event": m.event, "t_s": float(m.t_s), "what": str(m.what)[:300]}
+           for vid in scenario.ids for m in rec.typed(keys.events(fleet, vid), VehicleEvent)
+           if m.event in ("abort", "hold", "resume") and m.vehicle == vid]
+    return sorted(out, key=lambda e: (e["t_s"], e["vehicle"]))
 
 
 def agent_events(rec: Recording, scenario: Scenario, fleet: str) -> list[dict]:
@@ -90,6 +102,13 @@ def summary_line(run: dict) -> str:
     numbers = (f"{run['ticks_covered']}/{run['ticks_planned']} ticks"
                + (f", overruns up to {100 * worst['overrun_fraction']:.0f} % of ticks" if worst else "")
                + (f", lateness up to {max(late):.0f} ms" if late else ""))
+    said: dict[str, list] = {}
+    for e in run.get("operator", ()):
+        said.setdefault(e["event"], []).append(e)
+    if said:                        # e.g. "; the operator: abort of 1, 2, 3 from t = 20.1 s"
+        numbers += "; the operator: " + ", ".join(
+            f"{op} of {', '.join(str(e['vehicle']) for e in es)} from t = {es[0]['t_s']:.4g} s"
+            for op, es in said.items())
     if run["degraded"]:
         return f"cpf launch: run DEGRADED ({numbers}): " + "; ".join(run["degraded"])
     return f"cpf launch: run ok ({numbers})"

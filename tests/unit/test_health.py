@@ -47,3 +47,20 @@ def test_overruns_partial_coverage_and_lost_processes_degrade_the_run():
     assert "vehicle 1 overran" in text and "covers 2000 of 4000" in text and "agent-3 lost" in text
     line = summary_line(run)
     assert line.startswith("cpf launch: run DEGRADED") and "8000 ms" in line
+
+
+def test_the_operators_commands_are_named_in_the_last_line():
+    """Issue 25 item 10: an aborted run says so (it is not degraded for it)."""
+    sc = load_scenario(SCENARIOS / "paper.yaml")
+    K = int(sc.duration_s * sc.rates.control_hz)
+    rec = _rec({v: _tel(K) for v in sc.ids})
+    for vid in sc.ids:
+        rec.messages[f"cpf/f/v/{vid}/event"] = [
+            {"event": "abort", "t_s": 20.1 + vid / 10, "vehicle": vid, "what": "tick 201: aborted"}]
+    rec.messages["cpf/f/v/2/event"].insert(0, {"event": "hold", "t_s": 5.0, "vehicle": 2,
+                                                "what": "tick 50: holding"})
+    run = run_health(rec, sc, "f", K, clock="realtime")
+    assert run["degraded"] == [] and [e["event"] for e in run["operator"]] == [
+        "hold", "abort", "abort", "abort"]
+    assert summary_line(run).endswith(
+        "; the operator: hold of 2 from t = 5 s, abort of 1, 2, 3 from t = 20.2 s)")
