@@ -19,7 +19,11 @@ def _rec(telemetry: dict[int, list[dict]]) -> Recording:
 
 
 def _tel(K, overrun_every=0, late_ms=1.0, rejected=None):
-    return [{"k": k, "overruns": (k // overrun_every if overrun_every else 0), "late_ms": late_ms,
+    """Telemetry messages as the recording holds them (whole ``cpf.wire.Telemetry`` objects:
+    the health reads them typed)."""
+    return [{"vehicle": 1, "k": k, "t_s": k / 10, "gamma": 0.0, "gamma_dot": 0.5, "z": 0.0,
+             "p_ned_m": [0.0, 0.0, 0.0], "e_norm_m": 0.0, "heard": [], "ages_s": {},
+             "overruns": (k // overrun_every if overrun_every else 0), "late_ms": late_ms,
              "rejected": rejected or {}} for k in range(K)]
 
 
