@@ -1,10 +1,11 @@
 """Key expressions of the bus, in one place (the in-memory bus and Zenoh use the same keys):
 the functions below build them, ``parse`` reads one back.
 
-    cpf/<fleet>/v/<id>/state | cmd | telemetry | event | disturb     per vehicle
+    cpf/<fleet>/v/<id>/state | cmd | telemetry | event | disturb | operator   per vehicle
     cpf/<fleet>/v/<id>/mavlink/<MESSAGE>                            relayed MAVLink
     cpf/<fleet>/acoustic/tx/<src> | idle/<src> | rx/<dst>/<src>     coordination packets
     cpf/<fleet>/net/links    cpf/<fleet>/clock                      netem
+    cpf/<fleet>/gs/alarms                                           recorded alarms
     cpf/<fleet>/alive/<role>[/<id>]    cpf/<fleet>/ctl/<what>       tokens, queryables
 """
 
@@ -46,6 +47,11 @@ def disturb(fleet: str, vid: int | str) -> str:
     return f"cpf/{fleet}/v/{vid}/disturb"
 
 
+def operator(fleet: str, vid: int | str) -> str:
+    """The operator's commands to vehicle vid's agent (``cpf.wire.OperatorCommand``)."""
+    return f"cpf/{fleet}/v/{vid}/operator"
+
+
 def events(fleet: str, vid: int | str) -> str:
     """A vehicle's mission events (``cpf.wire.EVENT_SCHEMA``: divergence)."""
     return f"cpf/{fleet}/v/{vid}/event"
@@ -61,6 +67,12 @@ def links(fleet: str) -> str:
 
 def clock(fleet: str) -> str:
     return f"cpf/{fleet}/clock"
+
+
+def alarms(fleet: str) -> str:
+    """The ground station's alarm events (``cpf.wire.AlarmEvent``), as the recorder writes them
+    into a recording (not a key anyone publishes on)."""
+    return f"cpf/{fleet}/gs/alarms"
 
 
 def alive(fleet: str, role: str, vid: int | str | None = None) -> str:
@@ -81,7 +93,7 @@ def fleet_name(name: str) -> str:
 
 class Key(NamedTuple):
     """A key of the bus read back (``parse``). ``kind``: one of VEHICLE_KINDS, "mavlink",
-    "acoustic_tx", "acoustic_idle", "acoustic_rx", "links", "clock", "alive", "ctl"."""
+    "acoustic_tx", "acoustic_idle", "acoustic_rx", "links", "clock", "alarms", "alive", "ctl"."""
 
     fleet: str
     kind: str
@@ -91,7 +103,7 @@ class Key(NamedTuple):
     name: str | None = None      # mavlink: the message; alive: the role; ctl: what
 
 
-VEHICLE_KINDS = ("state", "cmd", "telemetry", "event", "disturb")
+VEHICLE_KINDS = ("state", "cmd", "telemetry", "event", "disturb", "operator")
 """The last chunk of ``cpf/<fleet>/v/<id>/<kind>``."""
 
 
@@ -132,6 +144,8 @@ def parse(key: str) -> Key | None:
         return Key(fleet, "links")
     if rest == ["clock"]:
         return Key(fleet, "clock")
+    if rest == ["gs", "alarms"]:
+        return Key(fleet, "alarms")
     if head == "alive" and n in (2, 3) and rest[1]:
         vid = _vid(rest[2]) if n == 3 else None
         if n == 3 and vid is None:

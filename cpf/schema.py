@@ -128,6 +128,15 @@ def format_validation_error(err: ValidationError, prefix: str = "",
             msg = item["input"].reason
         elif item["type"] == "extra_forbidden":
             msg = "unknown key"
+        elif item["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            ctx = item.get("ctx") or {}     # a discriminated union: name the tag and the choices
+            tag = str(ctx.get("discriminator", "type")).strip("'")
+            key = f"{key}.{tag}" if key else tag
+            expected = str(ctx.get("expected_tags", "")).replace("'", "")
+            given = str(ctx.get("tag"))
+            given = given if len(given) <= MAX_KEY_CHARS else given[:MAX_KEY_CHARS] + "..."
+            msg = (f"{given!r} is not one of {expected}" if item["type"] == "union_tag_invalid"
+                   else "missing" + (f" (one of {expected})" if expected else ""))
         lines.append(f"{key}: {msg}" if key else msg)
     if len(problems) > MAX_PROBLEMS:
         lines.append(f"and {len(problems) - MAX_PROBLEMS} more")

@@ -294,7 +294,10 @@ def decode_json(data: bytes) -> dict | None:
 ESTIMATORS = ("symmetric", "reference_rate", "reported_rate", "hold")
 TRANSMIT_MODES = ("periodic", "event")
 LINK_EVENTS = ("delivered", "dropped", "edge_up", "edge_down", "control")
-VEHICLE_EVENTS = ("finished", "diverged", "failed", "conflict")
+OPERATOR_OPS = ("abort", "hold", "resume")
+VEHICLE_EVENTS = ("finished", "diverged", "failed", "conflict") + OPERATOR_OPS   # + the acks
+ALARMS = ("link_silent", "e_norm", "depth", "envelope_margin", "process_lost")
+ALARM_STATES = ("raised", "cleared")
 
 
 def _opt(description: str, **kw):
@@ -350,6 +353,30 @@ class VehicleEvent:
     t_s: float = doc("mission time [s]")
     vehicle: int = doc("vehicle id")
     what: str = doc("the quantity and its limit, or the failure or conflict in one line")
+
+
+@message("cpf.OperatorCommand", "The operator's command to a vehicle's agent (cpf gs abort, "
+         "hold, resume); acknowledged by a VehicleEvent of the same name.")
+@dataclass(kw_only=True, slots=True)
+class OperatorCommand:
+    """Ground station -> agent (``keys.operator``; see ``vehicle_agent.operator``)."""
+
+    op: str = doc("abort: zero thrust to the end; hold: zero thrust until resume", enum=OPERATOR_OPS)
+
+
+@message("cpf.AlarmEvent", "An alarm of the ground station raised or cleared (a threshold of "
+         "the scenario's alarms: crossed by what the fleet published).")
+@dataclass(kw_only=True, slots=True)
+class AlarmEvent:
+    """Ground station (recorder, ``cpf gs status``) -> the recording (``keys.alarms``)."""
+
+    t_s: float = doc("mission time [s]")
+    alarm: str = doc("which threshold", enum=ALARMS)
+    subject: str = doc("what it is about: 'vehicle 2', '2<-1' (2 hears 1), 'fleet', 'agent 2'")
+    state: str = doc("raised or cleared", enum=ALARM_STATES)
+    value: float | None = _opt("the quantity when it crossed (s, m, fraction)")
+    limit: float | None = _opt("the threshold it crossed (s, m, fraction)")
+    what: str = doc("the alarm in words")
 
 
 @message("cpf.LinkEvent", "An acoustic-link event decided by netem.")
