@@ -29,15 +29,23 @@ link carry, N(2d + 3) entries::
 
 (gamma(t_k) is the newest packet's gamma; the own history ``symmetric`` needs is the same
 numbers). A uniform shift of every gamma is invariant (A s = s: the formation's direction, one
-per connected graph); the certificate is the spectral radius rho of A on the quotient by it.
-Per tick the coordination error decays as rho^k: ``decay_rate_per_s = -ln(rho) control_hz``
-(negative: it grows). The delay margin is the smallest d, searched over 0..``margin_search_s``,
-at which rho >= 1, in seconds d dt: every delay that rounds up to fewer ticks converges
-(a delay that is not a whole number of periods arrives at the next tick).
+per connected graph). rho_all is the spectral radius of A off it (the quotient by s); the
+coordination error theta = gamma - mean(gamma) sees only some modes (on a regular graph, such
+as the ring, the modes where every vehicle does the same, the formation's common speed, are
+invisible in it), and rho_coordination is the spectral radius over those it sees. While
+rho_all < 1 the coordination error decays as rho_coordination^k per tick:
+``decay_rate_per_s = -ln(rho_coordination) control_hz``; once rho_all >= 1 the law diverges
+and the rate is -ln(rho_all) control_hz < 0 (an unseen mode growing is still coupled in by
+rounding and by the PF law). For ``hold`` it is the decay towards its biased formation (the
+bias is b's fixed point, ~v_L tau per neighbour). The delay margin is the smallest d, searched
+over 0..``margin_search_s``, at which rho_all >= 1, in seconds d dt: every delay that rounds
+up to fewer ticks converges (a delay that is not a whole number of periods arrives at the next
+tick).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -95,7 +103,11 @@ class DelayCertificate:
     """What law (10) does with packets d ticks old, linearised about the formation.
 
     decay_rate_per_s [1/s]: asymptotic decay rate of the coordination error, -ln(rho) hz
-    (negative: the formation diverges); rho: spectral radius of one tick off the formation;
+    (negative: the formation diverges); rho: the spectral radius it comes from,
+    rho_coordination while every mode decays (rho_all < 1), else rho_all (an unstable mode the
+    coordination error does not see, such as the formation's common speed on a ring, still
+    takes the mission away: rounding and the PF law couple it in); rho_all, rho_coordination:
+    ``TickSpectrum``;
     delay_ticks: d = ceil(delay_s hz); delay_margin_s [s]: the smallest delay d' dt at which
     rho reaches 1 (None: none up to margin_search_s); delay_margin_ticks: d' (or None);
     margin_search_s [s]: the search bound; state_size: N(2d + 3); the rest: the inputs."""
@@ -103,6 +115,8 @@ class DelayCertificate:
     decay_rate_per_s: float
     delay_margin_s: float | None
     rho: float
+    rho_all: float
+    rho_coordination: float
     delay_ticks: int
     delay_margin_ticks: int | None
     margin_search_s: float
@@ -118,7 +132,8 @@ class DelayCertificate:
 
     @property
     def converges(self) -> bool:
-        return self.rho < UNSTABLE_RHO
+        """Every mode off the formation's shift decays (rho_all < 1)."""
+        return self.rho_all < UNSTABLE_RHO
 
 
 def _positive(name: str, value: float) -> float:
@@ -230,9 +245,39 @@ def transverse_matrix(model: DelayModel, A: np.ndarray | None = None) -> np.ndar
 
 
 def spectral_radius(model: DelayModel) -> float:
-    """rho of one tick off the formation [-]."""
+    """rho of one tick off the formation [-] (every mode but the formation's shift)."""
     Aq = transverse_matrix(model)
     return float(np.max(np.abs(scipy.linalg.eigvals(Aq, check_finite=False))))
+
+
+@dataclass(frozen=True)
+class TickSpectrum:
+    """rho_all: spectral radius of one tick off the formation's shift (every other mode,
+    the formation's common speed modes included); rho_coordination: over the modes the
+    coordination error theta = gamma - mean(gamma) sees (on a regular graph the modes where
+    every vehicle does the same are invisible in it)."""
+
+    rho_all: float
+    rho_coordination: float
+
+
+OBSERVABLE = 1e-8     # |C v| / |v| above which a mode shows in the coordination error
+
+
+def tick_spectrum(model: DelayModel) -> TickSpectrum:
+    """Both spectral radii of one tick, from the eigenvectors of A: the formation's shift is
+    the eigenvalue 1 whose eigenvector is s (removed); a mode is seen by the coordination
+    error when its eigenvector's newest gammas are not all equal (|C v| > OBSERVABLE |v|)."""
+    A = tick_matrix(model)
+    w, V = scipy.linalg.eig(A, check_finite=False)
+    g = V[model.gamma_index(0)]
+    seen = np.linalg.norm(g - g.mean(axis=0), axis=0) > OBSERVABLE * np.linalg.norm(V, axis=0)
+    shift = np.flatnonzero(~seen)
+    drop = shift[np.argmin(np.abs(w[shift] - 1.0))]
+    rest = np.delete(np.arange(w.size), drop)
+    rho_all = float(np.max(np.abs(w[rest])))
+    rho_seen = float(np.max(np.abs(w[seen]))) if seen.any() else 0.0
+    return TickSpectrum(rho_all, rho_seen)
 
 
 def delay_polynomial(model: DelayModel) -> tuple[np.ndarray, np.ndarray]:
@@ -264,7 +309,7 @@ def reaches_one(model: DelayModel, max_points: int = 1 << 19) -> bool:
     n3, d = A0.shape[0], model.delay_ticks
     degree = n3 * (d + 1) - 1
     eye = np.eye(n3)
-    points = max(256, 16 * (degree + 1))
+    points = max(256, 4 * (degree + 1))
     while points <= max_points:
         phase = np.empty(points)
         for start in range(0, points, 8192):
@@ -281,7 +326,15 @@ def reaches_one(model: DelayModel, max_points: int = 1 << 19) -> bool:
 
 def delay_margin_ticks(edges, a1: float, a2: float, estimator: str, control_hz: float,
                        v_L: float, max_ticks: int) -> int | None:
-    """The smallest d in 0..max_ticks at which rho reaches 1, or None (every d converges)."""
+    """The smallest d in 0..max_ticks at which rho_all reaches 1, or None (every d converges).
+    Remembered per graph, gains, estimator and rate (a sweep asks for it at every delay)."""
+    _, graph = check_graph(edges)
+    return _margin_ticks(graph, float(a1), float(a2), estimator, float(control_hz), float(v_L),
+                         int(max_ticks))
+
+
+@functools.lru_cache(maxsize=256)
+def _margin_ticks(edges, a1, a2, estimator, control_hz, v_L, max_ticks) -> int | None:
     for d in range(0, max_ticks + 1):
         if reaches_one(delay_model(edges, a1, a2, estimator, d, control_hz, v_L)):
             return d
@@ -301,13 +354,16 @@ def delay_certificate(edges: Iterable[Sequence[int]] | str, a1: float, a2: float
     if not (math.isfinite(margin_search_s) and margin_search_s >= 0):
         raise ValueError(f"margin_search_s = {margin_search_s!r}: must be a finite number >= 0")
     model = delay_model(edges, a1, a2, estimator, d, control_hz, v_L)
-    rho = spectral_radius(model)
+    spectrum = tick_spectrum(model)
+    rho = (spectrum.rho_coordination if spectrum.rho_all < UNSTABLE_RHO
+           else spectrum.rho_all)
     margin = delay_margin_ticks(model.edges, a1, a2, estimator, control_hz, v_L,
                                 int(math.floor(margin_search_s * control_hz + 1e-9)))
     return DelayCertificate(
         decay_rate_per_s=float(-math.log(rho) * control_hz) if rho > 0 else math.inf,
         delay_margin_s=None if margin is None else margin / control_hz,
-        rho=rho, delay_ticks=d, delay_margin_ticks=margin, margin_search_s=margin_search_s,
+        rho=rho, rho_all=spectrum.rho_all, rho_coordination=spectrum.rho_coordination,
+        delay_ticks=d, delay_margin_ticks=margin, margin_search_s=margin_search_s,
         state_size=model.size, estimator=estimator, delay_s=float(delay_s),
         control_hz=control_hz, v_L=model.v_L, a1=model.a1, a2=model.a2, ids=model.ids,
         edges=model.edges)

@@ -16,6 +16,7 @@ Checked against what it claims to model and against the numbers already known:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import defaultdict
 
@@ -40,10 +41,17 @@ def _neighbours(edges, v):
     return tuple(sorted({j for i, j in edges if i == v} | {i for i, j in edges if j == v}))
 
 
-def simulate_delayed_law(edges, estimator, d, K, gamma0, a1=A1, a2=A2, v_L=V_L, hz=HZ):
+def simulate_delayed_law(edges, estimator, d, K, gamma0, a1=A1, a2=A2, v_L=V_L, hz=HZ,
+                         log_spread=False):
     """gamma (K + 1, N) of law (10) run by the implementation's parts: each vehicle's
     NeighbourTable (estimator, own history for ``symmetric``) and cc_step, every packet
-    delivered d ticks after its stamp, links always up. No matrix."""
+    delivered d ticks after its stamp, links always up. No matrix.
+
+    ``log_spread`` (v_L = 0 only): return instead log(max - min gamma) (K + 1,), the run
+    renormalised whenever the spread falls below 1e-6: every gamma it holds (its own, the
+    tables', the packets in flight) shifted by the mean and all of it scaled by 1/spread (the
+    law is then linear and homogeneous and a uniform shift is invariant), so the spread can be
+    followed over hundreds of decades past float64's rounding of the consensus value."""
     dt = 1.0 / hz
     ids = sorted({v for e in edges for v in e})
     spec = EstimatorSpec(estimator, v_L, dt)
@@ -53,7 +61,7 @@ def simulate_delayed_law(edges, estimator, d, K, gamma0, a1=A1, a2=A2, v_L=V_L, 
     due = defaultdict(list)                     # tick -> packets delivered before it
     for v, g in zip(ids, gamma):                # the opening packets: gamma(0), v_L
         due[d].append(CoordinationPacket(v, 0, 0.0, float(g), v_L))
-    out = [gamma.copy()]
+    out, log_scale, logs = [gamma.copy()], 0.0, [math.log(np.ptp(gamma))]
     for k in range(K):
         t = k * dt
         for p in due.pop(k, []):
@@ -69,19 +77,43 @@ def simulate_delayed_law(edges, estimator, d, K, gamma0, a1=A1, a2=A2, v_L=V_L, 
         gd, gamma, z = cc_step(gamma, z, np.array(sums), np.array(counts, float), v_L, gains, dt)
         for v, g, r in zip(ids, gamma, gd):
             due[k + 1 + d].append(CoordinationPacket(v, k + 1, (k + 1) * dt, float(g), float(r)))
+        scale = max(np.ptp(gamma), np.max(np.abs(z)), np.max(np.abs(gd)))
+        if log_spread and 0 < scale < 1e-6:         # the spread, or an unseen mode's size
+            c = float(gamma.mean())
+            gamma, z = (gamma - c) / scale, z / scale
+            for tab in tables:
+                tab.last_gamma = {j: (g - c) / scale for j, g in tab.last_gamma.items()}
+                tab.last_gamma_dot = {j: r / scale for j, r in tab.last_gamma_dot.items()}
+                tab.own_gamma = {t_us: (g - c) / scale for t_us, g in tab.own_gamma.items()}
+            for tick, packets in due.items():
+                due[tick] = [dataclasses.replace(p, gamma=(p.gamma - c) / scale,
+                                                 gamma_dot=p.gamma_dot / scale) for p in packets]
+            log_scale += math.log(scale)
         out.append(gamma.copy())
-    return np.array(out)
+        with np.errstate(divide="ignore"):        # a spread rounded to 0 is -inf, past the fit
+            logs.append(np.log(np.ptp(gamma)) + log_scale if log_spread else 0.0)
+    return np.array(logs) if log_spread else np.array(out)
 
 
-def fitted_decay_per_s(gamma, hz=HZ, lo=1e-9, hi=1e-2):
-    """Decay rate [1/s] of the spread max - min gamma, fitted (log-linear least squares) where
-    it is between lo and hi of its start."""
-    spread = gamma.max(axis=1) - gamma.min(axis=1)
-    rel = spread / spread[0]
-    ticks = np.flatnonzero((rel < hi) & (rel > lo))
+def fitted_rate_per_s(signal, hz=HZ, window=(1e-20, 1e-90), log=False):
+    """Exponential rate [1/s] of |signal| (decay > 0; ``log``: signal is already log|.|):
+    least squares on the log of its upper envelope (max over the future, so oscillating modes
+    are followed along their peaks) where it is between window[0] and window[1] of its start
+    (for a growing one: its own peaks, over the last half)."""
+    logs = np.asarray(signal, float) if log else np.log(np.abs(signal))
+    env = np.maximum.accumulate(logs[::-1])[::-1]
+    if logs[-1] > logs[0]:
+        env = np.maximum.accumulate(logs)
+        ticks = np.arange(logs.size // 2, logs.size)
+    else:
+        rel = env - env[0]
+        ticks = np.flatnonzero((rel < math.log(window[0])) & (rel > math.log(window[1])))
     assert ticks.size > 100, "too few samples in the fit window"
-    slope = np.polyfit(ticks, np.log(spread[ticks]), 1)[0]
-    return -slope * hz
+    return -np.polyfit(ticks, env[ticks], 1)[0] * hz
+
+
+def spread(gamma):
+    return gamma.max(axis=1) - gamma.min(axis=1)
 
 
 # ---- the model is the implementation's tick ------------------------------------------------
@@ -132,18 +164,61 @@ def test_the_formation_direction_is_invariant_and_the_step_affine():
 
 # ---- the decay rate against simulations of the delayed law --------------------------------
 
+START = 10.0 * np.random.default_rng(3).uniform(-1.0, 1.0, 5)      # every mode in it
+
+
 @pytest.mark.parametrize("edges,estimator,delay_s", [
-    (PATH, "symmetric", 0.0), (PATH, "symmetric", 0.5),
-    (RING5, "reference_rate", 0.5), (RING5, "symmetric", 1.0),
+    (PATH, "symmetric", 0.0), (PATH, "symmetric", 0.5), (PATH, "symmetric", 3.0),
+    (PATH, "reported_rate", 0.5), (PATH, "hold", 0.3), (PATH, "reference_rate", 3.0),
+    (RING5, "reference_rate", 0.5), (RING5, "symmetric", 1.0), (RING5, "hold", 2.0),
+    (RING5, "reported_rate", 0.3),
 ])
 def test_decay_rate_is_the_simulated_one(edges, estimator, delay_s):
+    """The delayed law run with v_L = 0 (then b = 0: the homogeneous part alone, so the spread
+    can fall 200 decades and the slowest modes separate) decays at the certificate's rate
+    to 3 % (fitted from 20 to 90 decades below the start). On the ring with reported_rate at 0.3 s the slowest mode
+    (rho_all) is the formation's common speed, which the spread does not see: the spread
+    decays at rho_coordination."""
     cert = delay_certificate(edges, A1, A2, estimator, delay_s, HZ, V_L, margin_search_s=0.0)
-    n = len(cert.ids)
-    gamma0 = 10.0 * np.random.default_rng(3).uniform(-1.0, 1.0, n)      # every mode in it
-    K = int(math.ceil(30.0 / cert.decay_rate_per_s * HZ))        # e^-30 of the start
-    gamma = simulate_delayed_law(edges, estimator, cert.delay_ticks, K, gamma0)
-    measured = fitted_decay_per_s(gamma)
-    assert measured == pytest.approx(cert.decay_rate_per_s, rel=0.05)
+    assert cert.converges
+    K = int(math.ceil(220.0 / cert.decay_rate_per_s * HZ))       # e^-220 of the start
+    logs = simulate_delayed_law(edges, estimator, cert.delay_ticks, K, START[:len(cert.ids)],
+                                v_L=0.0, log_spread=True)
+    assert fitted_rate_per_s(logs, log=True) == pytest.approx(cert.decay_rate_per_s, rel=0.03)
+
+
+def test_the_rate_does_not_depend_on_v_L():
+    """At v_L = 0.5 (gamma ~ 100, so only ~25 decades before rounding) the same rate, to 5 %;
+    and ``hold`` settles to its bias, not to 0."""
+    for estimator, delay_s in (("symmetric", 1.0), ("reported_rate", 0.3)):
+        cert = delay_certificate(PATH, A1, A2, estimator, delay_s, HZ, V_L, margin_search_s=0)
+        K = int(math.ceil(28.0 / cert.decay_rate_per_s * HZ))
+        gamma = simulate_delayed_law(PATH, estimator, cert.delay_ticks, K, START[:3])
+        assert fitted_rate_per_s(spread(gamma), window=(1e-3, 1e-11)) == pytest.approx(
+            cert.decay_rate_per_s, rel=0.05)
+    gamma = simulate_delayed_law(PATH, "hold", 10, 600, START[:3])
+    assert spread(gamma)[-1] > 0.05                                # biased, for good
+    assert spread(gamma)[-1] == pytest.approx(spread(gamma)[-100], rel=1e-6)
+
+
+def test_a_common_mode_the_spread_does_not_see_still_diverges():
+    """Ring of 5, reported_rate at 0.4 s: rho_all > 1 from the formation's common speed while
+    rho_coordination < 1; the fleet's mean gamma (v_L = 0: still at consensus) moves away,
+    its steps growing at -ln(rho_all) hz, as simulated."""
+    cert = delay_certificate(RING5, A1, A2, "reported_rate", 0.4, HZ, V_L, margin_search_s=0)
+    assert cert.rho_coordination < 1.0 < cert.rho_all and not cert.converges
+    assert cert.decay_rate_per_s == pytest.approx(-math.log(cert.rho_all) * HZ)
+    gamma = simulate_delayed_law(RING5, "reported_rate", cert.delay_ticks, 4000, START, v_L=0.0)
+    steps = np.diff(gamma.mean(axis=1))
+    assert fitted_rate_per_s(steps) == pytest.approx(cert.decay_rate_per_s, rel=0.05)
+
+
+def test_a_diverging_certificate_is_a_growing_simulation():
+    cert = delay_certificate(PATH, A1, A2, "reported_rate", 1.0, HZ, V_L, margin_search_s=0.0)
+    assert cert.decay_rate_per_s < 0 and not cert.converges
+    gamma = simulate_delayed_law(PATH, "reported_rate", cert.delay_ticks, 2000, START[:3],
+                                 v_L=0.0)
+    assert fitted_rate_per_s(spread(gamma)) == pytest.approx(cert.decay_rate_per_s, rel=0.05)
 
 
 @pytest.mark.parametrize("estimator", ESTIMATORS)
@@ -152,6 +227,8 @@ def test_the_winding_test_agrees_with_the_eigenvalues(estimator, d):
     for edges in (PATH, RING5):
         model = delay_model(edges, A1, A2, estimator, d, HZ, V_L)
         assert reaches_one(model) == (spectral_radius(model) >= 1.0)
+        assert spectral_radius(model) == pytest.approx(
+            delay_certificate(edges, A1, A2, estimator, d / HZ, HZ, V_L, 0.0).rho_all, abs=1e-12)
 
 
 # ---- the design note's table, the paper's graph ------------------------------------------
