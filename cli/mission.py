@@ -123,20 +123,45 @@ def gains(
     a2: float = typer.Option(..., "--a2", help="gain a2 of law (10)"),
     alpha: Optional[float] = typer.Option(None, "--alpha", help="connectivity loss rate to check"),
     lmi: bool = typer.Option(False, "--lmi", help="also solve the LMIs (13) (Remark 1)"),
+    estimator: Optional[str] = typer.Option(
+        None, "--estimator", help="neighbour estimator for the delay certificate "
+        "(symmetric, reference_rate, reported_rate, hold; default symmetric)"),
+    delay: Optional[float] = typer.Option(
+        None, "--delay", help="packet delay [s] for the delay certificate (default 0)"),
+    control_hz: float = typer.Option(10.0, "--control-hz", help="control rate [Hz] (delay certificate)"),
+    v_l: float = typer.Option(0.5, "--v-l", help="reference rate v_L [1/s] (delay certificate)"),
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
 ) -> None:
-    """Certify coordination gains: spectra of Lemma 3, eq. (14), the Lemma 4 bound."""
+    """Certify coordination gains: spectra of Lemma 3, eq. (14), the Lemma 4 bound; with
+    --delay or --estimator also the delay certificate (decay rate and delay margin)."""
     from analysis.certify import certify
     from analysis.graph_checks import check_enumerable, check_graph
-    from ground_station.gains import certificate_dict, certificate_text, lmi_announce
+    from ground_station.gains import (certificate_dict, certificate_text, delay_certificate_dict,
+                                      delay_certificate_text, lmi_announce)
 
     ids, graph = check_graph(edges)
+    delayed = estimator is not None or delay is not None
+    if delayed:                                       # bad values refused before any solve
+        from analysis.delay_certificate import delay_certificate, delay_model, delay_ticks_of
+
+        estimator, delay = estimator or "symmetric", 0.0 if delay is None else delay
+        delay_model(graph, a1, a2, estimator, delay_ticks_of(delay, control_hz), control_hz, v_l)
     progress = None
     if lmi:                   # every link subset: say how big and how long, then show progress
         check_enumerable(graph)
         progress = lmi_announce(len(ids), len(graph))
     cert = certify(graph, a1, a2, alpha=alpha, lmi=lmi, progress=progress)
-    typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
+    dcert = (delay_certificate(graph, a1, a2, estimator, delay, control_hz, v_l)
+             if delayed else None)
+    if as_json:
+        out = certificate_dict(cert)
+        if dcert is not None:
+            out["delay_certificate"] = delay_certificate_dict(dcert)
+        typer.echo(json.dumps(out, indent=2))
+        return
+    typer.echo(certificate_text(cert))
+    if dcert is not None:
+        typer.echo(delay_certificate_text(dcert))
 
 
 sweep_app = subgroup("sweep", "Parameter sweeps of in-process missions.")

@@ -14,6 +14,7 @@ from typing import TextIO
 import numpy as np
 
 from analysis.certify import Certificate, Lemma4Check, Verdict
+from analysis.delay_certificate import DelayCertificate
 from analysis.lmi import Progress
 
 CERTIFICATE_NAMES = {"eq14": "eq. (14)", "lmi": "LMIs (13)"}
@@ -109,6 +110,41 @@ def certificate_text(cert: Certificate) -> str:
         lines += _lemma4_lines(r.bound, r.verified, cert.alpha, cert.lemma4_lmi)
     lines.append(f"outcome: {cert.outcome}")
     lines.append(verdict_line(cert.verdict))
+    return "\n".join(lines)
+
+
+def delay_certificate_dict(dc: DelayCertificate) -> dict:
+    """JSON-ready dict of the delay certificate (analysis.delay_certificate). Keys (stable)::
+
+        decay_rate_per_s [1/s] (negative: diverges), delay_margin_s [s] (null: no margin up to
+        margin_search_s), delay_margin_ticks, margin_search_s [s], converges, rho, rho_all,
+        rho_coordination, delay_ticks, state_size, estimator, delay_s [s], control_hz [Hz],
+        v_L [1/s]
+    """
+    keys = ("decay_rate_per_s", "delay_margin_s", "delay_margin_ticks", "margin_search_s",
+            "rho", "rho_all", "rho_coordination", "delay_ticks", "state_size", "estimator",
+            "delay_s", "control_hz", "v_L")
+    out = {k: getattr(dc, k) for k in keys}
+    out["converges"] = dc.converges
+    return _json_clean(out)
+
+
+def delay_certificate_text(dc: DelayCertificate) -> str:
+    """Readable lines of the delay certificate (3 significant digits)."""
+    lines = [f"delay certificate: law (10) with {dc.estimator}, packets {_g(dc.delay_s)} s old "
+             f"({dc.delay_ticks} ticks at {_g(dc.control_hz)} Hz), one tick a linear map on "
+             f"{dc.state_size} entries:"]
+    if dc.converges:
+        lines.append(f"  coordination error decays at {_g(dc.decay_rate_per_s)}/s "
+                     f"(rho = {dc.rho:.6g} per tick)")
+    else:
+        lines.append(f"  DIVERGES: grows at {_g(-dc.decay_rate_per_s)}/s "
+                     f"(rho = {dc.rho:.6g} per tick)")
+    if dc.delay_margin_s is None:
+        lines.append(f"  delay margin: none up to {_g(dc.margin_search_s)} s (searched tick by tick)")
+    else:
+        lines.append(f"  delay margin = {_g(dc.delay_margin_s)} s ({dc.delay_margin_ticks} ticks: "
+                     f"rho reaches 1 there; every delay of fewer ticks converges)")
     return "\n".join(lines)
 
 
