@@ -99,6 +99,50 @@ def smallest_T0(chi: np.ndarray, dt: float, alpha: float) -> float:
     return _max_draw_up_s(chi, dt, alpha) / (1.0 - alpha)
 
 
+@dataclass(frozen=True)
+class BriefLosses:
+    """Whether a run backs the brief-connectivity-loss bound (5), and with what.
+
+    alpha_hat [-]: the fraction of the run disconnected (always measured); T0_s [s]: the
+    smallest T0 of (5) at alpha = alpha_hat, or None when the run does not certify (5);
+    reason: why not (None when it does). Not certified:
+    - the graph was never connected (alpha_hat = 1): (5) with alpha = 1 holds for any T0 and
+      bounds nothing, and Lemma 4 needs alpha < 1 (the old T0 = 0.0 read as the best case);
+    - T0 > half the run (CERTIFIED_T0_FRACTION): the run holds fewer than two windows of
+      length T0, one stretch of disconnection spans most of it (a graph almost never
+      connected, a vehicle gone for good), so it shows no asymptotic loss rate. (With
+      alpha_hat = 1 - 1/K, one connected tick, T0 is about the longest outage.)"""
+
+    alpha_hat: float
+    T0_s: float | None
+    reason: str | None
+
+    @property
+    def certified(self) -> bool:
+        return self.reason is None
+
+
+CERTIFIED_T0_FRACTION = 0.5
+"""T0 above this fraction of the run's duration is not certified (``BriefLosses``)."""
+
+
+def brief_losses(chi: np.ndarray, dt: float) -> BriefLosses:
+    """alpha-hat, and T0 of (5) at alpha-hat where the run certifies it (``BriefLosses``)."""
+    chi = _as_chi(chi)
+    dt = _check_dt(dt)
+    a_hat = alpha_hat(chi)
+    duration_s = chi.size * dt
+    if np.all(chi == 1):
+        return BriefLosses(a_hat, None, "not certified: the graph was never connected "
+                           f"during the run ({duration_s:.4g} s): no T0 makes (5) a bound")
+    T0 = smallest_T0(chi, dt, a_hat)
+    if T0 > CERTIFIED_T0_FRACTION * duration_s:
+        return BriefLosses(a_hat, None, f"not certified: T0 = {T0:.4g} s is more than half of "
+                           f"the run ({duration_s:.4g} s): one outage spans most of it, the "
+                           "run shows no asymptotic loss rate")
+    return BriefLosses(a_hat, T0, None)
+
+
 def satisfies_bound(chi: np.ndarray, dt: float, alpha: float, T0: float) -> bool:
     """True if chi has brief connectivity losses (5) with (alpha, T0); tolerance 1e-12 of the
     horizon K dt (at least 1e-12 s), absorbing rounding."""

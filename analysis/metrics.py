@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from analysis.connectivity import alpha_hat, smallest_T0
+from analysis.connectivity import brief_losses
 from analysis.lemma4 import lemma4_bound, lemma4_rate
 from analysis.outages import outage_period_ticks
 from cpf.timeseries import MissionSeries
@@ -128,7 +128,11 @@ def compute_metrics(
     ``T0_measured`` [s], ``outage_period_s`` (None if not periodic), ``decay_rate_measured``
     [1/s] (of ‖θ‖ = ‖γ − mean γ‖, see :func:`decay_rate`), ``decay_rate_guaranteed`` [1/s]
     (Lemma 4: λ/2, λ = (1−α)λ_c − αλ_d), ``lemma4_bound`` (λ_c/(λ_c+λ_d)), ``lemma4_holds``
-    (α < bound), ``lambda_c``, ``lambda_d``, ``e_norm_expected``, ``e_norm_rel_error``
+    (α < bound); ``connectivity_certified``, ``connectivity_reason``: whether the run backs
+    (5) (analysis.connectivity.brief_losses: not when the graph was never connected or T0 is
+    more than half the run); when it does not, ``T0_measured``, ``lemma4_holds`` and
+    ``decay_rate_guaranteed`` are None and the reason says "not certified: ..." (``alpha_measured``
+    stays the measured fraction); ``lambda_c``, ``lambda_d``, ``e_norm_expected``, ``e_norm_rel_error``
     (max_i |e_norm_i − expected|/expected, None if not given), ``duration_s``, ``control_hz``,
     ``n_vehicles``, ``scenario``; ``packets_sent`` per vehicle and ``packets_sent_total``
     (broadcasts during the K ticks, the one before tick 0 not counted), ``packets_saved_fraction``
@@ -160,14 +164,14 @@ def compute_metrics(
             "packets_sent": int(sent[n]),
         }
 
-    chi = ~connected
-    alpha = alpha_hat(chi)
-    T0 = smallest_T0(chi, dt, alpha)
+    losses = brief_losses(~connected, dt)
+    alpha = losses.alpha_hat
     period = outage_period_ticks(connected)
     rate = decay_rate(disagreement_norm(gamma), t_s, period) if N >= 2 else None
 
     certified = lambda_c is not None and lambda_d is not None
-    lam = lemma4_rate(lambda_c, lambda_d, alpha) if certified else math.nan
+    applies = certified and losses.certified          # Lemma 4 needs (5) backed by the run
+    lam = lemma4_rate(lambda_c, lambda_d, alpha) if applies else math.nan
     bound = lemma4_bound(lambda_c, lambda_d) if certified else math.nan
 
     rel_error = None
@@ -184,12 +188,14 @@ def compute_metrics(
         "coordination_error": coordination_error(gamma),
         "speed_error": _f(np.max(speed_err)),
         "alpha_measured": _f(alpha),
-        "T0_measured": _f(T0),
+        "T0_measured": None if losses.T0_s is None else _f(losses.T0_s),
+        "connectivity_certified": losses.certified,
+        "connectivity_reason": losses.reason,
         "outage_period_s": _f(period * dt) if period else None,
         "decay_rate_measured": None if rate is None else _f(rate),
         "decay_rate_guaranteed": _f(lam / 2.0),
         "lemma4_bound": _f(bound),
-        "lemma4_holds": bool(alpha < bound) if certified else None,
+        "lemma4_holds": bool(alpha < bound) if applies else None,
         "lemma4_certificate": certificate if certified else None,
         "lambda_c": _f(lambda_c) if certified else None,
         "lambda_d": _f(lambda_d) if certified else None,

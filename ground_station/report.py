@@ -133,6 +133,7 @@ def report_section(rec: Recording, scenario: Scenario, fleet: str, ts: MissionSe
     return {
         "alpha_measured": metrics["alpha_measured"],
         "T0_measured": metrics["T0_measured"],
+        "connectivity_reason": metrics.get("connectivity_reason"),
         "lemma4_bound": metrics["lemma4_bound"],
         "lemma4_holds": metrics["lemma4_holds"],
         "decay_rate_measured": measured,
@@ -244,7 +245,10 @@ def render_markdown(metrics: dict) -> str:
 
     holds = r["lemma4_holds"]
     cert = CERTIFICATE_NAMES.get(metrics.get("lemma4_certificate"), None)
-    if holds is None:
+    if r.get("connectivity_reason"):
+        lemma4 = (f"- Lemma 4: {r['connectivity_reason']}: it says nothing here "
+                  "(it needs brief connectivity losses, eq. (5), backed by the run)")
+    elif holds is None:
         lemma4 = ("- Lemma 4: no certificate for this graph and these gains (neither eq. (14) nor "
                   "the LMIs (13)): it says nothing here (it is sufficient, not necessary)")
     else:
@@ -255,7 +259,8 @@ def render_markdown(metrics: dict) -> str:
     out += ["", "## Connectivity (eq. 5) and Lemma 4", "",
             f"- α̂ = {_g(r['alpha_measured'])} (fraction of the run with the graph of links "
             f"heard both ways disconnected)",
-            f"- T0 = {_g(r['T0_measured'])} s (smallest T0 for which eq. (5) holds with α = α̂)",
+            (f"- T0: {r['connectivity_reason']}" if r.get("connectivity_reason") else
+             f"- T0 = {_g(r['T0_measured'])} s (smallest T0 for which eq. (5) holds with α = α̂)"),
             f"- outage period: {_g(metrics['outage_period_s'])} s",
             lemma4]
     ev = r["link_events"]
@@ -400,8 +405,10 @@ def report_main(mcap_path: str | Path, out_dir: str | Path, *, allow_truncated: 
     print(f"report of {mcap_path} ({'TRUNCATED' if res.truncated else 'complete'}, "
           f"{r['recording']['messages_total']} messages, {r['ticks_in_series']} of "
           f"{r['ticks_planned']} ticks)")
-    print(f"alpha_measured = {_g(r['alpha_measured'])}, T0_measured = {_g(r['T0_measured'])} s, "
-          + ("no Lemma 4 certificate" if r["lemma4_holds"] is None else
+    print(f"alpha_measured = {_g(r['alpha_measured'])}, T0_measured = "
+          + (f"{_g(r['T0_measured'])} s, " if r["T0_measured"] is not None else "not certified, ")
+          + ("Lemma 4 not certified" if r.get("connectivity_reason") else
+             "no Lemma 4 certificate" if r["lemma4_holds"] is None else
              f"Lemma 4 ({CERTIFICATE_NAMES[res.metrics['lemma4_certificate']]}) "
              f"{'holds' if r['lemma4_holds'] else 'does not hold'} (bound {_g(r['lemma4_bound'])})")
           + "; coordination_error = "

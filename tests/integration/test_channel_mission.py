@@ -56,13 +56,16 @@ def test_paper_mission_under_tdma_with_the_range_model_converges(tmp_path, monke
 
 def test_a_vehicle_out_of_range_loses_its_links_and_the_others_keep_coordinating(tmp_path, monkeypatch):
     """Vehicle 3 runs off along a line past max_range_m: its links are lost to 'range', alpha_hat
-    and T0 count the disconnection, vehicles 1 and 2 converge, 3 keeps gamma_dot = v_L."""
+    counts the disconnection (T0 and Lemma 4: not certified, the loss is not brief), vehicles 1 and 2 converge, 3 keeps gamma_dot = v_L."""
     setup, ts, m, relay = _run("paper_out_of_range", tmp_path, monkeypatch)
     assert relay.stats["dropped_range"] > 0
     d13 = np.linalg.norm(ts.p_ned_m[:, 0] - ts.p_ned_m[:, 2], axis=1)
     gone = d13 > 60.0 + 20.0
     assert gone[-1] and gone.mean() > 0.5
-    assert m["alpha_measured"] > 0.5 and m["T0_measured"] > 100.0
+    assert m["alpha_measured"] > 0.5
+    # one outage spans most of the run: (5) and Lemma 4 are not certified (issue 22, 5 (a))
+    assert m["T0_measured"] is None and "more than half of the run" in m["connectivity_reason"]
+    assert m["lemma4_holds"] is None and m["decay_rate_guaranteed"] is None
     late = ts.t_s > 0.75 * ts.t_s[-1]
     assert np.abs(ts.gamma[late, 0] - ts.gamma[late, 1]).max() < 0.01
     assert np.abs(ts.gamma_dot[late, 2] - 0.5).max() < 1e-9

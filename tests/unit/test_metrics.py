@@ -115,7 +115,6 @@ def test_connectivity_matches_paper_section_VB(metrics):
         ([(200, 230)], 0.03, 3.0),  # one outage of L seconds: T0 = L
         ([(100, 130), (140, 190)], 0.08, (8 * 0.92 - 1 * 0.08) / 0.92),  # two outages, 1 s apart
         ([], 0.0, 0.0),  # never down
-        ([(0, 1000)], 1.0, 0.0),  # always down: (5) holds for any T0
     ],
 )
 def test_T0_is_the_smallest_satisfying_eq5(blocks, alpha, T0):
@@ -132,6 +131,36 @@ def test_T0_is_the_smallest_satisfying_eq5(blocks, alpha, T0):
     assert worst <= (1 - alpha) * m["T0_measured"] + 1e-9
     if 0 < alpha < 1:
         assert worst == pytest.approx((1 - alpha) * m["T0_measured"], abs=1e-9)
+
+
+@pytest.mark.parametrize("blocks, alpha, why", [
+    ([(0, 1000)], 1.0, "never connected"),              # always down: (5) with alpha = 1 bounds nothing
+    ([(0, 300), (301, 1000)], 0.999, "more than half of the run"),   # one connected tick
+    ([(300, 1000)], 0.7, "more than half of the run"),  # gone for good after 30 s (T0 = 70 s)
+])
+def test_T0_and_lemma4_are_not_certified_where_the_graph_is_almost_never_connected(
+        blocks, alpha, why):
+    """Issue 22 item 5 (a): T0 is null with a reason, not 0.0 (nor the length of the run);
+    Lemma 4's verdict and guarantee are null too; alpha_hat stays the measured fraction."""
+    connected = np.ones(1000, dtype=bool)  # 100 s
+    for a, b in blocks:
+        connected[a:b] = False
+    m = compute_metrics(make_series(connected, K=1000), lambda_c=LAMBDA_C, lambda_d=LAMBDA_D)
+    assert m["alpha_measured"] == pytest.approx(alpha, abs=1e-12)
+    assert m["T0_measured"] is None and m["connectivity_certified"] is False
+    assert m["connectivity_reason"].startswith("not certified: ") and why in m["connectivity_reason"]
+    assert m["lemma4_holds"] is None and m["decay_rate_guaranteed"] is None
+    assert m["lemma4_bound"] == pytest.approx(lemma4_bound(LAMBDA_C, LAMBDA_D))
+    json.dumps(m, allow_nan=False)
+
+
+def test_T0_at_half_the_run_is_still_certified():
+    connected = np.ones(1000, dtype=bool)
+    connected[500:1000] = False                        # T0 = 50 s of 100 s: the boundary
+    m = compute_metrics(make_series(connected, K=1000), lambda_c=LAMBDA_C, lambda_d=LAMBDA_D)
+    assert m["T0_measured"] == pytest.approx(50.0, abs=1e-9)
+    assert m["connectivity_certified"] is True and m["connectivity_reason"] is None
+    assert m["lemma4_holds"] is True
 
 
 def test_decay_rate_measured_through_outages(series, metrics):
@@ -195,11 +224,10 @@ def test_lemma4_certificate_paper_gains(metrics):
 
 
 def test_lemma4_fails_above_bound():
-    connected = np.ones(1000, dtype=bool)
-    connected[:950] = False  # alpha = 0.95 > 0.894
+    connected = np.arange(1000) % 20 == 0  # alpha = 0.95 > 0.894, brief losses (1.9 s)
     m = compute_metrics(make_series(connected, K=1000), lambda_c=LAMBDA_C, lambda_d=LAMBDA_D)
     assert m["alpha_measured"] == pytest.approx(0.95)
-    assert m["lemma4_holds"] is False
+    assert m["lemma4_holds"] is False and m["connectivity_certified"] is True
     assert m["decay_rate_guaranteed"] < 0
 
 
