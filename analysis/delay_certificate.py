@@ -298,30 +298,45 @@ def delay_polynomial(model: DelayModel) -> tuple[np.ndarray, np.ndarray]:
     return A0, A1
 
 
-def reaches_one(model: DelayModel, max_points: int = 1 << 19) -> bool:
-    """Whether rho (off the formation) is >= 1, by the argument principle: with
+def reaches_one(model: DelayModel, max_points: int = 1 << 20) -> bool:
+    """Whether rho_all (off the formation) is >= 1, by the argument principle: with
     f(lambda) = det(lambda^d (lambda I - A0) - A1) / (lambda - 1) (the formation's root
     divided out), every root of f lies inside the unit circle iff the winding number of f
-    along it equals deg f = 3N(d + 1) - 1. The circle is sampled until no step turns the phase
-    by more than pi/4 (a root near the circle needs many samples); past ``max_points`` the
-    eigenvalues decide instead."""
+    along it equals deg f = 3N(d + 1) - 1. det(lambda^d (lambda I - A0) - A1) =
+    lambda^(3N d) q(lambda, lambda^-d) with q(lambda, mu) = det(lambda I - A0 - mu A1), a
+    polynomial of degree <= 3N in each variable whose coefficients come exactly from its values
+    on a (3N + 1)^2 grid of roots of unity (a 2-D FFT); the circle is then sampled until no
+    step turns the phase by more than pi/4 (a root near the circle needs many samples); past
+    ``max_points`` the eigenvalues decide instead."""
     A0, A1 = delay_polynomial(model)
     n3, d = A0.shape[0], model.delay_ticks
     degree = n3 * (d + 1) - 1
-    eye = np.eye(n3)
-    points = max(256, 4 * (degree + 1))
+    grid = n3 + 1
+    roots = np.exp(2j * np.pi * np.arange(grid) / grid)
+    pencil = (roots[:, None, None, None] * np.eye(n3) - A0
+              - roots[None, :, None, None] * A1)             # (grid, grid, 3N, 3N)
+    coeff = np.fft.fft2(np.linalg.det(pencil)) / grid ** 2   # q = sum c[a, b] lam^a mu^b
+    points = max(256, 16 * (degree + 1))
     while points <= max_points:
-        phase = np.empty(points)
-        for start in range(0, points, 8192):
-            theta = 2 * np.pi * (np.arange(start, min(points, start + 8192)) + 0.5) / points
-            lam = np.exp(1j * theta)[:, None, None]
-            sign, _ = np.linalg.slogdet(lam ** d * (lam * eye - A0) - A1)
-            phase[start:start + theta.size] = np.angle(sign) - np.angle(lam[:, 0, 0] - 1.0)
-        turn = np.angle(np.exp(1j * np.diff(np.r_[phase, phase[0]])))
+        theta = 2 * np.pi * (np.arange(points) + 0.5) / points
+        lam_a = _powers(np.exp(1j * theta), grid)                # lambda^a
+        mu_b = _powers(np.exp(-1j * d * theta), grid)            # (lambda^-d)^b
+        q = np.sum((lam_a @ coeff) * mu_b, axis=1)
+        phase = np.angle(q) + n3 * d * theta - np.angle(np.exp(1j * theta) - 1.0)
+        turn = np.angle(np.exp(1j * np.diff(np.r_[phase, phase[0] + 2 * np.pi * n3 * d])))
         if np.max(np.abs(turn)) < np.pi / 4:
             return int(round(turn.sum() / (2 * np.pi))) < degree
         points *= 4
     return spectral_radius(model) >= UNSTABLE_RHO
+
+
+def _powers(z: np.ndarray, count: int) -> np.ndarray:
+    """(len(z), count): z^0, z^1, ..., z^(count - 1) for each z."""
+    out = np.empty((z.size, count), dtype=complex)
+    out[:, 0] = 1.0
+    for k in range(1, count):
+        out[:, k] = out[:, k - 1] * z
+    return out
 
 
 def delay_margin_ticks(edges, a1: float, a2: float, estimator: str, control_hz: float,

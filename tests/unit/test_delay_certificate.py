@@ -100,7 +100,8 @@ def fitted_rate_per_s(signal, hz=HZ, window=(1e-20, 1e-90), log=False):
     least squares on the log of its upper envelope (max over the future, so oscillating modes
     are followed along their peaks) where it is between window[0] and window[1] of its start
     (for a growing one: its own peaks, over the last half)."""
-    logs = np.asarray(signal, float) if log else np.log(np.abs(signal))
+    with np.errstate(divide="ignore"):                     # an exact 0 is -inf, below any peak
+        logs = np.asarray(signal, float) if log else np.log(np.abs(signal))
     env = np.maximum.accumulate(logs[::-1])[::-1]
     if logs[-1] > logs[0]:
         env = np.maximum.accumulate(logs)
