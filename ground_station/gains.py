@@ -1,4 +1,5 @@
-"""`cpf gains`: the text and JSON of a gain certificate (analysis.certify), for the operator.
+"""`cpf gains`: the text and JSON of a gain certificate (analysis.certify) and of the delay
+certificate (analysis.delay_certificate), for the operator.
 
 Certification itself (eq. (14), the LMIs (13), Lemma 4 and the one verdict) is pure code in
 the analysis package; this module only renders it.

@@ -154,6 +154,14 @@ def test_step_is_the_implementations_tick(estimator, d):
         np.testing.assert_array_equal(nxt[model.gamma_index(1)], g_now)
 
 
+def test_the_models_constants_are_the_implementations():
+    """analysis may not import vehicle_agent (the layers): its copies must stay equal."""
+    from analysis import delay_certificate as dc
+    from vehicle_agent import neighbours
+
+    assert dc.RK4_NODES == RK4_NODES and dc.ESTIMATORS == neighbours.ESTIMATORS
+
+
 def test_the_formation_direction_is_invariant_and_the_step_affine():
     model = delay_model(RING5, A1, A2, "symmetric", 3, HZ, V_L)
     A, s = tick_matrix(model), formation_direction(model)
