@@ -41,6 +41,11 @@ bias is b's fixed point, ~v_L tau per neighbour). The delay margin is the smalle
 over 0..``margin_search_s``, at which rho_all >= 1, in seconds d dt: every delay that rounds
 up to fewer ticks converges (a delay that is not a whole number of periods arrives at the next
 tick).
+
+The model assumes every neighbour is heard, i.e. ``coordination.neighbour_timeout_s`` >= d dt.
+The scenario's default timeout (half a period plus the delay) is shorter than that when the
+delay is not a whole number of periods (0.21 s at 10 Hz: packets 0.3 s old, timeout 0.26 s):
+then no packet ever counts and the fleet does not coordinate at all, whatever this says.
 """
 
 from __future__ import annotations
