@@ -185,14 +185,18 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
         return 1
     # the figure worker imports matplotlib while the recording is read, then draws both figures
     # while metrics.json and timeseries.npz are written (the supervisor's session is closed)
+    failed = [name for name, _ in outcome.failed if name not in diverged_agents]
     with FigureWorker() as figures:
         rec = read_recording(mcap_path)
         notes: list[str] = []
-        ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
+        try:
+            ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max,
+                                       notes=notes)
+        except ConfigError as exc:        # not one tick of the fleet: the run section alone
+            return _without_series(rec, scenario, out_dir, clock, failed, outcome.lost, exc)
         diverged = divergence_from_recording(rec, scenario=scenario)
         run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
-                         int(np.asarray(ts.t_s).size), clock=clock,
-                         failed=[name for name, _ in outcome.failed if name not in diverged_agents],
+                         int(np.asarray(ts.t_s).size), clock=clock, failed=failed,
                          lost=list(outcome.lost), series=ts,
                          alpha_plan=planned_disconnection(scenario, setup.edges,
                                                           int(np.asarray(ts.t_s).size)))
@@ -212,6 +216,22 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     print(summary_line(run), file=sys.stderr if run["degraded"] else sys.stdout, flush=True)
     code = outcome.exit_code()
     return code if code else (DEGRADED_EXIT_CODE if run["degraded"] else 0)
+
+
+def _without_series(rec, scenario, out_dir: Path, clock: str, failed: list[str], lost,
+                    exc: ConfigError) -> int:
+    """A run that recorded no tick of the whole fleet: metrics.json holds the run section
+    (who failed, the agents' events, the reasons) and ``error``; one line, exit 1."""
+    from ground_station.outputs import write_metrics
+
+    run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name), 0, clock=clock,
+                     failed=failed, lost=list(lost))
+    run["degraded"].insert(0, f"no series: {exc}")
+    write_metrics({"scenario": scenario.name, "error": str(exc), "run": run},
+                  out_dir / "metrics.json")
+    print(f"cpf launch: no tick has the telemetry of every vehicle; {out_dir}/metrics.json "
+          f"has why: " + "; ".join(run["degraded"][1:] or ["nothing recorded"]), file=sys.stderr)
+    return 1
 
 
 def _router_listen(services) -> list[str]:

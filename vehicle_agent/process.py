@@ -78,7 +78,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         bus.declare_token(keys.alive(rt.fleet, "agent", vehicle))
         first = backend.first_state(START_TIMEOUT_S, stop)
         if first is None:
-            return 0 if stop.is_set() else _fail(vehicle, "no state from the plant")
+            return 0 if stop.is_set() else _fail(vehicle, "no state from the plant", bus,
+                                                 rt.fleet, epoch)
         if sc.vehicles[sc.ids.index(vehicle)].initial.gamma is None:
             # gamma(0) from where the plant says the vehicle is
             at = np.repeat(first.x[:, :3], len(sc.ids), 0)
@@ -94,7 +95,8 @@ def run_agent(scenario_path: str, vehicle: int, rt: Runtime, stop: threading.Eve
         else:
             node.epoch = epoch
             if not bus.wait_until(lambda: epoch.epoch_unix_s is not None, EPOCH_TIMEOUT_S, stop):
-                return 0 if stop.is_set() else _fail(vehicle, "no mission epoch from netem")
+                return 0 if stop.is_set() else _fail(vehicle, "no mission epoch from netem", bus,
+                                                     rt.fleet, epoch)
             clock = RealtimeClock(rt.time_scale, epoch.epoch_unix_s, wall)
             node.ticker = Ticker(clock, fleet.laws.dt_s, stop=stop)
             node.realtime = (clock, 1.0 / sc.rates.plant_hz, rt.time_scale)
@@ -119,6 +121,18 @@ def _exit_code(ended: Ended, outputs: BusOutputs, vehicle: int, end_s: float) ->
     return 0
 
 
-def _fail(vehicle: int, msg: str) -> int:
+def _fail(vehicle: int, msg: str, bus=None, fleet: str | None = None, epoch=None) -> int:
+    """One line, exit 1; on the bus (when there is one) a ``failed`` event with the line, and a
+    ``conflict`` event if two mission epochs were seen (the run's reasons: ground_station.health)."""
     print(f"agent {vehicle}: {msg}", flush=True)
+    if bus is not None and fleet is not None:
+        from cpf import jsonmsg
+        from cpf.wire import VehicleEvent
+
+        events = [("failed", f"agent {vehicle}: {msg}")]
+        if epoch is not None and epoch.conflict is not None:
+            events.append(("conflict", epoch.conflict))
+        for event, what in events:
+            bus.publish(keys.events(fleet, vehicle), jsonmsg.encode(VehicleEvent(
+                event=event, t_s=0.0, vehicle=vehicle, what=what)))
     return 1

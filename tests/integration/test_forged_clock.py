@@ -8,6 +8,8 @@ conflict, reported (event, run DEGRADED with the reason), never "run ok"."""
 from __future__ import annotations
 
 import json
+import struct
+import zlib
 
 from cpf import keys
 
@@ -76,3 +78,86 @@ def test_clock_with_nothing_delivered_is_a_conflict_not_run_ok(tmp_path, launch)
     conflicts = [e for e in run["events"] if e["event"] == "conflict"]
     assert conflicts and all("two clock messages for tick" in e["what"] for e in conflicts)
     assert any("conflict" in reason for reason in run["degraded"]), run["degraded"]
+
+
+class CommandForger(OutsideClient):
+    """Follows netem's clock and puts, for vehicle 1, well-formed commands of the next two
+    ticks (inside the plant's window) with full reverse thrust, before its agent does."""
+
+    def __init__(self, endpoint: str, fleet: str) -> None:
+        super().__init__(endpoint)
+        self.fleet, self.k = fleet, -1
+
+    def _on_clock(self, sample) -> None:
+        try:
+            k = json.loads(sample.payload.to_bytes()).get("k")
+        except ValueError:
+            return
+        if isinstance(k, int):
+            self.k = max(self.k, k)
+
+    def send(self, session) -> None:
+        if not hasattr(self, "_sub"):
+            self._sub = session.declare_subscriber(f"cpf/{self.fleet}/clock", self._on_clock)
+        k = self.k
+        for j in (k + 1, k + 2):
+            body = struct.pack("<BHId3d", 1, 1, j, j * 0.1, -500.0, 0.0, 0.0)
+            session.put(f"cpf/{self.fleet}/v/1/cmd", body + struct.pack("<I", zlib.crc32(body)))
+            self.sent += 1
+        self.stop.wait(0.002)
+
+
+def test_forged_commands_inside_the_window_end_the_run_by_itself_with_the_reason(tmp_path, launch):
+    """Issue 23's done-when: commands forged inside the plant's window either leave the run as
+    without them or end it by itself (within the stall bound) non-zero, the reason in one line
+    and in metrics.json: never a freeze, never "run ok" for a fleet that did not coordinate."""
+    sc = write_scenario(tmp_path, "paper", "cmdforge", duration_s=DURATION_S,
+                        clock={"mode": "lockstep", "stall_s": STALL_S})
+    run_ = launch(sc, "cmdforge", "--no-views")
+    run_.wait_for_line(r"started netem", 60)
+    with CommandForger(run_.endpoint, keys.fleet_name("cmdforge")) as forger:
+        code = run_.wait(150)
+    assert forger.error is None, forger.error
+    assert forger.sent > 0
+    log = run_.log()
+    run = run_.run_section()
+    if code == 0:
+        assert "run ok" in log and run["degraded"] == []
+        assert run_.metrics()["coordination_error"] < 1.0
+    else:
+        assert run["degraded"], log[-3000:]
+        assert "run ok" not in log
+
+
+class EpochForger(OutsideClient):
+    """Puts a realtime mission epoch 5 s ahead of the wall clock, again and again (within the
+    10 s an epoch may be off the receiver's clock, so only a second source can tell)."""
+
+    def __init__(self, endpoint: str, fleet: str) -> None:
+        super().__init__(endpoint)
+        self.fleet = fleet
+
+    def send(self, session) -> None:
+        import time
+
+        session.put(f"cpf/{self.fleet}/clock",
+                    json.dumps({"k": 0, "t_s": 0.0, "epoch_unix_s": time.time() + 5.0}))
+        self.sent += 1
+        self.stop.wait(0.05)
+
+
+def test_a_forged_epoch_near_the_wall_clock_is_a_conflict_not_run_ok(tmp_path, launch):
+    """Realtime: an epoch 5 s ahead from anyone but netem gave coordination_error 13.98 and
+    "run ok"; the agents now report two epochs as a conflict and the run is not "run ok"."""
+    sc = write_scenario(tmp_path, "paper", "epochforge", duration_s=40,
+                        clock={"mode": "realtime", "time_scale": 4})
+    run_ = launch(sc, "epochforge", "--no-views")
+    run_.wait_for_line(r"started netem", 60)         # the router is up; the agents are not yet
+    with EpochForger(run_.endpoint, keys.fleet_name("epochforge")) as forger:
+        code = run_.wait(150)
+    assert forger.error is None, forger.error
+    log = run_.log()
+    assert code != 0 and "run ok" not in log, log[-3000:]
+    run = run_.run_section()
+    conflicts = [e for e in run["events"] if e["event"] == "conflict"]
+    assert conflicts and all(e["what"].startswith("two mission epochs") for e in conflicts)
