@@ -1,5 +1,5 @@
 """Pure analysis of coordinated path following, shared by the in-process run (mission/), netem,
-the operator's report (ground_station/report.py) and the sweep (mission/sweep.py).
+the operator's report (ground_station/report.py) and the sweeps (mission/sweep/).
 
 - graph_checks: usable communication graphs and their link subsets P_c / P_dc;
 - lpv: the LPV model (11)-(12) of law (10) and the eigenvalue check of the LMIs (13);

@@ -63,9 +63,10 @@ def command(group: typer.Typer = app, name: str | None = None) -> Callable:
     return register
 
 
-def subgroup(name: str, help_text: str) -> typer.Typer:
-    """A group of subcommands (``cpf NAME ...``)."""
-    group = typer.Typer(no_args_is_help=True, help=help_text)
+def subgroup(name: str, help_text: str, cls: type | None = None) -> typer.Typer:
+    """A group of subcommands (``cpf NAME ...``); ``cls``: its click group class (a
+    ``typer.core.TyperGroup`` subclass, e.g. one with a default subcommand)."""
+    group = typer.Typer(no_args_is_help=True, help=help_text, cls=cls)
     app.add_typer(group, name=name)
     return group
 

@@ -1,6 +1,6 @@
 """Missions as a whole: ``cpf simulate`` (in one process), ``cpf launch`` (as processes),
-``cpf gains`` (certify gains), ``cpf channel`` (a link budget), ``cpf sweep`` (parameter
-sweeps)."""
+``cpf gains`` (certify gains), ``cpf channel`` (a link budget), ``cpf sweep`` (Monte-Carlo
+sweeps on Dask)."""
 
 from __future__ import annotations
 
@@ -139,46 +139,103 @@ def gains(
     typer.echo(json.dumps(certificate_dict(cert), indent=2) if as_json else certificate_text(cert))
 
 
-sweep_app = subgroup("sweep", "Parameter sweeps of in-process missions.")
+class SweepGroup(typer.core.TyperGroup):
+    """``cpf sweep``: ``cpf sweep SWEEP.yaml ...`` is ``cpf sweep run SWEEP.yaml ...`` (a first
+    argument that names no subcommand is a sweep file); ``cpf sweep report DIR`` redraws."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        if args and not args[0].startswith("-") and args[0] not in self.commands:
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
 
 
-@command(sweep_app, "delay")
-def sweep_delay(
-    scenario: Path = typer.Argument(..., metavar="SCENARIO", help="scenario YAML file (links always up to see the delay alone)"),
-    out: Path = typer.Option(Path("out/delay_sweep"), "--out", help="output directory"),
-    delays: str = typer.Option("0:8:0.5", "--delays", help="START:STOP:STEP or a comma list [s]"),
-    estimators: str = typer.Option("symmetric,reference_rate,reported_rate,hold", "--estimators",
-                                   help="comma list of coordination.estimator values"),
+sweep_app = subgroup("sweep", "Monte-Carlo sweeps of in-process missions on Dask: "
+                     "`cpf sweep SWEEP.yaml --out DIR` runs a sweep file (same as `cpf sweep run`), "
+                     "`cpf sweep report DIR` redraws its summary from the dataset.", cls=SweepGroup)
+
+
+@command(sweep_app, "run")
+def sweep_run(
+    sweep: Path = typer.Argument(..., metavar="SWEEP", help="sweep YAML file (scenario, vary, sample, seeds)"),
+    out: Path = typer.Option(..., "--out", help="results directory: runs.parquet, summary.png, summary.md"),
+    scheduler: Optional[str] = typer.Option(
+        None, "--scheduler", help="an existing Dask cluster, tcp://HOST:8786 (default: an "
+                                  "embedded LocalCluster on this machine)"),
+    workers: Optional[int] = typer.Option(
+        None, "--workers", help="embedded cluster: worker processes (default: one per core)"),
+    chunk: Optional[int] = typer.Option(
+        None, "--chunk", help="runs per task (default: about 4 tasks per worker, at most 32 runs)"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar and no summary line"),
 ) -> None:
-    """Coordination error against a fixed acoustic delay, one curve per estimator:
-    DIR/delay_sweep.png and DIR/delay_sweep.json."""
+    """Run a sweep file's missions on Dask into DIR/runs.parquet (one row per run, written as
+    chunks finish; the same command again runs only the missing runs), then draw
+    DIR/summary.png and DIR/summary.md."""
     from cpf.checks import check_out_dir
-    from mission.sweep import delay_sweep
+    from mission.sweep.engine import check_scheduler, run_sweep
+    from mission.sweep.report import write_report
+    from mission.sweep.spec import load_sweep
 
-    values = _parse_delays(delays)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers {workers}: must be >= 1")
+    if workers is not None and scheduler is not None:
+        raise ConfigError("--workers: only for the embedded cluster (a --scheduler's cluster has its own)")
+    if chunk is not None and chunk < 1:
+        raise ConfigError(f"--chunk {chunk}: must be >= 1")
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    spec = load_sweep(sweep)              # every point validated before anything runs
     check_out_dir(out)
-    rows = delay_sweep(scenario, out, delays_s=values,
-                       estimators=tuple(e.strip() for e in estimators.split(",") if e.strip()))
-    for r in rows:
-        verdict = (f"diverged at {r['diverged']['t_s']:.1f} s" if r["diverged"]
-                   else f"coordination_error = {_g(r['coordination_error'])}")
-        typer.echo(f"{r['estimator']:>15}  delay {r['delay_s']:5.2f} s: {verdict}")
-    typer.echo(f"wrote {out}/delay_sweep.png, {out}/delay_sweep.json")
+    with _sweep_progress(quiet or not sys.stdout.isatty()) as progress:
+        try:
+            tally = run_sweep(spec, out, scheduler=scheduler, workers=workers, chunk=chunk,
+                              progress=progress)
+        except KeyboardInterrupt:
+            typer.echo(f"cpf: sweep interrupted; finished chunks are in {out}/runs.parquet "
+                       f"(the same command runs the rest)", err=True)
+            raise typer.Exit(code=130)
+    paths = write_report(out)
+    if not quiet:
+        typer.echo(f"{tally.total} runs: {tally.skipped} already there, {tally.done} run now "
+                   f"({tally.diverged} diverged, {tally.failed} failed)")
+        typer.echo("wrote " + ", ".join(str(p) for p in [out / "runs.parquet", *paths]))
 
 
-def _parse_delays(text: str) -> tuple[float, ...]:
-    """``0:8:0.5`` (inclusive of STOP) or ``0,1,3``; ValueError naming --delays otherwise."""
-    try:
-        if ":" in text:
-            start, stop, step = (float(v) for v in text.split(":"))
-            if not step > 0 or stop < start or (stop - start) / step > 1000:
-                raise ValueError
-            import numpy as np
-            return tuple(float(v) for v in np.arange(start, stop + step / 2, step))
-        return tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise ValueError(f"--delays {text!r}: expected START:STOP:STEP (at most 1000 steps) "
-                         f"or a comma list of seconds") from None
+@command(sweep_app, "report")
+def sweep_report(results: Path = typer.Argument(..., metavar="DIR", help="a sweep's results directory")) -> None:
+    """Redraw DIR/summary.png and DIR/summary.md from DIR/runs.parquet alone."""
+    from mission.sweep.report import write_report
+
+    paths = write_report(results)
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+
+
+def _sweep_progress(quiet: bool):
+    """A context giving the sweep's progress callback: a rich bar (runs done, diverged,
+    failed, rate, time left), or nothing with --quiet or without a terminal."""
+    import contextlib
+
+    if quiet:
+        return contextlib.nullcontext(None)
+
+    @contextlib.contextmanager
+    def bar():
+        import time
+
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]sweep[/]"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("{task.fields[diverged]} diverged, {task.fields[failed]} failed, "
+                                 "{task.fields[rate]}"), TimeRemainingColumn()) as p:
+            task = p.add_task("runs", total=None, diverged=0, failed=0, rate="")
+
+            def update(t) -> None:
+                elapsed = time.perf_counter() - t.started_s
+                rate = f"{t.done / elapsed:.2f} runs/s" if t.done and elapsed > 0 else ""
+                p.update(task, total=t.total, completed=t.skipped + t.done, diverged=t.diverged,
+                         failed=t.failed, rate=rate)
+            yield update
+
+    return bar()
 
 
 @command()

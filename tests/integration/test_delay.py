@@ -14,10 +14,20 @@ from cpf.scenario import load_scenario
 from cpf.timeseries import MissionSeries
 from mission.outputs import write_outputs
 from mission.simulate import MissionSetup, run_mission
-from mission.sweep import sweep_scenario
 
 from .conftest import ROOT, SCENARIOS, pid_alive, write_scenario
 from .test_distributed import _assert_close
+
+
+def sweep_scenario(path, estimator: str, delay_s: float):
+    """The scenario at ``path`` with the given estimator and fixed delay (as deploy/sweeps/delay.yaml
+    varies them)."""
+    from cpf.scenario import load_scenario_with
+    from mission.sweep.spec import scenario_raw
+
+    return load_scenario_with(path, scenario_raw({}, {"coordination.estimator": estimator,
+                                                      "link.delay.fixed_s": float(delay_s)}, None),
+                              source=f"{path} {estimator} {delay_s}")
 
 
 def _cli(*args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:

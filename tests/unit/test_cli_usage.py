@@ -61,7 +61,7 @@ def test_seed_duration_and_fleet_override_the_scenario(tmp_path, capsys):
 
 
 COMMANDS = [["simulate"], ["gains"], ["router"], ["plant"], ["agent"], ["netem"], ["launch"],
-            ["channel"], ["sweep", "delay"], ["secure", "init"], ["gs", "record"],
+            ["channel"], ["sweep", "run"], ["sweep", "report"], ["secure", "init"], ["gs", "record"],
             ["gs", "replay"], ["gs", "status"], ["gs", "layout"], ["gs", "disturb"],
             ["gs", "links"], ["gs", "report"]]
 

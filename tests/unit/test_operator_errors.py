@@ -61,7 +61,7 @@ def test_a_bad_zenoh_config_names_the_option(tmp_path, argv, config, needle):
 @pytest.mark.parametrize("argv, option", [
     (["gs", "layout", str(PAPER), "--out", "{out}"], "--out"),
     (["secure", "init", "{out}", "--scenario", str(PAPER)], "DIR"),
-    (["sweep", "delay", str(PAPER), "--delays", "0", "--out", "{out}"], "--out"),
+    (["sweep", str(PAPER.parents[1] / "sweeps" / "loss.yaml"), "--out", "{out}"], "--out"),
     (["channel", str(PAPER), "--out", "{out}"], "--out"),
     (["gs", "links", "export", "{file}", "--out", "{out}/trace.csv"], "--out"),
 ])
