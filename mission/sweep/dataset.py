@@ -80,7 +80,8 @@ def write_part(out: Path, rows: list[dict]) -> Path:
     runs = sorted(r["run"] for r in rows)
     tag = hashlib.sha256(",".join(map(str, runs)).encode()).hexdigest()[:8]
     path = dataset_dir(out) / f"part-{runs[0]:07d}-{tag}.parquet"
-    table = pa.Table.from_pylist(rows)
+    columns = list(dict.fromkeys(k for r in rows for k in r))   # an error row has fewer keys
+    table = pa.Table.from_pylist([{k: r.get(k) for k in columns} for r in rows])
     tmp = path.with_suffix(".tmp")
     pq.write_table(table, tmp)
     os.replace(tmp, path)

@@ -16,6 +16,7 @@ import logging
 import math
 import os
 import signal
+import socket
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -80,6 +81,14 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator:
 
     if scheduler is not None:
         check_scheduler(scheduler)
+        scheme, _, rest = scheduler.partition("://")
+        host, _, port = rest.rpartition(":")
+        if scheme in ("tcp", "tls"):         # nothing listening: say so now, not after the timeout
+            try:
+                socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+            except OSError as exc:
+                raise ConfigError(f"--scheduler {scheduler}: no Dask scheduler answered "
+                                  f"({exc.strerror or exc})") from None
         try:
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
         except OSError as exc:
