@@ -98,8 +98,9 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator:
             yield client
         return
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                      scheduler_kwargs={"dashboard": False},
+    # no dashboard; the scheduler's HTTP server (always started) on a free port of loopback
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                      dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
                       silence_logs=logging.CRITICAL, preload=["mission.sweep.parent_watch"],
                       host="127.0.0.1") as cluster, \
             Client(cluster, set_as_default=False) as client:
@@ -139,8 +140,6 @@ def run_sweep(spec: SweepSpec, out: Path, *, scheduler: str | None = None,
               runner: Callable = run_chunk) -> Tally:
     """Run the sweep's pending runs into ``out``; returns the tally. ``progress(tally)`` after
     each finished chunk (and once before the first)."""
-    from distributed import as_completed
-
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers {workers}: must be >= 1")
     if chunk is not None and chunk < 1:
@@ -159,22 +158,34 @@ def run_sweep(spec: SweepSpec, out: Path, *, scheduler: str | None = None,
     if not todo:
         return tally
     with interrupt_on_sigterm(), dask_client(scheduler, workers) as client:
-        n_workers = len(client.scheduler_info().get("workers", {})) or workers or 1
-        chunks = make_chunks(spec, todo, chunk_size(len(todo), n_workers, chunk))
-        futures = [client.submit(runner, c, key=f"cpf-sweep-{spec.digest}-{c.runs[0].index}",
-                                 pure=False) for c in chunks]
-        try:
-            for future in as_completed(futures, loop=client.loop):
-                try:
-                    rows = future.result()
-                except Exception as exc:        # the worker died, the cluster went away
-                    raise RuntimeError(f"sweep: a chunk of runs was lost ({type(exc).__name__}: "
-                                       f"{' '.join(str(exc).split())[:300]}); finished chunks "
-                                       f"are in {out}/runs.parquet") from None
-                write_part(out, rows)
-                tally.add(rows)
-                if progress:
-                    progress(tally)
-        finally:
-            client.cancel([f for f in futures if not f.done()])
+        run_chunks(client, spec, out, todo, tally, chunk=chunk, workers=workers,
+                   progress=progress, runner=runner)
     return tally
+
+
+def run_chunks(client, spec: SweepSpec, out: Path, todo: list, tally: Tally, *,
+               chunk: int | None = None, workers: int | None = None,
+               progress: Callable[[Tally], None] | None = None,
+               runner: Callable = run_chunk) -> None:
+    """The runs ``todo`` in chunks on ``client``'s cluster, each finished chunk written to
+    ``out`` and added to ``tally``; this sweep's unfinished tasks cancelled on the way out."""
+    from distributed import as_completed
+
+    n_workers = len(client.scheduler_info().get("workers", {})) or workers or 1
+    chunks = make_chunks(spec, todo, chunk_size(len(todo), n_workers, chunk))
+    futures = [client.submit(runner, c, key=f"cpf-sweep-{spec.digest}-{c.runs[0].index}-{len(c.runs)}",
+                             pure=False) for c in chunks]
+    try:
+        for future in as_completed(futures, loop=client.loop):
+            try:
+                rows = future.result()
+            except Exception as exc:        # the worker died, the cluster went away
+                raise RuntimeError(f"sweep: a chunk of runs was lost ({type(exc).__name__}: "
+                                   f"{' '.join(str(exc).split())[:300]}); finished chunks "
+                                   f"are in {out}/runs.parquet") from None
+            write_part(out, rows)
+            tally.add(rows)
+            if progress:
+                progress(tally)
+    finally:
+        client.cancel([f for f in futures if not f.done()])

@@ -456,8 +456,11 @@ def main() -> None:
     from tests.bench import mavlink_bench as mb
     from tests.bench.relay_bench import bench_relay, relay_section
 
+    from tests.bench.sweep_bench import bench_sweep, sweep_section
+
     runtime["mavlink"] = (mb.bench_round_trip(), mb.bench_lockstep_loop())
-    print(write_report(args.out, mission, rows, runtime, relay_section(bench_relay()), sim_proc))
+    print(write_report(args.out, mission, rows, runtime,
+                       relay_section(bench_relay()) + sweep_section(bench_sweep()), sim_proc))
 
 
 if __name__ == "__main__":

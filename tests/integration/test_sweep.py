@@ -113,37 +113,16 @@ def test_report_redraws_from_the_dataset_alone(reference, tmp_path):
 
 
 def test_a_sweep_killed_halfway_and_rerun_has_exactly_the_rows_of_an_uninterrupted_one(reference, tmp_path):
+    """SIGKILL of the parent halfway; a rerun stopped by SIGTERM (exit 130, its cluster closed);
+    a rerun to the end: exactly the rows of the uninterrupted sweep."""
     sweep, ref_out, _ = reference
     out = tmp_path / "killed"
-    proc = subprocess.Popen(_cpf("sweep", str(sweep), "--out", str(out), "--workers", "1",
-                                 "--chunk", "1", "--quiet"),
-                            cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    family: set[int] = set()
-    try:
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline and proc.poll() is None:
-            with contextlib.suppress(psutil.Error):
-                family |= {c.pid for c in psutil.Process(proc.pid).children(recursive=True)}
-            if out.exists() and len(part_paths(out)) >= 2:
-                break
-            time.sleep(0.02)
-        assert proc.poll() is None, "the sweep ended before it could be killed"
-        os.kill(proc.pid, signal.SIGKILL)          # no chance to close anything
-        proc.wait(10)
-        parts = len(part_paths(out))
-        assert 2 <= parts < N_RUNS
-        deadline = time.monotonic() + 20           # its workers end with it (parent_watch)
-        while any(pid_alive(p) for p in family) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not [p for p in family if pid_alive(p)]
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
-        for pid in family:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-        proc.stderr.close()
+    _start_and_stop(sweep, out, 2, signal.SIGKILL)               # no chance to close anything
+    parts = len(part_paths(out))
+    term = _start_and_stop(sweep, out, parts + 1, signal.SIGTERM)    # Ctrl-C's way out: all closed
+    assert term.returncode == 130 and "sweep interrupted" in term.stderr
+    assert term.stderr.count("\n") == 1, term.stderr
+    parts = len(part_paths(out))
     r = _run("sweep", str(sweep), "--out", str(out), "--workers", "2")
     assert r.returncode == 0, r.stderr
     there, now = (int(w) for w in re.search(r"(\d+) already there, (\d+) run now", r.stdout).groups())
@@ -151,6 +130,40 @@ def test_a_sweep_killed_halfway_and_rerun_has_exactly_the_rows_of_an_uninterrupt
     assert _comparable(out) == _comparable(ref_out)
     again = _run("sweep", str(sweep), "--out", str(out), "--quiet")     # all there: nothing runs
     assert again.returncode == 0 and _comparable(out) == _comparable(ref_out)
+
+
+def _start_and_stop(sweep: Path, out: Path, parts: int, sig: int) -> subprocess.CompletedProcess:
+    """Start the sweep (one worker, one run a task), send ``sig`` once ``parts`` part files are
+    there; check the sweep had not finished and that every process it started has ended."""
+    proc = subprocess.Popen(_cpf("sweep", str(sweep), "--out", str(out), "--workers", "1",
+                                 "--chunk", "1", "--quiet"),
+                            cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    family: set[int] = set()
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            with contextlib.suppress(psutil.Error):
+                family |= {c.pid for c in psutil.Process(proc.pid).children(recursive=True)}
+            if out.exists() and len(part_paths(out)) >= parts:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the sweep ended before the signal"
+        os.kill(proc.pid, sig)
+        _, err = proc.communicate(timeout=60)
+        assert parts <= len(part_paths(out)) < N_RUNS
+        deadline = time.monotonic() + 20           # its workers end with it
+        while any(pid_alive(p) for p in family) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert family and not [p for p in family if pid_alive(p)]
+        return subprocess.CompletedProcess(proc.args, proc.returncode, "", err)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        for pid in family:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
 
 def _wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 60) -> None:
