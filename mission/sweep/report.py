@@ -5,7 +5,8 @@
   with Lemma 4's guaranteed rate ((1−α)λ_c − αλ_d)/2 over α (the metrics' decay_rate_guaranteed,
   of ‖x_c‖) and its bound α < λ_c/(λ_c+λ_d) marked; (b) where ``link.delay.fixed_s`` is varied,
   measured decay against the delay, one series per estimator, with the delay certificate's
-  curve and margin where ``analysis.delay_certificate`` is there; (c) for the first two varied
+  rate (``analysis.delay_certificate``, at the sweep's delays, kept in
+  ``DIR/delay_certificate.json``) and margin; (c) for the first two varied
   keys with more than one value, the fraction of runs that converged (status ok and
   coordination error over the last 25 % at most CONVERGED_ERROR) per cell, the cells where
   Lemma 4 certifies every run outlined;
@@ -32,6 +33,7 @@ CONVERGED_ERROR = 1e-3      # max |γ_i − γ_j| over the last 25 % of a conver
 DELAY_KEY = "link.delay.fixed_s"
 ESTIMATOR_KEY = "coordination.estimator"
 MARKED_BIT_RATES_BPS = (80.0, 256.0, 1000.0)
+CERTIFICATE_CACHE = "delay_certificate.json"
 
 
 def converged(row: dict) -> bool:
@@ -48,7 +50,7 @@ def write_report(out: Path) -> list[Path]:
         raise ConfigError(f"{out}: the sweep has no finished runs yet")
     keys = list(meta.get("keys", []))
     panels = _panels(rows, keys)
-    paths = [_summary_png(rows, keys, panels, meta, out / "summary.png")]
+    paths = [_summary_png(rows, keys, panels, meta, out / "summary.png", out)]
     if DELAY_KEY in keys:
         paths.append(plot_delay_sweep(rows, out / "delay_sweep.png",
                                       title=f"Coordination against delay — {rows[0].get('scenario') or ''}"))
@@ -87,13 +89,16 @@ def lemma4_violations(rows) -> list[dict]:
             and r["decay_rate_per_s"] < r["decay_rate_guaranteed"]]
 
 
-def _summary_png(rows, keys, panels, meta, path: Path) -> Path:
+def _summary_png(rows, keys, panels, meta, path: Path, out: Path) -> Path:
     from ground_station.figures import _new_figure, _save
 
     fig = _new_figure((6.5 * len(panels), 5.0))
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     for ax, panel in zip(axes, panels):
-        {"alpha": _panel_alpha, "delay": _panel_delay, "map": _panel_map}[panel](ax, rows, keys, meta)
+        if panel == "delay":
+            _panel_delay(ax, rows, keys, meta, out)
+        else:
+            {"alpha": _panel_alpha, "map": _panel_map}[panel](ax, rows, keys, meta)
     fig.suptitle(f"{Path(meta.get('sweep', 'sweep')).name}: {len(rows)} runs of "
                  f"{rows[0].get('scenario') or 'the scenario'}")
     return _save(fig, path)
@@ -129,36 +134,47 @@ def _estimator_of(row) -> str:
     return str(_value(row, ESTIMATOR_KEY) or row.get("estimator") or "")
 
 
-def delay_curves(meta: dict, estimators, delays) -> dict:
-    """The delay certificate per estimator over ``delays`` [s]: {estimator: (rates [1/s],
-    margin_s or None)}; empty without ``analysis.delay_certificate`` or the base's numbers."""
-    try:
-        from analysis.delay_certificate import delay_certificate
-    except ImportError:
-        return {}
+def delay_curves(meta: dict, estimators, delays, cache: Path | None = None) -> dict:
+    """The delay certificate (``analysis.delay_certificate``) of the base scenario's graph,
+    gains and rates per estimator at ``delays`` [s]: {estimator: (rates [1/s] per delay,
+    margin [s] or None)}, the margin searched up to the largest delay; kept in ``cache`` (a
+    JSON file, reused while the question is the same). Empty without the base's numbers."""
+    from analysis.delay_certificate import delay_certificate
+
     base = meta.get("base") or {}
     if not base:
         return {}
+    delays = [float(d) for d in delays]
+    question = {"base": base, "estimators": sorted(estimators), "delays": delays}
+    if cache is not None and cache.exists():
+        try:
+            kept = json.loads(cache.read_text())
+            if kept.get("question") == question:
+                return {e: (np.array(r, dtype=float), m) for e, (r, m) in kept["answer"].items()}
+        except (OSError, ValueError, KeyError):
+            pass
     out = {}
-    for est in estimators:
-        rates, margin = [], None
-        for d in delays:
-            c = delay_certificate([tuple(e) for e in base["edges"]], base["a1"], base["a2"], est,
-                                  float(d), base["control_hz"], base["v_L"])
-            rates.append(c.decay_rate_per_s)
-            margin = c.delay_margin_s
-        out[est] = (np.array(rates, dtype=float), margin)
+    for est in sorted(estimators):
+        certs = [delay_certificate([tuple(e) for e in base["edges"]], base["a1"], base["a2"], est,
+                                   d, base["control_hz"], base["v_L"],
+                                   margin_search_s=max(delays + [0.0])) for d in delays]
+        out[est] = (np.array([c.decay_rate_per_s for c in certs], dtype=float),
+                    certs[0].delay_margin_s if certs else None)
+    if cache is not None:
+        cache.write_text(json.dumps({"question": question, "answer": {
+            e: (r.tolist(), m) for e, (r, m) in out.items()}}) + "\n")
     return out
 
 
-def _panel_delay(ax, rows, keys, meta) -> None:
-    """(b) measured decay against the delay, per estimator, with the delay certificate."""
+def _panel_delay(ax, rows, keys, meta, out: Path | None = None) -> None:
+    """(b) measured decay against the delay, per estimator, with the delay certificate's
+    curve and margin."""
     by_est = defaultdict(list)
     for r in rows:
         by_est[_estimator_of(r)].append(r)
     delays = sorted({float(_value(r, DELAY_KEY)) for r in rows})
-    curves = delay_curves(meta, list(by_est), np.linspace(0, max(delays + [1.0]), 161))
-    grid = np.linspace(0, max(delays + [1.0]), 161)
+    curves = delay_curves(meta, [e for e in by_est if e], delays,
+                          None if out is None else out / CERTIFICATE_CACHE)
     for n, (est, mine) in enumerate(sorted(by_est.items())):
         ok = [(float(_value(r, DELAY_KEY)), r["decay_rate_per_s"]) for r in mine
               if r["status"] == "ok" and r.get("decay_rate_per_s") is not None]
@@ -171,14 +187,14 @@ def _panel_delay(ax, rows, keys, meta) -> None:
                     label=f"{est}: diverged")
         if est in curves:
             rates, margin = curves[est]
-            ax.plot(grid, rates, color=f"C{n}", lw=1.2, label=f"{est}: delay certificate")
+            ax.plot(delays, rates, color=f"C{n}", lw=1.2, drawstyle="default",
+                    label=f"{est}: delay certificate")
             if margin is not None:
                 ax.axvline(margin, color=f"C{n}", ls=":", lw=1.2, label=f"{est}: margin {margin:.2f} s")
     ax.axhline(0.0, color="0.5", lw=0.5)
     ax.set_xlabel("fixed acoustic delay [s]")
-    ax.set_ylabel("decay rate of ‖θ‖ [1/s]")
-    note = "" if curves else " (no delay certificate in this build)"
-    ax.set_title(f"(b) decay against delay{note}")
+    ax.set_ylabel("decay rate of ‖θ‖ [1/s] (< 0: grows)")
+    ax.set_title("(b) decay against delay, delay certificate")
     ax.grid(True, lw=0.3)
     ax.legend(loc="upper right", fontsize="x-small")
 
