@@ -82,9 +82,15 @@ def _lemma4_pairs(rows) -> list[tuple[float, float]]:
                    if r.get("lambda_c") is not None and r.get("lambda_d") is not None})
 
 
+def _undelayed(row) -> bool:
+    d = _value(row, DELAY_KEY)
+    return d is None or float(d) == 0.0
+
+
 def lemma4_violations(rows) -> list[dict]:
-    """Runs where α̂ meets Lemma 4's bound and the measured decay is below its guarantee."""
-    return [r for r in rows if r["status"] == "ok" and r.get("lemma4_holds")
+    """Runs where α̂ meets Lemma 4's bound and the measured decay is below its guarantee (runs
+    with a varied packet delay above 0 left out: Lemma 4 assumes fresh packets)."""
+    return [r for r in rows if r["status"] == "ok" and r.get("lemma4_holds") and _undelayed(r)
             and r.get("decay_rate_per_s") is not None and r.get("decay_rate_guaranteed") is not None
             and r["decay_rate_per_s"] < r["decay_rate_guaranteed"]]
 
@@ -220,7 +226,7 @@ def convergence_map(rows, kx: str, ky: str):
     for (x, y), mine in cells.items():
         i, j = ys.index(y), xs.index(x)
         frac[i, j] = np.mean([converged(r) for r in mine])
-        cert[i, j] = all(r.get("lemma4_holds") for r in mine)
+        cert[i, j] = all(r.get("lemma4_holds") and _undelayed(r) for r in mine)
         count[i, j] = len(mine)
     return xs, ys, frac, cert, count
 
@@ -240,12 +246,12 @@ def _panel_map(ax, rows, keys, meta) -> None:
     label = lambda v: f"{json.loads(v):.3g}" if isinstance(json.loads(v), float) else str(json.loads(v))  # noqa: E731
     step_x = max(1, len(xs) // 10)
     ax.set_xticks(range(0, len(xs), step_x), [label(v) for v in xs[::step_x]], fontsize="small",
-                  rotation=45)
+                  rotation=20, ha="right")
     ax.set_yticks(range(len(ys)), [label(v) for v in ys], fontsize="small")
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
     ax.set_title(f"(c) fraction converged (coordination error ≤ {CONVERGED_ERROR:g});\n"
-                 f"hatched: Lemma 4 certifies every run (α̂ < bound)", fontsize="medium")
+                 f"hatched: Lemma 4 certifies every run (α̂ < bound, no delay)", fontsize="medium")
     ax.figure.colorbar(im, ax=ax, label="fraction of runs converged")
 
 
@@ -266,10 +272,20 @@ def _summary_md(rows, keys, panels, meta, path: Path) -> Path:
     for lc, ld in _lemma4_pairs(rows):
         lines.append(f"- Lemma 4 (λ_c = {lc:.4g} 1/s, λ_d = {ld:.4g} 1/s): bound α < "
                      f"{lc / (lc + ld):.4f}; guaranteed decay of ‖x_c‖ ((1−α)λ_c − αλ_d)/2")
-    holds = [r for r in rows if r["status"] == "ok" and r.get("lemma4_holds")]
+    holds = [r for r in rows if r["status"] == "ok" and r.get("lemma4_holds") and _undelayed(r)]
     bad = lemma4_violations(rows)
     lines.append(f"- runs where α̂ meets the bound: {len(holds)}; of them measured decay below "
-                 f"the guarantee: {len(bad)}" + (" (runs " + ", ".join(str(r["run"]) for r in bad[:20]) + ")" if bad else ""))
+                 f"the guarantee: {len(bad)}"
+                 + (" (runs with a packet delay left out: Lemma 4 assumes fresh packets)"
+                    if DELAY_KEY in keys else "") + (" (runs " + ", ".join(str(r["run"]) for r in bad[:20]) + ")" if bad else ""))
+    cache = path.parent / CERTIFICATE_CACHE
+    if DELAY_KEY in keys and cache.exists():
+        kept = json.loads(cache.read_text())
+        top = max(kept["question"]["delays"] + [0.0])
+        for est, (_, margin) in sorted(kept["answer"].items()):
+            lines.append(f"- delay certificate, {est}: " + (
+                f"delay margin {margin:.2f} s" if margin is not None
+                else f"no delay margin up to {top:g} s"))
     errors = [r for r in rows if r["status"] == "error"]
     for r in errors[:10]:
         lines.append(f"- run {r['run']} failed: {r['error']}")

@@ -49,12 +49,15 @@ def bench_sweep() -> dict:
         spec = _spec(tmp)
         runs = spec.runs()
         _warm()
-        t0 = time.perf_counter()
-        rows = run_chunk(make_chunks(spec, runs, len(runs))[0])
-        compute_s = time.perf_counter() - t0
+
+        def compute_alone() -> tuple[float, list]:
+            t0 = time.perf_counter()
+            rows = run_chunk(make_chunks(spec, runs, len(runs))[0])
+            return time.perf_counter() - t0, rows
+
+        compute_s, rows = compute_alone()
         mission_s = sum(r["duration_s"] or 0.0 for r in rows)
-        out = {"runs": len(runs), "mission_s": mission_s, "compute_s": compute_s,
-               "compute_rate": mission_s / compute_s}
+        out = {"runs": len(runs), "mission_s": mission_s}
         for workers in (1, 2):
             t0 = time.perf_counter()
             with dask_client(None, workers) as client:
@@ -67,8 +70,12 @@ def bench_sweep() -> dict:
                 t1 = time.perf_counter()
                 run_chunks(client, spec, res, runs, Tally(len(runs), 0), workers=workers)
                 wall = time.perf_counter() - t1
-            out[f"w{workers}"] = {"startup_s": started_s, "wall_s": wall, "rate": mission_s / wall,
-                                  "overhead_per_run_s": (wall * workers - compute_s) / len(runs)}
+            out[f"w{workers}"] = {"startup_s": started_s, "wall_s": wall, "rate": mission_s / wall}
+        compute_s = min(compute_s, compute_alone()[0])     # before and after: the best of two
+        out.update({"compute_s": compute_s, "compute_rate": mission_s / compute_s})
+        for workers in (1, 2):
+            w = out[f"w{workers}"]
+            w["overhead_per_run_s"] = (w["wall_s"] * workers - compute_s) / len(runs)
         return out
 
 
