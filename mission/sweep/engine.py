@@ -73,6 +73,14 @@ def check_scheduler(address: str) -> str:
     return address
 
 
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator:
     """A Dask client: of the cluster at ``scheduler``, else of an embedded LocalCluster with
@@ -97,7 +105,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator:
         with client:
             yield client
         return
-    n = workers or os.cpu_count() or 1
+    n = workers or cores()
     # no dashboard; the scheduler's HTTP server (always started) on a free port of loopback
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                       dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
@@ -173,6 +181,7 @@ def run_chunks(client, spec: SweepSpec, out: Path, todo: list, tally: Tally, *,
 
     n_workers = len(client.scheduler_info().get("workers", {})) or workers or 1
     chunks = make_chunks(spec, todo, chunk_size(len(todo), n_workers, chunk))
+    tally.started_s = time.perf_counter()          # the rate counts from the first task out
     futures = [client.submit(runner, c, key=f"cpf-sweep-{spec.digest}-{c.runs[0].index}-{len(c.runs)}",
                              pure=False) for c in chunks]
     try:
