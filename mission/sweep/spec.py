@@ -8,6 +8,7 @@ Keys (every other key refused)::
               a dotted key is a path into the scenario file (``link.loss_prob``,
               ``link.delay.fixed_s``, ``coordination.estimator``, ``graph.edges``, ``duration_s``);
               ``{start, stop, num}`` is ``num`` evenly spaced numbers, both ends included
+              (to 12 significant digits)
     sample:   grid (default: every combination) | {random: N, seed: S} (N points drawn from
               the grid, without replacement when N is at most its size)
     seeds:    runs per point (default 1), each with its own scenario ``seed``
@@ -145,7 +146,8 @@ def _values_of(where: str, spec: Any) -> list:
             raise ConfigError(f"{where}.num: {num}: empty range (num must be >= 1)")
         if num > MAX_RANGE_NUM:
             raise ConfigError(f"{where}.num: {num}: at most {MAX_RANGE_NUM} values")
-        return [float(v) for v in np.linspace(float(spec["start"]), float(spec["stop"]), num)]
+        # 12 significant digits: 0.05, not linspace's 0.049999999999999996 (in columns and tables)
+        return [float(f"{v:.12g}") for v in np.linspace(float(spec["start"]), float(spec["stop"]), num)]
     if isinstance(spec, list):
         if not spec:
             raise ConfigError(f"{where}: empty list of values")

@@ -29,7 +29,7 @@ def test_grid_range_and_seeds(tmp_path):
                                              "coordination.estimator": ["symmetric", "hold"]},
                              seeds=3))
     assert spec.keys == ("link.loss_prob", "coordination.estimator")
-    assert [p["link.loss_prob"] for p in spec.points[::2]] == pytest.approx([0.0, 0.3, 0.6, 0.9])
+    assert [p["link.loss_prob"] for p in spec.points[::2]] == [0.0, 0.3, 0.6, 0.9]
     assert [p["coordination.estimator"] for p in spec.points[:2]] == ["symmetric", "hold"]
     runs = spec.runs()
     assert len(runs) == spec.n_runs == 24
@@ -102,6 +102,6 @@ def test_bad_sweep_file_exit_2_and_nothing_runs(tmp_path, capsys):
 
 def test_example_sweeps_are_valid():
     loss = load_sweep(ROOT / "deploy" / "sweeps" / "loss.yaml")
-    assert loss.n_runs == 400 and loss.points[-1]["link.loss_prob"] == pytest.approx(0.95)
+    assert loss.n_runs == 400 and [p["link.loss_prob"] for p in loss.points[::20]][:3] == [0.0, 0.05, 0.1]
     delay = load_sweep(ROOT / "deploy" / "sweeps" / "delay.yaml")
     assert len(delay.points) == 4 * 17 and delay.points[16]["link.delay.fixed_s"] == 8.0
