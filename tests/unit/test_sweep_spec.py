@@ -102,6 +102,7 @@ def test_bad_sweep_file_exit_2_and_nothing_runs(tmp_path, capsys):
 
 def test_example_sweeps_are_valid():
     loss = load_sweep(ROOT / "deploy" / "sweeps" / "loss.yaml")
-    assert loss.n_runs == 400 and [p["link.loss_prob"] for p in loss.points[::20]][:3] == [0.0, 0.05, 0.1]
+    assert loss.n_runs == 400 and [p["link.loss_prob"] for p in loss.points[:3]] == [0.0, 0.05, 0.1]
+    assert loss.points[-1]["link.loss_prob"] == 0.95
     delay = load_sweep(ROOT / "deploy" / "sweeps" / "delay.yaml")
     assert len(delay.points) == 4 * 17 and delay.points[16]["link.delay.fixed_s"] == 8.0
