@@ -315,12 +315,21 @@ def _summary_md(rows, keys, panels, meta, path: Path) -> Path:
 
 
 def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
-    """Coordination error (log) against delay, one curve per estimator (mean over seeds),
-    diverged runs marked at the top, the packet's air time at 80, 256, 1000 bit/s marked."""
-    from cpf.wire import PACKET_SIZE
-    from ground_station.figures import new_figure, save_figure
+    """``delay_sweep_figure`` written to ``path``."""
+    from ground_station.figures import save_figure
 
-    fig = new_figure((8.0, 5.0))
+    return save_figure(delay_sweep_figure(rows, title), path)
+
+
+def delay_sweep_figure(rows: list[dict], title: str):
+    """Coordination error (log) against delay, one curve per estimator (mean over seeds),
+    diverged runs marked at the top, the packet's air time at 80, 256, 1000 bit/s marked; the
+    legend beside the axes, so that it hides no air-time label (issue 25 item 9)."""
+    from cpf.wire import PACKET_SIZE
+    from ground_station.figures import new_figure
+
+    fig = new_figure((9.5, 5.0))
+    fig.set_layout_engine("constrained")
     ax = fig.subplots()
     finite = [r["coordination_error"] for r in rows
               if r.get("coordination_error") and r["status"] == "ok"]
@@ -351,5 +360,5 @@ def plot_delay_sweep(rows: list[dict], path: Path, title: str) -> Path:
     ax.set_ylabel("coordination error, last 25 % (max |γ_i − γ_j|) [-]")
     ax.set_title(title)
     ax.grid(True, which="both", lw=0.3)
-    ax.legend(loc="lower right", fontsize="small")
-    return save_figure(fig, path)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    return fig

@@ -14,7 +14,8 @@ from cpf.errors import ScenarioError
 from ground_station.disturb import build_disturbance
 from ground_station.operator_figures import group_edge_changes, spec_words, timing_figure
 from cpf.wire import ESTIMATORS
-from mission.sweep import MARKED_BIT_RATES_BPS, delay_sweep_figure
+from mission.sweep.report import DELAY_KEY, ESTIMATOR_KEY, MARKED_BIT_RATES_BPS, delay_sweep_figure
+from mission.sweep.runner import VARY_PREFIX
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
@@ -34,10 +35,13 @@ def test_timing_panel_c_says_what_a_lockstep_run_has():
 
 
 def test_the_delay_sweep_legend_hides_no_air_time_label():
-    rows = [{"estimator": est, "delay_s": d, "coordination_error": 1e-3 * (1 + d), "diverged": False}
-            for est in ESTIMATORS for d in (0.0, 1.0, 2.0, 3.0, 4.0)]
-    rows += [{"estimator": est, "delay_s": 4.5, "coordination_error": None, "diverged": True}
-             for est in ESTIMATORS]   # --delays 0,1,2,3,4,4.5: the 80 bit/s line near the right
+    def row(est, d, error, status):
+        return {VARY_PREFIX + ESTIMATOR_KEY: est, VARY_PREFIX + DELAY_KEY: d,
+                "coordination_error": error, "status": status}
+
+    rows = [row(est, d, 1e-3 * (1 + d), "ok") for est in ESTIMATORS for d in (0.0, 1.0, 2.0, 3.0, 4.0)]
+    rows += [row(est, 4.5, None, "diverged")
+             for est in ESTIMATORS]   # delays 0 .. 4.5: the 80 bit/s line near the right
     fig = delay_sweep_figure(rows, "sweep")
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
