@@ -197,6 +197,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                          alpha_plan=planned_disconnection(scenario, setup.edges,
                                                           int(np.asarray(ts.t_s).size)))
         run["notes"] = notes
+        if rec.views is not None:       # the recorder's views: deferred, and dropped by kind
+            run["views"] = rec.views
         metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
                                 extra={"run": run}, figures=figures)
     print(f"coordination_error = {_g(metrics['coordination_error'])}, "

@@ -30,7 +30,7 @@ from cpf.timeseries import MissionSeries
 from cpf.timeseries.rows import SeriesBuilder, SeriesMeta, TickRows
 from cpf.wire import Telemetry, VehicleEvent, decode_json
 from ground_station.recorder.mcap_file import (DROPPED_METADATA, METADATA_NAME, RESOLVED_ATTACHMENT,
-                                               SCENARIO_ATTACHMENT)
+                                               SCENARIO_ATTACHMENT, VIEWS_METADATA)
 from ground_station.recorder.schemas import CLASS_BY_TITLE
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -55,6 +55,7 @@ class Recording:
     truncated: bool
     publish_time_ns: dict[str, list[int]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    views: dict[str, int] | None = None     # the views' account (VIEWS_METADATA), if views were made
 
     @property
     def counts(self) -> dict[str, int]:
@@ -111,6 +112,7 @@ def read_recording(path: str | Path) -> Recording:
         published: dict[str, list[int]] = {}
         attachments: dict[str, bytes] = {}
         meta: dict[str, str] = {}
+        views: dict[str, int] | None = None
         notes: list[str] = []
         footer = False
         unfit: dict[str, int] = {}           # messages that do not fit their schema, per topic
@@ -163,6 +165,14 @@ def read_recording(path: str | Path) -> Recording:
             elif isinstance(rec, Metadata) and rec.name == DROPPED_METADATA:
                 notes.append("the recorder dropped samples it could not keep: "
                              + ", ".join(f"{k} {v}" for k, v in sorted(rec.metadata.items())))
+            elif isinstance(rec, Metadata) and rec.name == VIEWS_METADATA:
+                views = {k: int(v) for k, v in rec.metadata.items() if v.isdigit()}
+                dropped = {k.removeprefix("dropped_"): n for k, n in views.items()
+                           if k.startswith("dropped_") and n}
+                if dropped:
+                    notes.append(f"the recorder dropped the views (Foxglove, Rerun) of "
+                                 f"{sum(dropped.values())} messages it recorded, being behind: "
+                                 + ", ".join(f"{k} {n}" for k, n in sorted(dropped.items())))
             elif isinstance(rec, Footer):
                 footer = True
     for topic, n in unfit.items():
@@ -189,7 +199,7 @@ def read_recording(path: str | Path) -> Recording:
         scenario_text=text, scenario_resolved=resolved,
         started_unix=started if math.isfinite(started) else None, schemas=schemas,
         messages=messages, log_time_ns=times, truncated=not footer, notes=notes,
-        publish_time_ns=published)
+        publish_time_ns=published, views=views)
 
 
 # ---- MissionSeries -----------------------------------------------------------------------

@@ -34,8 +34,10 @@ starting with "/", see ground_station.foxglove_out: per vehicle a FrameTransform
 per plant state, the paths and the link graph as SceneUpdates), written through the same chunks;
 and ``DIR/run.rrd`` is the Rerun view of the run (ground_station.rerun_out.RerunLog), written
 incrementally and finalized on stop. They are not counted in ``messages_by_channel`` / ``total``
-(``views_by_channel`` counts them). The views are best effort: while the recorder is behind
-(SHED_BACKLOG samples waiting) it records without deriving them (``views_skipped``). Live:
+(``views_by_channel`` counts them). While the recorder is behind (SHED_BACKLOG samples
+waiting) it defers the views and derives them once it has caught up, at the latest before the
+file is closed, so they cover the whole mission; only beyond PENDING_MAX_BYTES deferred are
+they dropped (``views_skipped``), and metadata ``cpf.views`` says how many, by kind. Live:
 ``rerun_serve`` serves the Rerun view over gRPC on ``rerun_grpc_port``; ``foxglove_ws_port`` runs
 a Foxglove WebSocket server streaming every channel (cpf JSON channels and Foxglove ones).
 """

@@ -26,7 +26,7 @@ from cpf.zbus import open_client
 from ground_station.alarms import AlarmRules, AlarmState, Liveliness
 from ground_station.alarms import step as alarm_step
 from ground_station.recorder.mcap_file import RECORDING_NAME, RERUN_NAME, McapSink
-from ground_station.recorder.views import Views
+from ground_station.recorder.views import CATCH_UP_MESSAGES, SHED_RESUME, Views
 
 INTAKE_SAMPLES = 20_000
 """Samples the intake channel holds (``Intake``): 2-4 s of a paper fleet in realtime at x20."""
@@ -67,7 +67,7 @@ class RecordSummary:
     total: int
     views_by_channel: dict[str, int] = field(default_factory=dict)   # Foxglove channels
     rrd_path: Path | None = None
-    views_skipped: int = 0          # messages recorded without their views (recorder behind)
+    views_skipped: int = 0          # messages recorded whose views were dropped (Views.dropped)
     dropped: dict[str, int] = field(default_factory=dict)   # samples not recorded, by reason
 
 
@@ -258,9 +258,9 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 continue
             if alarms is not None:
                 alarms.on_record(sink, written[0], written[3])
-            if lens is not None and lens.keep_up(waiting):
+            if lens is not None:
                 kind, vehicle, data, obj, log_ns = written
-                lens.on_record(sink, log_ns, key, kind, vehicle, data, obj)
+                lens.offer(sink, log_ns, key, kind, vehicle, data, obj, waiting)
         for change in changes:
             alarms.observe(sink, change)
         if len(batch) < PASS_SAMPLES:          # the channel was emptied after they came
@@ -302,7 +302,10 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 if ready is not None:
                     ready.set()
                 while not stop.is_set():
-                    if drain(sink, lens) < IDLE_PASS:
+                    taken = drain(sink, lens)
+                    if lens is not None and taken < SHED_RESUME:    # caught up: the views too
+                        lens.catch_up(sink, CATCH_UP_MESSAGES)
+                    if taken < IDLE_PASS and not (lens is not None and lens.pending):
                         stop.wait(POLL_S)       # nearly idle: let samples gather
                     if lens is not None:
                         lens.tick()
@@ -314,10 +317,15 @@ def record(out_dir: str | Path, *, fleet: str, scenario_path: str | None,
                 while drain(sink, lens) == PASS_SAMPLES:   # what arrived before the stop
                     pass
                 subscriber.undeclare()       # (its channel goes with it)
+                if lens is not None:
+                    if lens.pending:
+                        print(f"recorder: deriving the views of {len(lens.pending)} deferred "
+                              f"messages", flush=True)
+                    lens.catch_up(sink, None)   # every view covers the whole mission
         finally:
             if intake is not None:
                 sink.dropped.update(intake.dropped)
-            sink.finish()
+            sink.finish(views=lens.report() if lens is not None else None)
     finally:
         if lens is not None:
             lens.close()

@@ -33,6 +33,9 @@ SCENARIO_ATTACHMENT = "scenario.yaml"
 RESOLVED_ATTACHMENT = "scenario.resolved.json"
 METADATA_NAME = "cpf"
 DROPPED_METADATA = "cpf.dropped"
+VIEWS_METADATA = "cpf.views"
+"""The views' account (``views.Views.report``): ``deferred`` (messages whose views were derived
+late, the recorder having been behind) and ``dropped_<kind>`` (messages recorded without them)."""
 MAX_CHANNELS = 4096
 """Distinct keys recorded; samples on further keys are dropped (counted)."""
 MAX_INVALID_PER_KEY = 10_000
@@ -235,10 +238,13 @@ class McapSink:
             self.writer.flush()
             self.dirty = False
 
-    def finish(self) -> None:
+    def finish(self, views: dict[str, int] | None = None) -> None:
+        """Close the file; ``views``: the views' account (VIEWS_METADATA), if views were made."""
         try:
             if self.dropped:
                 self.writer.add_metadata(DROPPED_METADATA, {k: str(v) for k, v in self.dropped.items()})
+            if views is not None:
+                self.writer.add_metadata(VIEWS_METADATA, {k: str(v) for k, v in views.items()})
             self.writer.finish()
         finally:
             self.stream.close()

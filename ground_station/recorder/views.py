@@ -1,22 +1,37 @@
 """What the recorder derives from the messages it records, besides the recording: Foxglove
 channels in the same MCAP file, the Rerun recording (``run.rrd``), the live servers (Rerun gRPC,
-Foxglove WebSocket). Best effort: while the recorder is behind (SHED_BACKLOG samples waiting) it
-records without deriving them, and a view that fails is reported once and skipped.
+Foxglove WebSocket). While the recorder is behind (SHED_BACKLOG samples waiting) it records
+first and defers the views: the messages they need wait, in order, and are derived once it has
+caught up (CATCH_UP_MESSAGES a pass) and, at the latest, before the file is closed, so every view
+covers the whole mission. Only beyond PENDING_MAX_BYTES waiting (a recorder overloaded for long,
+e.g. a fast realtime fleet) are views dropped: counted by kind (``dropped``) and written in the
+recording's ``cpf.views`` metadata, which the report and metrics.json show. A view that fails is
+reported once and skipped.
 """
 
 from __future__ import annotations
 
+import collections
 import json
 from pathlib import Path
 
 from cpf.scenario import Scenario
+from cpf.wire import decode_json
 from ground_station.recorder.mcap_file import McapSink
 from ground_station.recorder.schemas import channel_schema, schema_of, typed_message
 
 SHED_BACKLOG = 5000
-"""Samples waiting beyond which the recorder skips the views (recording first)."""
+"""Samples waiting beyond which the recorder defers the views (recording first)."""
 SHED_RESUME = 500
-"""Samples waiting below which it derives the views again."""
+"""Samples waiting below which it derives the views again (the deferred ones first)."""
+CATCH_UP_MESSAGES = 1000
+"""Deferred messages whose views the loop derives per pass once it is not behind."""
+PENDING_MAX_BYTES = 256_000_000
+"""Recorded bytes of the messages whose views wait, beyond which views are dropped (counted):
+a lockstep paper run records about 0.5 MB a second of mission."""
+VIEW_KINDS = frozenset({"state", "telemetry"})
+"""The kinds of message the Foxglove and Rerun views are derived from (the live WebSocket
+server streams every kind)."""
 
 VIEW_POSE_HZ = 2.0
 """Vehicle poses in the views (Foxglove channels, Rerun) per second of mission time: enough to
@@ -40,7 +55,11 @@ class Views:
         self.live = None
         self.json_schemas: dict[str, object] = {}
         self.failures = 0
-        self.shedding, self.shed_episodes, self.skipped = False, 0, 0
+        self.shedding, self.shed_episodes = False, 0
+        self.pending: collections.deque = collections.deque()   # (t_ns, key, kind, vehicle, data, decoded)
+        self.pending_bytes = 0
+        self.deferred = 0                          # messages whose views were derived late
+        self.dropped: collections.Counter = collections.Counter()   # kind -> views dropped
         try:
             if foxglove_ws_port is not None:
                 self.live = FoxgloveLive(foxglove_ws_port, host=foxglove_ws_host)
@@ -61,19 +80,56 @@ class Views:
 
     def keep_up(self, backlog: int) -> bool:
         """False while the recorder is behind (more than SHED_BACKLOG samples waiting, until
-        fewer than SHED_RESUME): the views of those messages are skipped, the messages are
-        recorded."""
+        fewer than SHED_RESUME): the views of those messages wait (``defer``)."""
         if self.shedding:
             self.shedding = backlog > SHED_RESUME
         elif backlog > SHED_BACKLOG:
             self.shedding = True
             self.shed_episodes += 1
             if self.shed_episodes == 1:
-                print(f"recorder: {backlog} samples waiting: views skipped until it catches up",
+                print(f"recorder: {backlog} samples waiting: views deferred until it catches up",
                       flush=True)
-        if self.shedding:
-            self.skipped += 1
         return not self.shedding
+
+    @property
+    def skipped(self) -> int:
+        """Messages recorded whose views were dropped."""
+        return sum(self.dropped.values())
+
+    def offer(self, sink: McapSink, t_ns: int, key: str, kind: str, vehicle: int | None,
+              data: bytes, obj: dict | None, backlog: int) -> None:
+        """One recorded message (``backlog`` samples still waiting behind it): its views now,
+        or, while the recorder is behind or earlier views wait, deferred in order."""
+        if self.live is None and kind not in VIEW_KINDS:
+            return
+        if not self.keep_up(backlog) or self.pending:
+            if self.pending_bytes + len(data) > PENDING_MAX_BYTES:
+                self.dropped[kind] += 1
+                return
+            self.pending.append((t_ns, key, kind, vehicle, data, obj is not None))
+            self.pending_bytes += len(data)
+            return
+        self.on_record(sink, t_ns, key, kind, vehicle, data, obj)
+
+    def catch_up(self, sink: McapSink, budget: int | None) -> int:
+        """Derive the views of up to ``budget`` deferred messages (None: all of them), oldest
+        first (the loop calls it once it is not behind). Returns how many."""
+        self.shedding = False
+        done = 0
+        while self.pending and (budget is None or done < budget):
+            t_ns, key, kind, vehicle, data, decoded = self.pending.popleft()
+            self.pending_bytes -= len(data)
+            self.deferred += 1
+            done += 1
+            self.on_record(sink, t_ns, key, kind, vehicle, data,
+                           decode_json(data) if decoded else None)
+        return done
+
+    def report(self) -> dict[str, int]:
+        """What the recording's ``cpf.views`` metadata says: messages whose views were derived
+        late (``deferred``), and the views dropped by kind (``dropped_<kind>``)."""
+        return {"deferred": self.deferred,
+                **{f"dropped_{kind}": n for kind, n in sorted(self.dropped.items())}}
 
     def _views(self, sink: McapSink, msgs) -> None:
         for m in msgs:

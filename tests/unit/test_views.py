@@ -91,3 +91,72 @@ def test_buffered_poses_reach_the_rrd(tmp_path):
     table = subprocess.run([rerun, "rrd", "print", "-vvv", str(rrd)], capture_output=True, text=True).stdout
     points = re.findall(r"\[\[([-0-9.]+), 1\.0, 2\.0\]\]", table)     # trail positions and translations
     assert sorted(float(x) for x in points) == sorted(2 * [2.5 * n for n in range(40)])   # k = 5 n
+
+
+def _deferred_run(tmp_path, behind: range, pending_max: int | None = None, monkeypatch=None):
+    """Plant states of vehicles 1-3 over 100 s at 10 Hz offered to the recorder's Views, the
+    recorder behind (backlog 10,000) at the ticks in ``behind``, then the end of the recording
+    (catch_up of all): the pose log times per vehicle [s] and the Views."""
+    import json as _json
+
+    from mcap.reader import make_reader
+
+    from cpf import keys
+    from ground_station.recorder import views as views_mod
+    from ground_station.recorder.mcap_file import McapSink
+
+    if pending_max is not None:
+        monkeypatch.setattr(views_mod, "PENDING_MAX_BYTES", pending_max)
+    fleet = "deferred"
+    sink = McapSink(tmp_path / "run.mcap", fleet, 64 * 1024)
+    lens = views_mod.Views(fleet, None, rrd_path=None, foxglove_channels=True,
+                           rerun_grpc_port=None, foxglove_ws_port=None, foxglove_ws_host="")
+    try:
+        for k in range(1000):
+            for vid in (1, 2, 3):
+                obj = {"vehicle": vid, "k": k, "t_s": 0.1 * k,
+                       "x": [float(k), 0.0, 0.0, 1.0] + [0.0] * 9}
+                data = _json.dumps(obj).encode()
+                lens.offer(sink, int(k * 1e8), keys.state(fleet, vid), "state", vid, data, obj,
+                           10_000 if k in behind else 0)
+            if k not in behind:
+                lens.catch_up(sink, views_mod.CATCH_UP_MESSAGES)
+        lens.catch_up(sink, None)
+    finally:
+        sink.finish(views=lens.report())
+        lens.close()
+    out: dict[int, list[float]] = {1: [], 2: [], 3: []}
+    with open(tmp_path / "run.mcap", "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(
+                topics=[fx.pose_topic(fleet, v) for v in (1, 2, 3)]):
+            out[int(ch.topic.split("/")[4])].append(m.log_time / 1e9)
+    return out, lens
+
+
+def test_views_of_a_recorder_behind_are_deferred_not_shed(tmp_path):
+    """Behind for 60 of 100 s (at the end too: caught up before the file is closed): every
+    vehicle's poses still every 1/VIEW_POSE_HZ, nothing dropped, and the file says so."""
+    from ground_station.recorder.views import VIEW_POSE_HZ
+    from ground_station.recording import read_recording
+
+    times, lens = _deferred_run(tmp_path, behind=range(200, 500))
+    (tmp_path / "end").mkdir()
+    times2, _ = _deferred_run(tmp_path / "end", behind=range(600, 1000))
+    for t in (*times.values(), *times2.values()):
+        assert len(t) == int(100 * VIEW_POSE_HZ)
+        assert max(b - a for a, b in zip(t, t[1:])) <= 1.0 / VIEW_POSE_HZ + 1e-6
+    assert lens.skipped == 0 and lens.deferred > 0
+    rec = read_recording(tmp_path / "run.mcap")
+    assert rec.views == {"deferred": lens.deferred} and not any("views" in n for n in rec.notes)
+
+
+def test_views_beyond_the_pending_bound_are_dropped_and_said(tmp_path, monkeypatch):
+    from ground_station.recording import read_recording
+
+    times, lens = _deferred_run(tmp_path, behind=range(200, 500), pending_max=20_000,
+                                monkeypatch=monkeypatch)
+    assert lens.dropped["state"] > 0
+    assert max(b - a for a, b in zip(times[1], times[1][1:])) > 1.0      # a real gap
+    rec = read_recording(tmp_path / "run.mcap")
+    assert rec.views["dropped_state"] == lens.dropped["state"]
+    assert any(f"views (Foxglove, Rerun) of {lens.skipped} messages" in n for n in rec.notes)
