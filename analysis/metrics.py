@@ -63,16 +63,37 @@ def gamma_ij(ts: MissionSeries, i, j) -> np.ndarray:
     return gamma[:, _index_of(ts, i)] - gamma[:, _index_of(ts, j)]
 
 
-def disagreement_norm(gamma: np.ndarray) -> np.ndarray:
-    """‖θ‖ = ‖γ − mean(γ)‖₂ per sample (K,) for γ of shape (K, N) [-]."""
+def _drop_lost(gamma: np.ndarray, known_ticks) -> tuple[np.ndarray, np.ndarray]:
+    """γ (K, N) as floats and the (K, N) mask of the samples known (``known_ticks``:
+    ``MissionSeries.known_ticks``); a NaN where a sample is known stays a NaN of the data."""
     gamma = np.asarray(gamma, dtype=float)
-    return np.linalg.norm(gamma - gamma.mean(axis=1, keepdims=True), axis=1)
+    return gamma, np.arange(len(gamma))[:, None] < np.asarray(known_ticks)[None, :]
 
 
-def coordination_error(gamma: np.ndarray) -> float | None:
-    """max over the tail of max_ij |γ_i − γ_j| [-] for γ of shape (K, N); None if not finite."""
-    g_tail = np.asarray(gamma, dtype=float)[_tail_start(len(gamma)):]
-    return _f(np.max(g_tail.max(axis=1) - g_tail.min(axis=1)))
+def disagreement_norm(gamma: np.ndarray, known_ticks=None) -> np.ndarray:
+    """‖θ‖ = ‖γ − mean(γ)‖₂ per sample (K,) for γ of shape (K, N) [-], over the vehicles known
+    at each sample (``known_ticks``: a vehicle lost on the way leaves the samples after it)."""
+    if known_ticks is None:
+        gamma = np.asarray(gamma, dtype=float)
+        return np.linalg.norm(gamma - gamma.mean(axis=1, keepdims=True), axis=1)
+    gamma, known = _drop_lost(gamma, known_ticks)
+    g = np.where(known, gamma, 0.0)
+    mean = g.sum(axis=1, keepdims=True) / np.maximum(known.sum(axis=1, keepdims=True), 1)
+    return np.sqrt(np.where(known, (gamma - mean) ** 2, 0.0).sum(axis=1))
+
+
+def coordination_error(gamma: np.ndarray, known_ticks=None) -> float | None:
+    """max over the tail of max_ij |γ_i − γ_j| [-] for γ of shape (K, N), over the vehicles
+    known at each sample (``known_ticks``, as ``disagreement_norm``); None if not finite."""
+    if known_ticks is None:
+        g_tail = np.asarray(gamma, dtype=float)[_tail_start(len(gamma)):]
+        return _f(np.max(g_tail.max(axis=1) - g_tail.min(axis=1)))
+    gamma, known = _drop_lost(gamma, known_ticks)
+    tail = slice(_tail_start(len(gamma)), len(gamma))
+    g, kn = gamma[tail], known[tail]
+    hi = np.where(kn, g, -np.inf).max(axis=1)
+    lo = np.where(kn, g, np.inf).min(axis=1)
+    return _f(np.max(hi - lo))
 
 
 def decay_rate(err: np.ndarray, t_s: np.ndarray, period_ticks: int | None = None) -> float | None:
@@ -153,21 +174,28 @@ def compute_metrics(
 
     speed_err = np.abs(gamma_dot[tail] - float(ts.v_L))  # (K_tail, N)
     sent = np.asarray(ts.sent, dtype=bool).sum(axis=0)
+    lost = ts.lost_at()
     vehicles = {}
     for n, vid in enumerate(ids):
+        K_n = lost.get(n, K)        # a lost vehicle: measured over its ticks, up to its loss
+        own = slice(_tail_start(K_n), K_n)
         vehicles[vid] = {
-            "e_norm": _f(np.max(e_norm[tail, n])),
-            "e_norm_final": _f(e_norm[-1, n]),
-            "path_distance": _f(np.max(path_distance[tail, n])),
-            "saturation_time_s": _f(np.count_nonzero(saturated[:, n]) * dt),
-            "speed_error": _f(np.max(speed_err[:, n])),
+            "e_norm": _f(np.max(e_norm[own, n])),
+            "e_norm_final": _f(e_norm[K_n - 1, n]),
+            "path_distance": _f(np.max(path_distance[own, n])),
+            "saturation_time_s": _f(np.count_nonzero(saturated[:K_n, n]) * dt),
+            "speed_error": _f(np.max(np.abs(gamma_dot[own, n] - float(ts.v_L)))),
             "packets_sent": int(sent[n]),
         }
+        if n in lost:
+            vehicles[vid]["lost_at_s"] = _f(K_n / float(ts.control_hz))
+    if lost:        # the fleet that ran on, to the end
+        speed_err = speed_err[:, [n for n in range(N) if n not in lost]]
 
     losses = brief_losses(~connected, dt)
     alpha = losses.alpha_hat
     period = outage_period_ticks(connected)
-    rate = decay_rate(disagreement_norm(gamma), t_s, period) if N >= 2 else None
+    rate = decay_rate(disagreement_norm(gamma, ts.known_ticks), t_s, period) if N >= 2 else None
 
     certified = lambda_c is not None and lambda_d is not None
     applies = certified and losses.certified          # Lemma 4 needs (5) backed by the run
@@ -185,7 +213,7 @@ def compute_metrics(
         "control_hz": _f(ts.control_hz),
         "duration_s": _f(K * dt),
         "vehicles": vehicles,
-        "coordination_error": coordination_error(gamma),
+        "coordination_error": coordination_error(gamma, ts.known_ticks),
         "speed_error": _f(np.max(speed_err)),
         "alpha_measured": _f(alpha),
         "T0_measured": None if losses.T0_s is None else _f(losses.T0_s),
@@ -202,9 +230,10 @@ def compute_metrics(
         "e_norm_expected": None if e_norm_expected_m is None else _f(e_norm_expected_m),
         "e_norm_rel_error": rel_error,
         "packets_sent_total": int(sent.sum()),
-        "packets_saved_fraction": _f(1.0 - sent.sum() / (N * K)),
+        "packets_saved_fraction": _f(1.0 - sent.sum() / sum(lost.get(n, K) for n in range(N))),
         "diverged": diverged,
-    }
+    } | ({"lost": {ids[n]: _f(K_n / float(ts.control_hz)) for n, K_n in lost.items()}}
+         if lost else {})
 
 
 def mission_metrics(ts: MissionSeries, scenario: Scenario, params: VehicleParams,

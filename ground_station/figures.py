@@ -182,11 +182,17 @@ def errors_figure(ts: MissionSeries, e_expected_m: float | None = None) -> Figur
 
     first = ids[0] if ids else ""
     gam = gamma[:, :1] - gamma[:, 1:]  # (K, N-1): γ_first − γ_k
+    lost = ts.lost_at()           # a vehicle lost on the way: its lines end in an x
     if len(ids) <= LINES_MAX:
         for n, vid in enumerate(ids):
             c = f"C{n % 10}"
-            ax_e.plot(t, e_norm[:, n], color=c, lw=1.2, label=f"‖e_{vid}‖")
-            ax_d.plot(t, dist[:, n], color=c, lw=1.2, label=f"vehicle {vid}")
+            mark = f" (lost at {t[lost[n] - 1] + ts.dt_s:g} s)" if n in lost else ""
+            ax_e.plot(t, e_norm[:, n], color=c, lw=1.2, label=f"‖e_{vid}‖{mark}")
+            ax_d.plot(t, dist[:, n], color=c, lw=1.2, label=f"vehicle {vid}{mark}")
+            if n in lost:
+                k = lost[n] - 1
+                ax_e.plot([t[k]], [e_norm[k, n]], marker="x", ms=9, mew=2, color=c)
+                ax_d.plot([t[k]], [dist[k, n]], marker="x", ms=9, mew=2, color=c)
         for n, vid in enumerate(ids[1:], start=1):
             c = f"C{n % 10}"
             ax_g.plot(t, gam[:, n - 1], color=c, lw=1.2, label=f"γ{first}{vid}")

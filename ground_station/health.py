@@ -3,7 +3,10 @@ say. ``cpf launch`` writes it as the ``run`` key of metrics.json, states it in i
 and exits non-zero (``DEGRADED_EXIT_CODE``) when the run degraded past a threshold.
 
 ``run`` keys: ``clock``; ``ticks_planned`` and ``ticks_covered`` (the ticks of the series: every
-vehicle's telemetry present); ``complete``; per vehicle ``ticks_reported``, ``overruns``
+vehicle's telemetry present, but for a vehicle lost on the way); ``complete`` (every tick of
+every vehicle); ``vehicles_lost_at_s`` (a vehicle whose telemetry ended while the others went
+on: the mission time of its loss; the series has it NaN after, the metrics measure it up to
+there and the others to the end); per vehicle ``ticks_reported``, ``overruns``
 (realtime ticks started more than half a period late), ``overrun_fraction``, ``late_ms_max``
 (wall-clock lateness of a tick's start), ``rejected`` (malformed or unexpected inputs the agent
 dropped, by reason); ``failed`` and ``lost`` processes (from the launcher); ``events``: what the
@@ -66,8 +69,14 @@ def run_health(rec: Recording, scenario: Scenario, fleet: str, ticks_covered: in
         degraded += stall_reasons(recorded_times(rec, scenario, fleet), STALL_WALL_S)
     events = agent_events(rec, scenario, fleet)
     degraded += sorted({f"vehicle {e['vehicle']}: {e['event']}: {e['what']}" for e in events})
+    lost_vehicles = {}                  # lost during the mission: measured up to their loss
+    if series is not None:
+        ids = [str(v) for v in series.ids.tolist()]
+        lost_vehicles = {ids[n]: K_n / scenario.rates.control_hz
+                         for n, K_n in series.lost_at().items()}
     return {"clock": clock, "ticks_planned": planned, "ticks_covered": int(ticks_covered),
-            "complete": ticks_covered >= planned, "vehicles": vehicles,
+            "complete": ticks_covered >= planned and not lost_vehicles,
+            "vehicles_lost_at_s": lost_vehicles, "vehicles": vehicles,
             "failed": list(failed), "lost": list(lost), "events": events, "degraded": degraded,
             "operator": operator_events(rec, scenario, fleet)}
 
@@ -139,7 +148,7 @@ def coordination_verdict(series, alpha_plan: float | None, *, lockstep: bool) ->
         reasons.append(f"the links were down more than planned: the graph was disconnected "
                        f"in {100 * alpha:.0f} % of ticks, the link plan disconnects it in "
                        f"{100 * alpha_plan:.0f} %")
-    theta = disagreement_norm(gamma)
+    theta = disagreement_norm(gamma, series.known_ticks)
     if (np.isfinite(theta[[0, -1]]).all() and theta[-1] > max(theta[0], THETA_TOL)
             and (alpha_plan is None or alpha_plan < 1.0)):
         reasons.append(f"coordination did not converge: ||gamma - mean gamma|| went from "

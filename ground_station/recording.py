@@ -280,21 +280,75 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
                          f"values ignored (another vehicle's id, a tick outside 0..{K_planned - 1}, "
                          f"non-finite or beyond |x| <= {PLAUSIBLE_ABS:g})")
         ticks.append(by_k)
-    K = next((k for k in range(K_planned) if any(k not in t for t in ticks)), K_planned)
+    # a file cut short ends each vehicle's telemetry a tick or so apart: no one is lost there
+    lost = {} if rec.truncated else lost_vehicles(ids, ticks, K_planned)
+    K = next((k for k in range(K_planned)
+              if any(k not in t for vid, t in zip(ids, ticks) if vid not in lost)), K_planned)
     if K < K_planned:
-        lacking = [vid for vid, t in zip(ids, ticks) if K not in t]
+        lacking = [vid for vid, t in zip(ids, ticks) if K not in t and vid not in lost]
         notes.append(f"telemetry complete for ticks 0..{K - 1} of {K_planned}: tick {K} "
                      f"missing for vehicle(s) {lacking}; the series stops there")
     if K == 0:
         raise ConfigError(f"recording {rec.path}: no tick has the telemetry of every vehicle "
                           f"(fleet {fleet!r}, vehicles {list(ids)})")
+    for vid, K_v in lost.items():
+        notes.append(f"vehicle {vid} lost at tick {K_v} (t = {K_v / sc.rates.control_hz:g} s): "
+                     f"its telemetry ends there (NaN after); the others are measured to tick {K}")
 
-    _note_absent(ticks, ids, K, notes)
+    _note_absent(ticks, ids, {vid: min(K, lost.get(vid, K)) for vid in ids}, notes)
     builder = SeriesBuilder(SeriesMeta.of(sc, build_paths(sc)), K)
     for k in range(K):
-        builder.add(TickRows.from_telemetry([t[k] for t in ticks]))
+        t_s = next(t[k].t_s for vid, t in zip(ids, ticks) if k in t)
+        builder.add(TickRows.from_telemetry([t[k] if k in t and k < lost.get(vid, K)
+                                             else _unknown(vid, k, t_s)
+                                             for vid, t in zip(ids, ticks)]))
     builder.u_applied[:K] = _applied(rec, sc, fleet, builder.u_cmd[:K], u_max, notes)
-    return builder.finish()
+    ts = builder.finish()
+    if not lost:
+        return ts
+    from dataclasses import replace
+
+    ts = replace(ts, known_ticks=np.array([lost.get(vid, K) for vid in ids], dtype=np.int64))
+    return _connected_among_present(ts, {ids.index(v): K_v for v, K_v in lost.items()})
+
+
+def lost_vehicles(ids, ticks: list[dict[int, Telemetry]], K_planned: int) -> dict[int, int]:
+    """The vehicles lost during the mission, each with its tick of loss K_v: its telemetry is
+    complete for ticks 0..K_v-1 (K_v > 0) and absent after, while another vehicle's goes on
+    past K_v (a run that ends early for all, e.g. a truncated recording, loses none)."""
+    first_missing = {vid: next((k for k in range(K_planned) if k not in t), K_planned)
+                     for vid, t in zip(ids, ticks)}
+    ends = {vid: (max(t) + 1 if t else 0) for vid, t in zip(ids, ticks)}
+    top = max(first_missing.values(), default=0)
+    stopped = {vid for vid in ids if 0 < first_missing[vid] == ends[vid] < top}
+    rest = min((first_missing[v] for v in ids if v not in stopped), default=0)
+    return {vid: first_missing[vid] for vid in ids if vid in stopped and first_missing[vid] < rest}
+
+
+def _unknown(vid: int, k: int, t_s: float) -> Telemetry:
+    """The row of a lost vehicle at a tick after its loss: every signal NaN, nothing heard."""
+    nan = math.nan
+    return Telemetry(vehicle=vid, k=k, t_s=t_s, gamma=nan, gamma_dot=nan, z=nan,
+                     p_ned_m=[nan] * 3, e_norm_m=nan, heard=[], sent=False)
+
+
+def _connected_among_present(ts: MissionSeries, lost_at: dict[int, int]) -> MissionSeries:
+    """``connected`` after a loss is that of the graph among the vehicles still present (the
+    lost vehicle's edges are down; the fleet that ran on is what coordinates)."""
+    from dataclasses import replace
+
+    from cpf.graph import connected_rows
+
+    ids = [int(v) for v in np.asarray(ts.ids)]
+    connected = np.array(ts.connected, dtype=bool)
+    bounds = sorted(set(lost_at.values()) | {len(ts.t_s)})
+    for lo, hi in zip(bounds, bounds[1:]):
+        present = [n for n in range(len(ids)) if lost_at.get(n, hi) >= hi]
+        index = {ids[n]: m for m, n in enumerate(present)}
+        cols = [c for c, (a, b) in enumerate(ts.edges.tolist()) if a in index and b in index]
+        pairs = [(index[a], index[b]) for a, b in ts.edges[cols].tolist()]
+        connected[lo:hi] = connected_rows(len(present), pairs, ts.edge_up[lo:hi][:, cols])
+    return replace(ts, connected=connected)
 
 
 PLAUSIBLE_ABS = 1e6
@@ -313,11 +367,13 @@ def plausible_telemetry(m: Telemetry, vehicle: int, ticks: int) -> bool:
                for x in values)
 
 
-def _note_absent(telemetry: list[dict[int, Telemetry]], ids, K: int, notes: list[str]) -> None:
-    """A note per vehicle and signal its telemetry lacked at some ticks (NaN there)."""
+def _note_absent(telemetry: list[dict[int, Telemetry]], ids, K: dict[int, int],
+                 notes: list[str]) -> None:
+    """A note per vehicle and signal its telemetry lacked at some of its ticks 0..K[vid]-1
+    (NaN there)."""
     for vid, t in zip(ids, telemetry):
         for name in ("rpy_rad", "v_body_m_s", "omega_body_rad_s", "e_body_m", "V", "u_cmd"):
-            bad = sum(getattr(t[k], name) is None for k in range(K))
+            bad = sum(getattr(t[k], name) is None for k in range(K[vid]))
             if bad:
                 notes.append(f"vehicle {vid}: {name} absent or malformed at {bad} ticks (NaN)")
 

@@ -15,15 +15,20 @@ from cpf.paths import FleetPaths
 def path_distance(paths: FleetPaths, p_ned_m: np.ndarray, gamma: np.ndarray,
                   e_norm_m: np.ndarray) -> np.ndarray:
     """Distance [m] from each sample's position (K, N, 3) to its vehicle's path curve, searched
-    over a gamma window around the current gamma wide enough for the along-track lag."""
+    over a gamma window around the current gamma wide enough for the along-track lag; NaN
+    where the sample is not known (a lost vehicle's ticks after its loss)."""
     K, n = gamma.shape
     speed = np.maximum(paths.max_speed(), 1e-9)
     window = (e_norm_m + 10.0) / speed
-    dist = np.zeros((K, n))
+    dist = np.full((K, n), np.nan)
     for i in range(n):
         path = paths.paths[i]
-        g = path.closest_gamma(p_ned_m[:, i], gamma[:, i] - window[:, i], gamma[:, i] + window[:, i])
-        dist[:, i] = np.linalg.norm(p_ned_m[:, i] - path.eval(g).p, axis=1)
+        rows = np.isfinite(gamma[:, i]) & np.isfinite(window[:, i]) & np.isfinite(p_ned_m[:, i]).all(axis=1)
+        if rows.all():
+            rows = slice(None)
+        g = path.closest_gamma(p_ned_m[rows, i], gamma[rows, i] - window[rows, i],
+                               gamma[rows, i] + window[rows, i])
+        dist[rows, i] = np.linalg.norm(p_ned_m[rows, i] - path.eval(g).p, axis=1)
     return dist
 
 

@@ -32,6 +32,8 @@ connected              (K,)        bool: graph of up edges connected (χ = 1 - c
 path_xyz_m             (N, S, 3)   each vehicle's path sampled over the run's γ range
 control_hz, v_L, a1, a2  ()        scalars of the run
 scenario_name          ()          str
+known_ticks            (N,)        optional: vehicle i's samples are known for k < known_ticks[i]
+                                   (a vehicle lost on the way: NaN after); absent: all known
 =====================  ==========  =====================================================
 """
 
@@ -74,6 +76,14 @@ class MissionSeries:
     a1: float
     a2: float
     scenario_name: str
+    known_ticks: np.ndarray | None = None   # (N,) int; None: every vehicle's K samples known
+
+    def lost_at(self) -> dict[int, int]:
+        """{column n: K_n} of the vehicles lost on the way (known for k < K_n < K only)."""
+        if self.known_ticks is None:
+            return {}
+        K = len(self.t_s)
+        return {n: int(k) for n, k in enumerate(np.asarray(self.known_ticks).tolist()) if k < K}
 
     @property
     def dt_s(self) -> float:
@@ -84,7 +94,8 @@ class MissionSeries:
         path = Path(path)
         # stored, not deflated: the signals are floats that deflate by a quarter only, at
         # 0.1 s of CPU for the paper mission (2.8 MB instead of 2.1 MB)
-        np.savez(path, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
+        np.savez(path, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)
+                          if getattr(self, f.name) is not None})
         return path
 
     @classmethod
@@ -92,6 +103,9 @@ class MissionSeries:
         with np.load(Path(path), allow_pickle=False) as data:
             values = {}
             for f in fields(cls):
+                if f.name == "known_ticks":     # optional: absent when every tick is known
+                    values[f.name] = data[f.name] if f.name in data else None
+                    continue
                 if f.name == "sent" and "sent" not in data:    # files from before event mode
                     values["sent"] = np.ones(data["gamma"].shape, dtype=bool)
                     continue

@@ -163,7 +163,7 @@ class SeriesBuilder:
                                                 self.u_cmd[:K], self.u_applied[:K], self.hears[:K])
         e_norm = np.linalg.norm(e, axis=2)
         edge_up, connected = link_state(hears, [(self._index[i], self._index[j]) for i, j in meta.edges])
-        g_lo, g_hi = gamma.min(axis=0), gamma.max(axis=0)
+        g_lo, g_hi = np.nanmin(gamma, axis=0), np.nanmax(gamma, axis=0)   # NaN: a lost vehicle's ticks
         path_xyz = np.stack([meta.paths.paths[i].eval(np.linspace(g_lo[i], g_hi[i], 600)).p
                              for i in range(n)])
         return MissionSeries(

@@ -194,9 +194,17 @@ def test_sigkill_of_one_agent_is_reported_and_the_others_go_on(tmp_path, launch)
     assert len(rec.messages[keys.telemetry(fleet, 3)]) < K - 100
     assert 3 not in t2[-1]["heard"] and 1 in t2[-1]["heard"]
     assert abs(t1[-1]["gamma"] - t2[-1]["gamma"]) < 1e-3  # still coordinating
-    run = run_.run_section()                # the metrics say they are of a partial mission
-    assert not run["complete"] and run["ticks_covered"] < K - 100 and run["failed"] == ["agent-3"]
+    run = run_.run_section()                # 1 and 2 measured to the end, 3 up to its loss
+    lost_k = len(rec.messages[keys.telemetry(fleet, 3)])
+    assert run["ticks_covered"] == K and not run["complete"] and run["failed"] == ["agent-3"]
+    assert run["vehicles_lost_at_s"] == {"3": pytest.approx(lost_k / 10)}
     assert "agent-3 failed" in run["degraded"] and "run DEGRADED" in log.strip().splitlines()[-1]
+    m = run_.metrics()
+    assert m["duration_s"] == 300 and m["lost"] == {"3": pytest.approx(lost_k / 10)}
+    assert m["vehicles"]["3"]["lost_at_s"] == pytest.approx(lost_k / 10)
+    assert "lost_at_s" not in m["vehicles"]["1"]
+    assert m["coordination_error"] < 1e-3       # that of 1 and 2 at the end, not at the loss
+    assert m["vehicles"]["1"]["e_norm_final"] == pytest.approx(t1[-1]["e_norm_m"])
 
 
 def test_sigint_stops_every_child_within_5_s(tmp_path, launch):

@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _series(gamma, connected):
-    return SimpleNamespace(gamma=np.asarray(gamma, float), connected=np.asarray(connected, bool))
+    return SimpleNamespace(gamma=np.asarray(gamma, float), connected=np.asarray(connected, bool),
+                           known_ticks=None)
 
 
 def test_the_paper_plan_disconnects_the_graph_three_quarters_of_the_time():
