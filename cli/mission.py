@@ -248,6 +248,12 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
                None, "--rt-priority", help="SCHED_FIFO at this priority (1-99; needs root or "
                                            "CAP_SYS_NICE) for the agents, and in lockstep for the "
                                            "whole tick chain: router, netem, plants, agents"),
+           foxglove_ws: Optional[int] = typer.Option(
+               None, "--foxglove-ws", help="live: the recorder's Foxglove WebSocket server on "
+                                           "127.0.0.1:PORT"),
+           rerun_serve: bool = typer.Option(False, "--rerun-serve",
+                                            help="live: the recorder serves the Rerun view over gRPC"),
+           rerun_port: int = typer.Option(9876, "--rerun-port", help="with --rerun-serve: its port"),
            quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
@@ -268,4 +274,5 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen, secure_dir=secure,
         hosts_file=hosts, host=host, rt_priority=rt_priority,
-        mavlink_base_port=mavlink_base_port), quiet, fast_exit=True)
+        mavlink_base_port=mavlink_base_port, foxglove_ws_port=foxglove_ws,
+        rerun_grpc_port=rerun_port if rerun_serve else None), quiet, fast_exit=True)

@@ -25,8 +25,8 @@ import numpy as np
 from cpf.clock import MONOTONIC
 from cpf import keys
 from cpf.zbus import connect_retry_s
-from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_rt_priority,
-                        check_runtime, make_out_dir)
+from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_port,
+                        check_rt_priority, check_runtime, make_out_dir)
 from cpf.errors import ConfigError, CpfError
 from cpf.scenario import load_scenario
 from deploy.launcher import LaunchError, Supervisor, describe_returncode
@@ -67,8 +67,14 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
                    stop: threading.Event, on_failure: str = "continue", views: bool = True,
                    plant: str = "zenoh", log=sys.stdout, secure_dir: str | Path | None = None,
                    hosts_file: str | Path | None = None, host: str | None = None,
-                   rt_priority: int | None = None, mavlink_base_port: int | None = None) -> int:
-    """``rt_priority``: SCHED_FIFO at it (``cpf.proc.set_rt_priority``) for the agents, and in
+                   rt_priority: int | None = None, mavlink_base_port: int | None = None,
+                   foxglove_ws_port: int | None = None, rerun_grpc_port: int | None = None) -> int:
+    """``foxglove_ws_port``, ``rerun_grpc_port``: the recorder serves the live views, a Foxglove
+    WebSocket server on 127.0.0.1 and a Rerun gRPC server (``cpf gs record --foxglove-ws``,
+    ``--rerun-serve``); a port that is not a TCP port or is in use is refused before anything
+    starts.
+
+    ``rt_priority``: SCHED_FIFO at it (``cpf.proc.set_rt_priority``) for the agents, and in
     lockstep for the router, netem and the plants as well (``deploy.services``).
 
     ``secure_dir``: a ``cpf secure init`` directory; every child gets its own Zenoh
@@ -91,6 +97,11 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
     check_rt_priority(rt_priority)
+    for port, address, option in ((foxglove_ws_port, "127.0.0.1", "--foxglove-ws"),
+                                  (rerun_grpc_port, "0.0.0.0", "--rerun-port")):
+        check_port(port, option)
+        if port is not None:        # (port 0, the Foxglove server's choice, is not checked)
+            check_listen_free(f"tcp/{address}:{port}", option)
     connect_retry_s()                # $CPF_CONNECT_RETRY_S, which every child reads
     kind = backend_kind(plant)
     if mavlink_base_port is not None and not kind.udp_link:
@@ -124,7 +135,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     listen = listen or "tcp/127.0.0.1:7447"
     services = mission_services(scenario_path, scenario, out_dir=out_dir, clock=clock,
                                 time_scale=time_scale, listen=listen, views=views, plant=plant,
-                                mavlink_links=links, rt_priority=rt_priority)
+                                mavlink_links=links, rt_priority=rt_priority,
+                                foxglove_ws_port=foxglove_ws_port, rerun_grpc_port=rerun_grpc_port)
     connect = [listen.replace("0.0.0.0", "127.0.0.1")]
     if (hosts_file is None) != (host is None):
         raise ConfigError("--hosts and --host go together (a hosts file, and which host this is)")

@@ -41,7 +41,8 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
                      listen: str = "tcp/127.0.0.1:7447", record: bool = True,
                      views: bool = True, plant: str = "zenoh",
                      mavlink_links: dict[int, tuple[str, str]] | None = None,
-                     rt_priority: int | None = None) -> list[Service]:
+                     rt_priority: int | None = None, foxglove_ws_port: int | None = None,
+                     rerun_grpc_port: int | None = None) -> list[Service]:
     """Router, netem, recorder, then per vehicle its plant and its agent. ``views``: the
     recorder also writes the Foxglove channels and run.rrd (they cost CPU in a lockstep run).
     ``plant="mavlink"``: each plant is a MAVLink 2 vehicle (``cpf plant --mavlink``, its traffic
@@ -56,7 +57,8 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     router -> agent), so the router, netem, the plants and the agents all run at it: under the
     default scheduler each hop's woken thread waits for a core, and the paper mission runs
     1.7-1.9x slower here (BENCHMARKS.md; leaving any one of them out gives almost nothing). The
-    recorder never does: nothing waits for it."""
+    recorder never does: nothing waits for it. ``foxglove_ws_port``, ``rerun_grpc_port``: the
+    recorder also serves the live views (``cpf gs record --foxglove-ws``, ``--rerun-serve``)."""
     kind = backend_kind(plant)
     fleet = keys.fleet_name(scenario.name)
     scen = str(scenario_path)
@@ -72,7 +74,11 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
     if record:
         services.append(Service("recorder", "recorder",
                                 ("gs", "record", "--out", str(out_dir), "--scenario", scen)
-                                + (() if views else ("--no-views",)),
+                                + (() if views else ("--no-views",))
+                                + (() if foxglove_ws_port is None
+                                   else ("--foxglove-ws", str(foxglove_ws_port)))
+                                + (() if rerun_grpc_port is None
+                                   else ("--rerun-serve", "--rerun-port", str(rerun_grpc_port))),
                                 keys.alive(fleet, "recorder"), stage=SERVICE_STAGE,
                                 stop_grace_s=RECORDER_STOP_GRACE_S))
     links = mavlink_links or {vid: (f"udpin:0.0.0.0:{MAVLINK_BASE_PORT + vid}",
