@@ -302,7 +302,7 @@ def series_from_recording(rec: Recording, *, scenario: Scenario | None = None,
         builder.add(TickRows.from_telemetry([t[k] if k in t and k < lost.get(vid, K)
                                              else _unknown(vid, k, t_s)
                                              for vid, t in zip(ids, ticks)]))
-    builder.u_applied[:K] = _applied(rec, sc, fleet, builder.u_cmd[:K], u_max, notes)
+    builder.u_applied[:K] = _applied(rec, sc, fleet, builder.u_cmd[:K], u_max, notes, lost)
     ts = builder.finish()
     if not lost:
         return ts
@@ -379,9 +379,11 @@ def _note_absent(telemetry: list[dict[int, Telemetry]], ids, K: dict[int, int],
 
 
 def _applied(rec: Recording, sc: Scenario, fleet: str, u_cmd: np.ndarray,
-             u_max: np.ndarray | None, notes: list[str]) -> np.ndarray:
+             u_max: np.ndarray | None, notes: list[str],
+             lost: dict[int, int] | None = None) -> np.ndarray:
     """u_applied (K, N, 3): lockstep, the plants' states of tick k + 1; realtime, the command
-    clipped to the vehicle's limits; u_cmd where neither is known (noted)."""
+    clipped to the vehicle's limits; u_cmd where neither is known (noted, but for a lost
+    vehicle's ticks after its loss: ``lost``, vehicle -> tick of loss)."""
     K = len(u_cmd)
     u_applied = u_cmd.copy()
     dt = 1.0 / sc.rates.control_hz
@@ -398,7 +400,7 @@ def _applied(rec: Recording, sc: Scenario, fleet: str, u_cmd: np.ndarray,
                              f"saturation not known (u_cmd used)")
             continue
         missing = 0
-        for k in range(K):
+        for k in range((lost or {}).get(vid, K)):
             u = states.get(k + 1, {}).get("u_applied")
             if isinstance(u, list) and len(u) == 3:
                 u_applied[k, i] = u
