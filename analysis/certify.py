@@ -11,8 +11,10 @@ decide, the LMIs (13) over the topologies the mission visited (its edge_up rows)
 when that SDP is small enough (``MissionBudget.max_work``: about 0.5 s a solve, 25 solves), in
 at most ``MissionBudget.time_s`` seconds (MISSION_LMI_TIME_S = 20 s, each solve told the time
 left): a mission's metrics never wait on a solver longer. Past the size bound the LMIs are not
-attempted, past the time bound they give no certificate, and the outcome says so. Both are cached in this process, keyed on (ids, edges, a1, a2, topologies, budget)
-(``certify``: on its arguments, alpha included), so a sweep of runs pays once.
+attempted, past the time bound they give no certificate, and the outcome says so. The solve
+runs in a forked child (``cpf.forked``), so a signal ends it at once. Both are cached in
+this process, keyed on (ids, edges, a1, a2, topologies, budget) (``certify``: on its
+arguments, alpha included), so a sweep of runs pays once.
 Rendering is the operator's (ground_station.gains).
 """
 
@@ -32,6 +34,7 @@ from analysis.lemma4 import lemma4_bound, lemma4_rate
 from analysis.lmi import LmiResult, Progress, lmi_best, lmi_size
 from analysis.lpv import check_gains
 from cpf.errors import ConfigError
+from cpf.forked import run_forked
 from cpf.graph import Edge
 
 
@@ -263,5 +266,7 @@ def _mission_certificate(ids, edges, a1, a2, topologies, budget) -> Certificate:
             f"not attempted: LMIs (13) over {what} ({size.blocks} blocks of "
             f"{size.block_dim} x {size.block_dim}, work {size.work:.3g} past the bound "
             f"{budget.max_work:.3g}, about {size.solve_s:.2g} s a solve); eq. (14) undecided"))
-    return certify(edges, a1, a2, ids=ids, lmi=True, topologies=t or all_topologies(ids, edges),
-                   budget_s=budget.time_s)
+    # in a child a signal ends at once (the solver's native calls hold a signal handler)
+    return run_forked(functools.partial(
+        certify, edges, a1, a2, ids=ids, lmi=True, topologies=t or all_topologies(ids, edges),
+        budget_s=budget.time_s))

@@ -86,20 +86,28 @@ def simulate(
     fleet: Optional[str] = NameOpt,
 ) -> None:
     """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
+    from cpf.proc import interrupt_on_signals
     from mission.simulate import simulate as run_simulation
 
     scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
-    if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
-        metrics = run_simulation(scenario, out)
-    else:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    log = None if quiet else typer.echo
+    try:
+        with interrupt_on_signals():     # SIGINT/SIGTERM: stopped in any stage, exit 130
+            if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
+                metrics = run_simulation(scenario, out, log=log)
+            else:
+                from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-        with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} ticks"), TimeRemainingColumn(),
-                      transient=True) as bar:
-            task = bar.add_task(scenario.name, total=None)
-            metrics = run_simulation(
-                scenario, out, lambda k, K: bar.update(task, completed=k, total=K))
+                with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
+                              TextColumn("{task.completed}/{task.total} ticks"),
+                              TimeRemainingColumn(), transient=True) as bar:
+                    task = bar.add_task(scenario.name, total=None)
+                    metrics = run_simulation(
+                        scenario, out, lambda k, K: bar.update(task, completed=k, total=K),
+                        log=log)
+    except KeyboardInterrupt:
+        typer.echo(f"cpf simulate: stopped; what was written in {out} is kept", err=True)
+        raise typer.Exit(code=130) from None
     typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
                f"speed_error = {_g(metrics['speed_error'])}, "
                f"packets saved = {_g(metrics['packets_saved_fraction'])}")

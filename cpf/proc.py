@@ -125,6 +125,28 @@ def stop_on_signals() -> threading.Event:
 
 
 @contextmanager
+def interrupt_on_signals(stop: threading.Event | None = None) -> Iterator[None]:
+    """Within it SIGINT and SIGTERM raise KeyboardInterrupt in the main thread (and set
+    ``stop``), for a stage that does not look at a stop event (a mission's outputs: metrics,
+    certificate, figures); a stop already set on entry raises at once. The previous handlers
+    are back on the way out. Work in native code the handler would wait for runs where the
+    signal can end it (``cpf.forked``)."""
+    def interrupt(*_) -> None:
+        if stop is not None:
+            stop.set()
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if stop is not None and stop.is_set():
+            raise KeyboardInterrupt
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextmanager
 def open_bus(rt: Runtime, stop: threading.Event | None = None,
              bus: InMemoryBus | None = None) -> Iterator[Bus]:
     """A client session to the router and its bus; both closed on every path out. The router

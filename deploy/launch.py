@@ -29,7 +29,8 @@ from cpf.checks import (check_endpoint, check_listen_free, check_out_dir, check_
                         check_runtime, make_out_dir)
 from cpf.errors import ConfigError, CpfError
 from cpf.scenario import load_scenario
-from deploy.launcher import LaunchError, Supervisor, describe_returncode
+from cpf.proc import interrupt_on_signals
+from deploy.launcher import LAUNCHER_PREFIX, LaunchError, Supervisor, describe_returncode
 from deploy.services import mission_services
 from vehicle_agent.backend import backend_kind
 from ground_station.health import DEGRADED_EXIT_CODE, run_health, summary_line
@@ -80,13 +81,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     when no vehicle of the fleet is left anywhere); outputs are written where the recorder is.
     ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP, vehicle i
     on 127.0.0.1 port ``mavlink_base_port`` + i (None: free ports the system picks)."""
-    from mission.figure_worker import FigureWorker
-    from mission.outputs import write_outputs
     from mission.simulate import MissionSetup
-    from netem.plan import planned_disconnection
-    from ground_station.recording import (divergence_from_recording, read_recording,
-                                          series_from_recording)
-    from vehicle_agent.envelope import Divergence
 
     # one validation, the one cpf simulate does, before anything starts
     check_runtime(clock, time_scale)
@@ -173,7 +168,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
             print(f"cpf launch: {name} failed: {describe_returncode(rc)}", file=sys.stderr)
     for name in outcome.lost:
         print(f"cpf launch: {name} lost (liveliness gone)", file=sys.stderr)
-    if outcome.stopped_by_signal:
+    if outcome.stopped_by_signal or stop.is_set():     # (also: a signal while they stopped)
         print("cpf launch: stopped; every child stopped", file=sys.stderr)
         return 130
     if hosts_file is not None and not recorder_here:
@@ -183,6 +178,28 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     if not mcap_path.exists():
         print(f"cpf launch: no recording at {mcap_path}", file=sys.stderr)
         return 1
+    print(f"[{LAUNCHER_PREFIX}] report: reading {mcap_path.name}; writing metrics.json, "
+          "timeseries.npz and the figures", file=log, flush=True)
+    try:                    # SIGINT/SIGTERM from here on: the report stops at once, exit 130
+        with interrupt_on_signals(stop):
+            return _report(scenario, setup, out_dir, mcap_path, clock, outcome, diverged_agents)
+    except KeyboardInterrupt:
+        print(f"cpf launch: stopped in the report; every child stopped, what was written in "
+              f"{out_dir} is kept", file=sys.stderr)
+        return 130
+
+
+def _report(scenario, setup, out_dir: Path, mcap_path: Path, clock: str, outcome,
+            diverged_agents: list[str]) -> int:
+    """The report stage: metrics.json, timeseries.npz and the figures from the recording, the
+    run's health, the last lines; the exit code."""
+    from mission.figure_worker import FigureWorker
+    from mission.outputs import write_outputs
+    from netem.plan import planned_disconnection
+    from ground_station.recording import (divergence_from_recording, read_recording,
+                                          series_from_recording)
+    from vehicle_agent.envelope import Divergence
+
     # the figure worker imports matplotlib while the recording is read, then draws both figures
     # while metrics.json and timeseries.npz are written (the supervisor's session is closed)
     with FigureWorker() as figures:

@@ -32,8 +32,9 @@ reported and logged and the others go on until the mission ends; a failure of an
 (router, netem, plants: what the mission needs) still ends the wait.
 
 Stop. :meth:`Supervisor.stop_all` (always run by ``__exit__``) closes the supervisor's session,
-sends SIGTERM to each running child's process group in reverse start order (agents first, router
-last; each gets up to ``ordered_grace_s`` to exit before the next is signalled), waits until
+sends SIGTERM to each running child's process group in reverse start order, a start stage at a
+time (the agents together first, router last; a stage gets up to ``ordered_grace_s`` to exit
+before the one started before it is signalled: a fleet's stop is not 1 s per service), waits until
 ``timeout_s`` after the first signal, SIGKILLs the stragglers, reaps every child and joins the log
 threads. Afterwards no child process remains.
 
@@ -226,8 +227,8 @@ class Supervisor:
     lost_grace_s: how long a ready service's token may be absent while its process runs [s]
         (covers a child that closes its session at the end of the mission and is slow to exit
         0 on a loaded machine: it is then "exited", not "lost").
-    ordered_grace_s: during stop, how long each child gets to exit before the next (earlier
-        started) one is signalled [s].
+    ordered_grace_s: during stop, how long each stage's children get to exit before the
+        stage started before it is signalled [s].
     cwd: working directory of the children.
     zenoh_config: Zenoh configuration file of the supervisor's own session (``cpf launch
         --secure``: the ``launch`` identity, which may only watch liveliness).
@@ -473,11 +474,15 @@ class Supervisor:
         grace = {c.name: float(timeout_s if timeout_s is not None else c.service.stop_grace_s)
                  for c in children}
         deadline = start + max(grace.values(), default=0.0)
-        for child in reversed(children):
-            if child.returncode is None:
+        by_name = {c.name: c for c in children}
+        for stage in reversed(_stages([c.service for c in children])):   # agents first
+            running = [by_name[s.name] for s in stage if by_name[s.name].returncode is None]
+            for child in running:
                 self.note(f"stopping {child.name} (SIGTERM)")
                 child.signal_group(signal.SIGTERM)
-                self._reap(child, min(start + grace[child.name], MONOTONIC.now() + self.ordered_grace_s))
+            signalled = MONOTONIC.now()
+            for child in running:
+                self._reap(child, min(start + grace[child.name], signalled + self.ordered_grace_s))
         for child in reversed(children):
             self._reap(child, start + grace[child.name])
             if child.returncode is None:

@@ -13,8 +13,9 @@ A job is ``(name, series, path, kwargs)`` with ``name`` a ``plot_*`` function of
 FigureError naming the figure and carrying the worker's traceback when one fails. If the worker
 is gone (it could not start, or died), they are drawn in this process instead: the same
 figures, only later.
-``close()`` (or leaving ``with``) ends a worker that got no job. Fork it only from a process
-with no threads that the figures need and no Zenoh session open (``cpf simulate``; ``cpf
+``close()`` (or leaving ``with``) ends a worker that got no job; leaving ``with`` on an exception
+(a KeyboardInterrupt from a signal) kills the worker and the figures it draws at once.
+Fork it only from a process with no threads that the figures need and no Zenoh session open (``cpf simulate``; ``cpf
 launch`` once its supervisor's session is closed: the worker then imports matplotlib while the
 recording is read).
 """
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import sys
 import traceback
 from collections.abc import Sequence
@@ -66,6 +68,12 @@ def _read_all(fd: int) -> bytes:
 def _serve(conn, parent_end) -> None:
     """The worker: import the figures now, then draw the jobs it is given, one child each."""
     parent_end.close()              # the fork's copy of the parent's end: EOF when it closes
+    for sig in (signal.SIGINT, signal.SIGTERM):     # not the parent's handlers: a signal ends it
+        signal.signal(sig, signal.SIG_DFL)
+    try:
+        os.setpgid(0, 0)            # its own group: ``kill`` ends it and the figures it draws
+    except OSError:
+        pass
     import ground_station.figures as figures       # overlaps the parent's mission
 
     try:
@@ -148,8 +156,23 @@ class FigureWorker:
             self._process.kill()
             self._process.join()
 
+    def kill(self) -> None:
+        """End the worker and the figures it is drawing at once (SIGKILL to its group)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._process.is_alive():
+            try:
+                os.killpg(self._process.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                self._process.kill()
+        self._process.join()
+
     def __enter__(self) -> FigureWorker:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *_) -> None:
+        if exc_type is None:
+            self.close()
+        else:                       # an error or a signal: the figures are not awaited
+            self.kill()

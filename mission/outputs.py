@@ -29,12 +29,12 @@ def write_outputs(setup: MissionSetup, ts: MissionSeries, out_dir: Path,
     jobs = mission_figure_jobs(ts, out_dir, expected_lag_m(setup.scenario, setup.params))
     if figures is not None:
         figures.start(jobs)                 # drawn in the worker while the rest is written
+    ts.save(out_dir / "timeseries.npz")       # first: kept if the metrics' solver is stopped
     metrics = mission_metrics(ts, setup.scenario, setup.params,
                               None if diverged is None else diverged.as_dict())
     if refused:
         metrics["packets_refused"] = {str(v): r for v, r in refused.items()}
     metrics.update(extra or {})
-    ts.save(out_dir / "timeseries.npz")
     write_metrics(metrics, out_dir / "metrics.json")
     if figures is not None:
         figures.finish()

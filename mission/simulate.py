@@ -83,11 +83,13 @@ class MissionOutcome(NamedTuple):
 
 
 def simulate(scenario_path: str | Path, out_dir: str | Path,
-             progress: Callable[[int, int], None] | None = None) -> dict:
+             progress: Callable[[int, int], None] | None = None,
+             log: Callable[[str], None] | None = None) -> dict:
     """``cpf simulate``: validate, run (``run_mission``) and write a mission
     (``mission.outputs.write_outputs``); returns its metrics. Raises ConfigError before running
     on bad input. A mission that diverges still writes everything up to the divergence
-    (``metrics["diverged"]``)."""
+    (``metrics["diverged"]``). ``log``: told in one line when the mission is done and its
+    outputs are being written."""
     from mission.figure_worker import FigureWorker
     from mission.outputs import write_outputs
 
@@ -95,6 +97,9 @@ def simulate(scenario_path: str | Path, out_dir: str | Path,
     make_out_dir(out_dir)                    # --out is usable, before the mission runs
     with FigureWorker() as figures:          # imports matplotlib while the mission runs
         outcome = run_mission(setup, progress)
+        if log is not None:
+            log(f"mission done ({outcome.series.t_s.size} ticks); writing the metrics, "
+                f"the time series and the figures to {out_dir}")
         return write_outputs(setup, outcome.series, Path(out_dir), outcome.diverged,
                              outcome.refused, figures=figures)
 

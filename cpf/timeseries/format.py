@@ -37,6 +37,7 @@ scenario_name          ()          str
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -84,7 +85,14 @@ class MissionSeries:
         path = Path(path)
         # stored, not deflated: the signals are floats that deflate by a quarter only, at
         # 0.1 s of CPU for the paper mission (2.8 MB instead of 2.1 MB)
-        np.savez(path, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
+        # whole or not at all: written aside, then renamed (a run stopped meanwhile leaves none)
+        partial = path.with_name(path.name + ".partial")
+        try:
+            with open(partial, "wb") as out:
+                np.savez(out, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
+            os.replace(partial, path)
+        finally:
+            partial.unlink(missing_ok=True)
         return path
 
     @classmethod

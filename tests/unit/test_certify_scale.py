@@ -181,9 +181,9 @@ def test_past_the_time_bound_no_certificate_and_the_outcome_says_so():
 
 
 def test_a_certificate_is_computed_once_per_graph_gains_and_topologies(monkeypatch):
-    calls = []
-    real = certify_mod.lmi_best
-    monkeypatch.setattr(certify_mod, "lmi_best", lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls = []              # the LMI search runs in a forked child: count the forks
+    real = certify_mod.run_forked
+    monkeypatch.setattr(certify_mod, "run_forked", lambda *a: calls.append(1) or real(*a))
     certify_mod._mission_certificate.cache_clear()
     certify_mod._certify_cached.cache_clear()
     up = np.array([[1, 1, 1, 1], [1, 0, 1, 1], [0, 0, 1, 0]], dtype=bool)

@@ -82,13 +82,13 @@ def test_start_returns_before_the_figures_are_drawn_and_finish_waits(series, tmp
 
 def test_a_caller_that_fails_after_start_leaves_no_traceback_from_the_worker(series, tmp_path, capfd):
     """Issue 23: the caller's own error after start() (a disconnected graph refused while the
-    metrics were written) closes the worker without waiting: the worker then has nobody to
-    report to and says nothing (it printed a BrokenPipeError traceback before the caller's
-    one-line error)."""
+    metrics were written) ends the worker without waiting (issue 27: killed, with the figure it
+    was drawing, so a signal's KeyboardInterrupt ends the program at once): the worker says
+    nothing (it printed a BrokenPipeError traceback before the caller's one-line error)."""
     with pytest.raises(RuntimeError, match="the caller's own error"):
         with FigureWorker() as worker:
             worker.start([("plot_trajectories", series, tmp_path / "t.png", {})])
             raise RuntimeError("the caller's own error")
-    assert worker._process.exitcode == 0
+    assert not worker._process.is_alive() and worker._process.exitcode is not None
     err = capfd.readouterr().err
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
