@@ -20,7 +20,7 @@ ns-3 ``UanNoiseModelDefault`` and ``UanPropModelThorp``; DESERT ``uwphysical``.
 ``ChannelParams`` defaults describe a WHOI Micro-Modem class link (25 kHz carrier, 5 kHz band,
 FH-FSK at 80 bit/s, ~185 dB re uPa @ 1 m; Freitag et al., OCEANS 2005); see the README.
 
-netem's ``netem.channel.PhysicalChannel`` draws the packet fates from these (seeded per edge);
+netem's ``netem.channel.PhysicalChannels`` draws the packet fates from these (seeded per edge);
 the ground station's link budget and report plot them.
 """
 

@@ -12,27 +12,40 @@ plan has one (``netem.channel``: range and SNR from the distance at send time) a
 (``netem.mac``). With a medium model (aloha, tdma) each modem holds the newest packet its agent
 gave it and transmits it when the medium lets it (a superseded one is an ``outside_slot`` loss);
 an arrival's half-duplex and collision fate is decided in ``deliver``, when it is due and every
-transmission that could overlap it has been made. Every decision is a ``Decision`` with the
-reason of a loss, and ``stats`` counts them (``dropped_link`` is the link model's).
+transmission that could overlap it has been made. Every decision is a row of ``Decisions``
+(columns over the directed edges, a ``Decision`` each when iterated) with the reason of a loss,
+and ``stats`` counts them (``dropped_link`` is the link model's).
+
+The edges a packet goes out on are decided together: numpy over the rows of the directed edges
+(the link models, the channel, the delays), one Python step per packet only to publish what
+arrives.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import math
 from collections import Counter
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
+
+import numpy as np
 
 from cpf import keys
 
 from cpf.bus import Bus
 from cpf.scenario import DelaySpec
 from cpf.wire import PacketDecoder
-from netem.channel import make_physical_channel
+from netem.channel import PhysicalChannels
 from netem.links import LinkPlan
 from netem.mac import MAC_EPS_S, MacParams, latest_slot_start_s, overlaps
+
+#: The reasons of a loss, by code (0: delivered); ``Decisions.reason`` holds the codes.
+REASONS = ("", "cut", "model", "range", "snr", "outside_slot", "half_duplex", "collision")
+DELIVERED, CUT, MODEL, RANGE, SNR, OUTSIDE_SLOT, HALF_DUPLEX, COLLISION = range(len(REASONS))
+#: The counter of each reason (the link model's losses are ``dropped_link``).
+STAT_OF = tuple("dropped_" + ("link" if r == "model" else r) for r in REASONS)
 
 
 class Decision(NamedTuple):
@@ -46,6 +59,73 @@ class Decision(NamedTuple):
     reason: str = ""
     t_s: float = 0.0          # when it was sent [s]
     delay_s: float = 0.0      # delay it had or would have had [s]
+
+
+@dataclass(frozen=True, eq=False)
+class Decisions(Sequence):
+    """Fates of packets on directed edges, as columns (n,): sender and receiver ids, the reason
+    code of a loss (``REASONS``; 0 delivered), send time [s], delay [s]. A sequence of
+    ``Decision``; ``+`` joins two."""
+
+    src: np.ndarray
+    dst: np.ndarray
+    reason: np.ndarray
+    t_s: np.ndarray
+    delay_s: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "Decisions":
+        return _NO_DECISIONS
+
+    @classmethod
+    def join(cls, parts: Sequence["Decisions"]) -> "Decisions":
+        parts = [p for p in parts if len(p)]
+        if len(parts) == 1:
+            return parts[0]
+        if not parts:
+            return cls.empty()
+        return cls(*(np.concatenate(c) for c in zip(*(p.columns for p in parts))))
+
+    @property
+    def columns(self) -> tuple[np.ndarray, ...]:
+        return self.src, self.dst, self.reason, self.t_s, self.delay_s
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.reason == DELIVERED
+
+    def __len__(self) -> int:
+        return len(self.src)
+
+    def __iter__(self) -> Iterator[Decision]:
+        for s, d, r, t, dl in zip(self.src.tolist(), self.dst.tolist(), self.reason.tolist(),
+                                  self.t_s.tolist(), self.delay_s.tolist()):
+            yield Decision(s, d, r == DELIVERED, REASONS[r], t, dl)
+
+    def __getitem__(self, i):
+        if isinstance(i, (slice, np.ndarray)):          # some of them, as Decisions
+            return Decisions(*(c[i] for c in self.columns))
+        r = int(self.reason[i])
+        return Decision(int(self.src[i]), int(self.dst[i]), r == DELIVERED, REASONS[r],
+                        float(self.t_s[i]), float(self.delay_s[i]))
+
+    def __add__(self, other):
+        if isinstance(other, Decisions):
+            return Decisions.join([self, other])
+        return list(self) + list(other)
+
+    def __radd__(self, other):
+        return list(other) + list(self)
+
+    def count_into(self, stats: Counter) -> None:
+        """Add ``sent`` and the losses by reason to ``stats``."""
+        stats["sent"] += len(self)
+        for code, n in enumerate(np.bincount(self.reason, minlength=len(REASONS)).tolist()):
+            if code and n:
+                stats[STAT_OF[code]] += n
+
+
+_NO_DECISIONS = Decisions(*(np.empty(0, dtype=t) for t in (np.int64, np.int64, np.int8, float, float)))
 
 
 @dataclass
@@ -62,6 +142,38 @@ class _Arrival:
 
 
 @dataclass
+class _InFlight:
+    """Packets routed together and not yet delivered, as columns: when due [ticks], the order
+    they were routed in, the directed edge (row), the payload, the arrival on the medium (a
+    medium model only)."""
+
+    due: np.ndarray
+    order: np.ndarray
+    row: np.ndarray
+    payload: list
+    arrival: list | None
+    first_due: float = field(init=False)
+    last_due: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.first_due, self.last_due = float(self.due.min()), float(self.due.max())
+
+    def take(self, k: float) -> tuple["_InFlight | None", "_InFlight | None"]:
+        """(what is due by tick k, what is left), None for nothing."""
+        if self.first_due > k:
+            return None, self
+        if self.last_due <= k:
+            return self, None
+        now = self.due <= k
+        return self._pick(np.flatnonzero(now)), self._pick(np.flatnonzero(~now))
+
+    def _pick(self, at: np.ndarray) -> "_InFlight":
+        idx = at.tolist()
+        return _InFlight(self.due[at], self.order[at], self.row[at], [self.payload[i] for i in idx],
+                         None if self.arrival is None else [self.arrival[i] for i in idx])
+
+
+@dataclass
 class AcousticRelay:
     bus: Bus
     fleet: str
@@ -71,7 +183,6 @@ class AcousticRelay:
     delay: DelaySpec = field(default_factory=DelaySpec)
     quantize: bool = True
     stats: Counter = field(default_factory=Counter)
-    _outbox: list = field(default_factory=list)       # heap of (tick, order, dst, src, payload, arrival)
     _sent: list = field(default_factory=list)         # (src, payload) of the current tick
     _order: int = 0
     cut: set = field(default_factory=set)             # directed edges cut by link control
@@ -82,15 +193,28 @@ class AcousticRelay:
         for i, j in self.edges:
             self._neighbours.setdefault(i, []).append(j)
             self._neighbours.setdefault(j, []).append(i)
-        self._channels = {(s, d): self.plan.channel(s, d)
-                          for s, ds in self._neighbours.items() for d in ds}
+        # The directed edges as rows, a sender's contiguous: every per-edge array is over them.
+        pairs = [(s, d) for s, ds in self._neighbours.items() for d in ds]
+        self._src = np.array([s for s, _ in pairs], dtype=np.int64)
+        self._dst = np.array([d for _, d in pairs], dtype=np.int64)
+        self._row = {e: r for r, e in enumerate(pairs)}
+        first = {}
+        for r, (s, _) in enumerate(pairs):
+            first.setdefault(s, r)
+        self._rows_of = {s: np.arange(first[s], first[s] + len(ds)) for s, ds in self._neighbours.items()}
+        undirected = {e: u for u, e in enumerate(sorted({(min(e), max(e)) for e in pairs}))}
+        self._pair_of = np.array([undirected[(min(e), max(e))] for e in pairs], dtype=np.intp)
+        self._pairs = list(undirected)
+        self._rx_key = [keys.acoustic_rx(self.fleet, d, s) for s, d in pairs]
+        self._links = self.plan.channels(self._src, self._dst)
         # The physical channel and the medium stay what the scenario says when the link model
         # is changed live; the channel's generators are independent of the model's.
         self.physical = self.plan.physical
         self.mac = self.plan.mac or MacParams()
-        self._physical = ({(s, d): make_physical_channel(self.physical, self.plan.seed, s, d)
-                           for s, d in self._channels} if self.physical is not None else {})
+        self._physical = (PhysicalChannels(self.physical, self.plan.seed, self._src, self._dst)
+                          if self.physical is not None else None)
         self._slot_index = {vid: i for i, vid in enumerate(self.mac.slot_order(list(self._neighbours)))}
+        self._in_flight: list[_InFlight] = []
         self._held: dict[int, tuple] = {}               # newest (packet, t_s given) each modem holds
         self._busy_until: dict[int, float] = {}         # aloha: end of the current transmission
         self._last_slot: dict[int, float] = {}          # tdma: start of the last slot used
@@ -116,24 +240,59 @@ class AcousticRelay:
         self.last_seq[src] = packet.seq
         self._sent.append((src, payload))
 
-    def deliver(self, k: float) -> list[Decision]:
-        """Start of tick k (a float in realtime): publish every packet due by then. With a
-        medium model (mac aloha/tdma) an arrival's fate is decided here, when every
-        transmission that could overlap it is known; returns those decisions."""
-        decisions = []
-        while self._outbox and self._outbox[0][0] <= k:
-            _, _, dst, src, payload, rx = heapq.heappop(self._outbox)
-            if rx is not None:
-                reason = self._medium_loss(rx)
-                decisions.append(Decision(src, dst, not reason, reason, rx.t_tx_s, rx.delay_s))
-                if reason:
-                    self.stats["dropped_" + reason] += 1
-                    continue
-            self.stats["delivered"] += 1
-            self.delivered_to[dst] += 1
-            self.bus.publish(keys.acoustic_rx(self.fleet, dst, src), payload)
+    def deliver(self, k: float) -> Decisions:
+        """Start of tick k (a float in realtime): publish every packet due by then, in the
+        order they are due (then routed). With a medium model (mac aloha/tdma) an arrival's
+        fate is decided here, when every transmission that could overlap it is known; returns
+        those decisions."""
+        due, left = [], []
+        for batch in self._in_flight:
+            now, later = batch.take(k)
+            if now is not None:
+                due.append(now)
+            if later is not None:
+                left.append(later)
+        self._in_flight = left
+        decisions = Decisions.empty()
+        if due:
+            decisions = self._publish(due)
         if self._arrivals:
             self._prune(k * self.dt_s)
+        return decisions
+
+    def _publish(self, due: list[_InFlight]) -> Decisions:
+        """Publish the packets ``due``, in the order they are due, then routed; with a medium
+        model, those the medium lets through (returns the medium's decisions)."""
+        if len(due) == 1:
+            rows, payloads, arrivals, when = due[0].row, due[0].payload, due[0].arrival, due[0].due
+            order = None if len(when) < 2 or not (when[1:] < when[:-1]).any() else \
+                np.argsort(when, kind="stable")                 # routed in order: stable by due
+        else:
+            rows = np.concatenate([b.row for b in due])
+            payloads = [p for b in due for p in b.payload]
+            arrivals = None if due[0].arrival is None else [a for b in due for a in b.arrival]
+            order = np.lexsort((np.concatenate([b.order for b in due]), np.concatenate([b.due for b in due])))
+        if order is not None:
+            rows = rows[order]
+            payloads = [payloads[i] for i in order.tolist()]
+            arrivals = None if arrivals is None else [arrivals[i] for i in order.tolist()]
+        decisions = Decisions.empty()
+        if arrivals is not None:           # the medium decides: half-duplex, collisions
+            reason = np.array([self._medium_loss(rx) for rx in arrivals], dtype=np.int8)
+            decisions = Decisions(self._src[rows], self._dst[rows], reason,
+                                  np.array([rx.t_tx_s for rx in arrivals]),
+                                  np.array([rx.delay_s for rx in arrivals]))
+            for code, n in enumerate(np.bincount(reason, minlength=len(REASONS)).tolist()):
+                if code and n:
+                    self.stats[STAT_OF[code]] += n
+            kept = np.flatnonzero(reason == DELIVERED)
+            rows, payloads = rows[kept], [payloads[i] for i in kept.tolist()]
+        publish, rx_key = self.bus.publish, self._rx_key
+        for row, payload in zip(rows.tolist(), payloads):
+            publish(rx_key[row], payload)
+        if len(rows):
+            self.stats["delivered"] += len(rows)
+            self.delivered_to.update(self._dst[rows].tolist())
         return decisions
 
     def air_time_s(self, size: int) -> float:
@@ -160,35 +319,33 @@ class AcousticRelay:
     def needs_positions(self) -> bool:
         return self.delay.propagation or self.physical is not None
 
-    def route(self, k: float, positions=None) -> list[Decision]:
+    def route(self, k: float, positions=None) -> Decisions:
         """Decide, with the links at t_k, the fate of each packet sent since the last call;
         returns the decisions made now, in order (with a medium model, the fate of packets
         that passed the link model and the channel is decided by ``deliver``)."""
         t_s = k * self.dt_s
+        sent, self._sent = self._sent, []
         if not self.mac.active:
-            out = []
-            for src, payload in self._sent:
-                out += self._transmit(k, t_s, src, payload, positions)
-            self._sent.clear()
-            return out
-        out = []
-        for src, payload in self._sent:          # the modem holds the newest packet
+            return Decisions.join([self._transmit(k, t_s, run, positions) for run in _distinct_runs(sent)])
+        superseded = []
+        for src, payload in sent:          # the modem holds the newest packet
             if src in self._held:
-                out += self._lose_all(src, "outside_slot", self._held[src][1])
+                superseded.append((src, self._held[src][1]))
             self._held[src] = (payload, t_s)
-        self._sent.clear()
-        for src in sorted(self._held):
-            if self._may_transmit(src, t_s, len(self._held[src][0])):
-                out += self._transmit(k, t_s, src, self._held.pop(src)[0], positions)
-        return out
+        ready = [src for src in sorted(self._held)
+                 if self._may_transmit(src, t_s, len(self._held[src][0]))]
+        return Decisions.join([self._lose_all(superseded, OUTSIDE_SLOT),
+                               self._transmit(k, t_s, [(s, self._held.pop(s)[0]) for s in ready], positions)])
 
-    def _lose_all(self, src: int, reason: str, t_s: float) -> list[Decision]:
-        """Every neighbour loses the packet ``src`` was given at t_s."""
-        out = []
-        for dst in self._neighbours[src]:
-            self.stats["sent"] += 1
-            self.stats["dropped_" + reason] += 1
-            out.append(Decision(src, dst, False, reason, t_s, 0.0))
+    def _lose_all(self, packets: list[tuple[int, float]], reason: int) -> Decisions:
+        """Every neighbour loses the packet each sender was given at t_s: (sender, t_s) each."""
+        if not packets:
+            return Decisions.empty()
+        rows = np.concatenate([self._rows_of[src] for src, _ in packets])
+        t_s = np.repeat([t for _, t in packets], [len(self._rows_of[src]) for src, _ in packets])
+        out = Decisions(self._src[rows], self._dst[rows], np.full(len(rows), reason, dtype=np.int8),
+                        t_s.astype(float), np.zeros(len(rows)))
+        out.count_into(self.stats)
         return out
 
     def _may_transmit(self, src: int, t_s: float, size: int) -> bool:
@@ -201,63 +358,95 @@ class AcousticRelay:
         self._last_slot[src] = start
         return t_s - start < self.dt_s - MAC_EPS_S or t_s - start < MAC_EPS_S
 
-    def _transmit(self, k: float, t_s: float, src: int, payload: bytes, positions) -> list[Decision]:
-        """The modem of ``src`` sends ``payload`` at t_s to every neighbour."""
-        size = len(payload)
-        air_s = self.air_time_s(size)
-        medium = self.mac.active
-        needs_distance = self.needs_positions
-        if medium:
-            self._busy_until[src] = t_s + air_s
-            self._transmissions.setdefault(src, []).append((t_s, t_s + air_s))
-        out = []
-        for dst in self._neighbours[src]:
-            self.stats["sent"] += 1
-            reason, snr = "", None
-            dist = self.distance_m(src, dst, positions) if needs_distance else None
-            if (src, dst) in self.cut:
-                reason = "cut"
-            else:
-                if not self._channels[(src, dst)].transmit(t_s):
-                    reason = "model"
-                if self.physical is not None:
-                    _, why, snr = self._physical[(src, dst)].transmit(dist, 8 * size)
-                    reason = reason or why
-            delay = self._channels[(src, dst)].trace_delay_s(t_s)      # a trace: its delay
-            if delay is None:
-                delay = self.delay_s(src, dst, size, positions, dist)
-            self._max_delay_s = max(self._max_delay_s, delay)
-            ticks = delay / self.dt_s
-            due = k + (math.ceil(ticks - 1e-9) if self.quantize else ticks)
-            if medium and reason not in ("cut", "range"):
-                prop = max(delay - self.delay.fixed_s - air_s, 0.0)
-                rx = _Arrival(src, dst, t_s, t_s + prop, t_s + prop + air_s, snr, delay)
-                self._arrivals.setdefault(dst, []).append(rx)     # it occupies the medium
-                if not reason:
-                    self._order += 1
-                    heapq.heappush(self._outbox, (due, self._order, dst, src, payload, rx))
-                    continue
-            if reason:
-                self.stats["dropped_link" if reason == "model" else "dropped_" + reason] += 1
-                out.append(Decision(src, dst, False, reason, t_s, delay))
-                continue
-            self._order += 1
-            heapq.heappush(self._outbox, (due, self._order, dst, src, payload, None))
-            out.append(Decision(src, dst, True, "", t_s, delay))
-        return out
+    def _distances_m(self, rows: np.ndarray, positions) -> np.ndarray:
+        """(len(rows),) distance [m] between each edge's vehicles (math.dist, as ``distance_m``)."""
+        pairs = np.unique(self._pair_of[rows])
+        ends = [self._pairs[p] for p in pairs.tolist()]
+        if positions is None or any(i not in positions or j not in positions for i, j in ends):
+            raise ValueError("propagation delay and the physical channel need both vehicles' positions")
+        where = {v: tuple(map(float, p)) for v, p in positions.items()}
+        by_pair = np.empty(len(self._pairs))
+        by_pair[pairs] = list(map(math.dist, (where[i] for i, _ in ends), (where[j] for _, j in ends)))
+        return by_pair[self._pair_of[rows]]
 
-    def _medium_loss(self, rx: "_Arrival") -> str:
-        """'half_duplex', 'collision' or '' for an arrival whose overlapping transmissions
+    def _transmit(self, k: float, t_s: float, packets: list[tuple[int, bytes]], positions) -> Decisions:
+        """The modems of the senders (distinct) send their packets at t_s to every neighbour."""
+        if not packets:
+            return Decisions.empty()
+        counts = [len(self._rows_of[src]) for src, _ in packets]
+        rows = np.concatenate([self._rows_of[src] for src, _ in packets])
+        packet = np.repeat(np.arange(len(packets)), counts)             # row -> its packet
+        air_s = [self.air_time_s(len(p)) for _, p in packets]
+        medium = self.mac.active
+        if medium:
+            for (src, _), air in zip(packets, air_s):
+                self._busy_until[src] = t_s + air
+                self._transmissions.setdefault(src, []).append((t_s, t_s + air))
+        dist = self._distances_m(rows, positions) if self.needs_positions else None
+        reason = np.zeros(len(rows), dtype=np.int8)
+        if self.cut:
+            cut = [self._row[e] for e in self.cut if e in self._row]
+            reason[np.isin(rows, cut)] = CUT
+        live = np.flatnonzero(reason == DELIVERED)
+        if live.size:
+            lost = ~self._links.delivered(t_s, rows[live])
+            reason[live[lost]] = MODEL
+        snr = None
+        if self._physical is not None and live.size:
+            bits = 8.0 * np.array([len(p) for _, p in packets])[packet[live]]
+            fates = self._physical.transmit(rows[live], dist[live], bits)
+            first = reason[live] == DELIVERED                             # the model's loss comes first
+            reason[live[first & fates.out_of_range]] = RANGE
+            reason[live[first & fates.bit_errors]] = SNR
+            snr = np.full(len(rows), np.nan)
+            snr[live] = fates.snr_db
+        air = np.array(air_s)[packet]
+        delay = self.delay.fixed_s + air
+        if self.delay.propagation:
+            delay = delay + dist / self.delay.sound_speed_m_s
+        recorded = self._links.recorded_delay_s(t_s, rows)                # a trace: its delays
+        if recorded is not None:
+            delay = np.where(np.isnan(recorded), delay, recorded)
+        self._max_delay_s = max(self._max_delay_s, float(delay.max()))
+        ticks = delay / self.dt_s
+        due = k + (np.ceil(ticks - 1e-9) if self.quantize else ticks)
+        out = Decisions(self._src[rows], self._dst[rows], reason, np.full(len(rows), float(t_s)), delay)
+        out.count_into(self.stats)
+        on_air = (np.flatnonzero((reason != CUT) & (reason != RANGE)) if medium
+                  else np.empty(0, dtype=np.intp))
+        flying = np.flatnonzero(reason == DELIVERED)
+        arrivals = None
+        if medium:                          # every packet on the air occupies its receiver's medium
+            prop = np.maximum(delay - self.delay.fixed_s - air, 0.0)
+            start = t_s + prop
+            end = start + air
+            by_row = {}
+            for i in on_air.tolist():
+                r = int(rows[i])
+                rx = _Arrival(int(self._src[r]), int(self._dst[r]), t_s, float(start[i]), float(end[i]),
+                              None if snr is None else float(snr[i]), float(delay[i]))
+                self._arrivals.setdefault(rx.dst, []).append(rx)
+                by_row[i] = rx
+            arrivals = [by_row[i] for i in flying.tolist()]
+        if flying.size:
+            self._in_flight.append(_InFlight(due[flying], self._order + 1 + np.arange(flying.size),
+                                             rows[flying], [packets[p][1] for p in packet[flying].tolist()],
+                                             arrivals))
+            self._order += flying.size
+        return out[np.flatnonzero(reason != DELIVERED)] if medium else out
+
+    def _medium_loss(self, rx: "_Arrival") -> int:
+        """HALF_DUPLEX, COLLISION or DELIVERED for an arrival whose overlapping transmissions
         have all been made."""
         if self.mac.half_duplex and any(overlaps(rx.start_s, rx.end_s, a, b)
                                         for a, b in self._transmissions.get(rx.dst, ())):
-            return "half_duplex"
+            return HALF_DUPLEX
         for other in self._arrivals.get(rx.dst, ()):
             if other is rx or not overlaps(rx.start_s, rx.end_s, other.start_s, other.end_s):
                 continue
             if rx.snr_db is None or other.snr_db is None or rx.snr_db < other.snr_db + self.mac.capture_db:
-                return "collision"
-        return ""
+                return COLLISION
+        return DELIVERED
 
     def _prune(self, t_s: float) -> None:
         """Forget arrivals and transmissions that can no longer overlap anything undecided."""
@@ -282,9 +471,22 @@ class AcousticRelay:
         and the medium access stay the scenario's."""
         if plan.physical is None and plan.mac is None:
             plan = dataclasses.replace(plan, physical=self.physical, mac=self.mac)
-        channels = {(s, d): plan.channel(s, d) for s, ds in self._neighbours.items() for d in ds}
-        self.plan, self._channels = plan, channels
+        links = plan.channels(self._src, self._dst)
+        self.plan, self._links = plan, links
 
     @property
     def neighbours(self) -> dict[int, list[int]]:
         return self._neighbours
+
+
+def _distinct_runs(sent: list[tuple[int, bytes]]) -> list[list[tuple[int, bytes]]]:
+    """``sent`` cut into consecutive runs in which no sender appears twice (a sender's second
+    packet in one call is decided after its first, with the edge's next draw)."""
+    runs, senders = [[]], set()
+    for src, payload in sent:
+        if src in senders:
+            runs.append([])
+            senders = set()
+        runs[-1].append((src, payload))
+        senders.add(src)
+    return runs
