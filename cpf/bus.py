@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 from cpf.clock import MONOTONIC
@@ -37,6 +37,7 @@ agent's last command can arrive after the plant has seen the agent leave."""
 
 class Bus(Protocol):
     def publish(self, key: str, payload: bytes) -> None: ...
+    def publish_many(self, keys: Sequence[str], payloads: Sequence[bytes]) -> None: ...
     def subscribe(self, pattern: str, handler: Handler) -> None: ...
     def drain(self, timeout_s: float | None = None) -> int: ...
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float,
@@ -117,6 +118,22 @@ class InMemoryBus:
                 self.delivered += 1
             else:
                 self._post(owner, handler, key, payload)
+
+    def publish_many(self, keys: Sequence[str], payloads: Sequence[bytes]) -> None:
+        """``publish`` of each (key, payload) in turn (netem's relay: a tick's arrivals)."""
+        cache, me, delivered = self._cache, threading.get_ident(), 0
+        for key, payload in zip(keys, payloads):
+            handlers = cache.get(key)
+            if handlers is None:
+                self.publish(key, payload)
+                continue
+            for handler, owner in handlers:
+                if owner == me:
+                    handler(key, payload)
+                    delivered += 1
+                else:
+                    self._post(owner, handler, key, payload)
+        self.delivered += delivered
 
     def _post(self, owner: int, handler: Handler, key: str, payload: bytes) -> None:
         with self._changed:

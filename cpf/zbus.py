@@ -23,7 +23,7 @@ import re
 import sys
 import threading
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import zenoh
@@ -210,6 +210,11 @@ class ZenohBus:
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
         pub.put(payload)
+
+    def publish_many(self, keys: Sequence[str], payloads: Sequence[bytes]) -> None:
+        """``publish`` of each (key, payload) in turn."""
+        for key, payload in zip(keys, payloads):
+            self.publish(key, payload)
 
     def subscribe(self, pattern: str, handler: Handler) -> None:
         """Handler runs on the owner's thread, from ``drain``/``wait_until``. A payload larger

@@ -24,6 +24,7 @@ arrives.
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 from collections import Counter
 from collections.abc import Iterator, Sequence
@@ -141,36 +142,13 @@ class _Arrival:
     delay_s: float
 
 
-@dataclass
-class _InFlight:
-    """Packets routed together and not yet delivered, as columns: when due [ticks], the order
-    they were routed in, the directed edge (row), the payload, the arrival on the medium (a
-    medium model only)."""
+class _InFlight(NamedTuple):
+    """Packets due at the same tick and routed together, not yet delivered, as columns: the
+    directed edge (row), the payload, the arrival on the medium (a medium model only)."""
 
-    due: np.ndarray
-    order: np.ndarray
     row: np.ndarray
     payload: list
     arrival: list | None
-    first_due: float = field(init=False)
-    last_due: float = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.first_due, self.last_due = float(self.due.min()), float(self.due.max())
-
-    def take(self, k: float) -> tuple["_InFlight | None", "_InFlight | None"]:
-        """(what is due by tick k, what is left), None for nothing."""
-        if self.first_due > k:
-            return None, self
-        if self.last_due <= k:
-            return self, None
-        now = self.due <= k
-        return self._pick(np.flatnonzero(now)), self._pick(np.flatnonzero(~now))
-
-    def _pick(self, at: np.ndarray) -> "_InFlight":
-        idx = at.tolist()
-        return _InFlight(self.due[at], self.order[at], self.row[at], [self.payload[i] for i in idx],
-                         None if self.arrival is None else [self.arrival[i] for i in idx])
 
 
 @dataclass
@@ -184,7 +162,6 @@ class AcousticRelay:
     quantize: bool = True
     stats: Counter = field(default_factory=Counter)
     _sent: list = field(default_factory=list)         # (src, payload) of the current tick
-    _order: int = 0
     cut: set = field(default_factory=set)             # directed edges cut by link control
     delivered_to: Counter = field(default_factory=Counter)   # packets delivered, per receiver
 
@@ -214,7 +191,10 @@ class AcousticRelay:
         self._physical = (PhysicalChannels(self.physical, self.plan.seed, self._src, self._dst)
                           if self.physical is not None else None)
         self._slot_index = {vid: i for i, vid in enumerate(self.mac.slot_order(list(self._neighbours)))}
-        self._in_flight: list[_InFlight] = []
+        # packets in flight by the tick they are due at (a heap of those ticks beside): a
+        # tick's batches in the order they were routed, so delivered by (due, routed)
+        self._in_flight: dict[float, list[_InFlight]] = {}
+        self._due_ticks: list[float] = []
         self._held: dict[int, tuple] = {}               # newest (packet, t_s given) each modem holds
         self._busy_until: dict[int, float] = {}         # aloha: end of the current transmission
         self._last_slot: dict[int, float] = {}          # tdma: start of the last slot used
@@ -245,37 +225,23 @@ class AcousticRelay:
         order they are due (then routed). With a medium model (mac aloha/tdma) an arrival's
         fate is decided here, when every transmission that could overlap it is known; returns
         those decisions."""
-        due, left = [], []
-        for batch in self._in_flight:
-            now, later = batch.take(k)
-            if now is not None:
-                due.append(now)
-            if later is not None:
-                left.append(later)
-        self._in_flight = left
-        decisions = Decisions.empty()
-        if due:
-            decisions = self._publish(due)
+        due: list[_InFlight] = []
+        while self._due_ticks and self._due_ticks[0] <= k:
+            due += self._in_flight.pop(heapq.heappop(self._due_ticks))
+        decisions = self._publish(due) if due else Decisions.empty()
         if self._arrivals:
             self._prune(k * self.dt_s)
         return decisions
 
     def _publish(self, due: list[_InFlight]) -> Decisions:
-        """Publish the packets ``due``, in the order they are due, then routed; with a medium
-        model, those the medium lets through (returns the medium's decisions)."""
+        """Publish the packets ``due`` (in order); with a medium model, those the medium lets
+        through (returns the medium's decisions)."""
         if len(due) == 1:
-            rows, payloads, arrivals, when = due[0].row, due[0].payload, due[0].arrival, due[0].due
-            order = None if len(when) < 2 or not (when[1:] < when[:-1]).any() else \
-                np.argsort(when, kind="stable")                 # routed in order: stable by due
+            rows, payloads, arrivals = due[0]
         else:
             rows = np.concatenate([b.row for b in due])
             payloads = [p for b in due for p in b.payload]
             arrivals = None if due[0].arrival is None else [a for b in due for a in b.arrival]
-            order = np.lexsort((np.concatenate([b.order for b in due]), np.concatenate([b.due for b in due])))
-        if order is not None:
-            rows = rows[order]
-            payloads = [payloads[i] for i in order.tolist()]
-            arrivals = None if arrivals is None else [arrivals[i] for i in order.tolist()]
         decisions = Decisions.empty()
         if arrivals is not None:           # the medium decides: half-duplex, collisions
             reason = np.array([self._medium_loss(rx) for rx in arrivals], dtype=np.int8)
@@ -287,9 +253,8 @@ class AcousticRelay:
                     self.stats[STAT_OF[code]] += n
             kept = np.flatnonzero(reason == DELIVERED)
             rows, payloads = rows[kept], [payloads[i] for i in kept.tolist()]
-        publish, rx_key = self.bus.publish, self._rx_key
-        for row, payload in zip(rows.tolist(), payloads):
-            publish(rx_key[row], payload)
+        rx_key = self._rx_key
+        self.bus.publish_many([rx_key[row] for row in rows.tolist()], payloads)
         if len(rows):
             self.stats["delivered"] += len(rows)
             self.delivered_to.update(self._dst[rows].tolist())
@@ -429,11 +394,25 @@ class AcousticRelay:
                 by_row[i] = rx
             arrivals = [by_row[i] for i in flying.tolist()]
         if flying.size:
-            self._in_flight.append(_InFlight(due[flying], self._order + 1 + np.arange(flying.size),
-                                             rows[flying], [packets[p][1] for p in packet[flying].tolist()],
-                                             arrivals))
-            self._order += flying.size
+            self._fly(due[flying], rows[flying], [packets[p][1] for p in packet[flying].tolist()],
+                      arrivals)
         return out[np.flatnonzero(reason != DELIVERED)] if medium else out
+
+    def _fly(self, due: np.ndarray, rows: np.ndarray, payloads: list, arrivals: list | None) -> None:
+        """Put packets routed now (in routing order) in flight, by the tick each is due."""
+        ticks = np.unique(due)
+        for tick in ticks.tolist():
+            if len(ticks) == 1:
+                batch = _InFlight(rows, payloads, arrivals)
+            else:
+                at = np.flatnonzero(due == tick)
+                idx = at.tolist()
+                batch = _InFlight(rows[at], [payloads[i] for i in idx],
+                                  None if arrivals is None else [arrivals[i] for i in idx])
+            if tick not in self._in_flight:
+                self._in_flight[tick] = []
+                heapq.heappush(self._due_ticks, tick)
+            self._in_flight[tick].append(batch)
 
     def _medium_loss(self, rx: "_Arrival") -> int:
         """HALF_DUPLEX, COLLISION or DELIVERED for an arrival whose overlapping transmissions

@@ -112,3 +112,13 @@ def test_a_query_is_answered_on_the_queryables_thread():
     done.set()
     thread.join(10)
     assert answered_on == out
+
+
+def test_publish_many_delivers_as_publish_does_in_turn():
+    bus = InMemoryBus()
+    got = []
+    bus.subscribe("a/*", lambda k, p: got.append((k, p)))
+    bus.publish("a/1", b"0")                                # a key seen before, and new ones
+    bus.publish_many(["a/1", "a/2", "b/1", "a/1"], [b"1", b"2", b"3", b"4"])
+    assert got == [("a/1", b"0"), ("a/1", b"1"), ("a/2", b"2"), ("a/1", b"4")]
+    assert bus.delivered == 4
