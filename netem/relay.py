@@ -182,6 +182,7 @@ class AcousticRelay:
         undirected = {e: u for u, e in enumerate(sorted({(min(e), max(e)) for e in pairs}))}
         self._pair_of = np.array([undirected[(min(e), max(e))] for e in pairs], dtype=np.intp)
         self._pairs = list(undirected)
+        self._vehicles = set(self._neighbours)
         self._rx_key = [keys.acoustic_rx(self.fleet, d, s) for s, d in pairs]
         self._links = self.plan.channels(self._src, self._dst)
         # The physical channel and the medium stay what the scenario says when the link model
@@ -325,14 +326,20 @@ class AcousticRelay:
 
     def _distances_m(self, rows: np.ndarray, positions) -> np.ndarray:
         """(len(rows),) distance [m] between each edge's vehicles (math.dist, as ``distance_m``)."""
-        pairs = np.unique(self._pair_of[rows])
-        ends = [self._pairs[p] for p in pairs.tolist()]
-        if positions is None or any(i not in positions or j not in positions for i, j in ends):
-            raise ValueError("propagation delay and the physical channel need both vehicles' positions")
+        pair_of = self._pair_of[rows]
+        every = len(rows) == len(self._pair_of)            # every edge: every pair, no search
+        pairs = None if every else np.unique(pair_of)
+        ends = self._pairs if every else [self._pairs[p] for p in pairs.tolist()]
+        if positions is None or not self._vehicles <= positions.keys():
+            if positions is None or any(i not in positions or j not in positions for i, j in ends):
+                raise ValueError("propagation delay and the physical channel need both vehicles' positions")
         where = {v: tuple(map(float, p)) for v, p in positions.items()}
+        dist = list(map(math.dist, [where[i] for i, _ in ends], [where[j] for _, j in ends]))
+        if every:
+            return np.array(dist)[pair_of]
         by_pair = np.empty(len(self._pairs))
-        by_pair[pairs] = list(map(math.dist, (where[i] for i, _ in ends), (where[j] for _, j in ends)))
-        return by_pair[self._pair_of[rows]]
+        by_pair[pairs] = dist
+        return by_pair[pair_of]
 
     def _transmit(self, k: float, t_s: float, packets: list[tuple[int, bytes]], positions) -> Decisions:
         """The modems of the senders (distinct) send their packets at t_s to every neighbour."""
