@@ -34,8 +34,7 @@ def edge_rng(seed: int, src: int, dst: int, *stream: int) -> np.random.Generator
 
 
 class EdgeUniforms:
-    """The generators of directed edges src[e] -> dst[e], read ahead ``block`` at a time (made
-    when first needed). ``take(rows)`` gives each listed edge its next uniform: the numbers one
+    """The generators of directed edges src[e] -> dst[e], read ahead ``block`` at a time. ``take(rows)`` gives each listed edge its next uniform: the numbers one
     ``rng.random()`` per packet would give, since a generator's stream does not depend on how
     many it is asked for at once."""
 
@@ -43,7 +42,9 @@ class EdgeUniforms:
                  block: int = BLOCK) -> None:
         self._seed, self._stream, self._block = seed, stream, block
         self._edges = list(zip((int(s) for s in src), (int(d) for d in dst)))
-        self._rngs: dict[int, np.random.Generator] = {}
+        # made now, with the channels, not at a tick (2 450 of them at 50 vehicles all-to-all
+        # take 0.1 s: the first 13 ticks' budget at 50x real time)
+        self._rngs = {row: edge_rng(seed, *edge, *stream) for row, edge in enumerate(self._edges)}
         self._buf: np.ndarray | None = None
         self._next = np.full(len(self._edges), block, dtype=np.intp)   # all read: refill first
 

@@ -144,10 +144,11 @@ class _Arrival:
 
 class _InFlight(NamedTuple):
     """Packets due at the same tick and routed together, not yet delivered, as columns: the
-    directed edge (row), the payload, the arrival on the medium (a medium model only)."""
+    directed edge (row), the payload (an object array), the arrival on the medium (a medium
+    model only)."""
 
     row: np.ndarray
-    payload: list
+    payload: np.ndarray
     arrival: list | None
 
 
@@ -183,7 +184,8 @@ class AcousticRelay:
         self._pair_of = np.array([undirected[(min(e), max(e))] for e in pairs], dtype=np.intp)
         self._pairs = list(undirected)
         self._vehicles = set(self._neighbours)
-        self._rx_key = [keys.acoustic_rx(self.fleet, d, s) for s, d in pairs]
+        self._rx_key = np.empty(len(pairs), dtype=object)       # row -> its receiver's key
+        self._rx_key[:] = [keys.acoustic_rx(self.fleet, d, s) for s, d in pairs]
         self._links = self.plan.channels(self._src, self._dst)
         # The physical channel and the medium stay what the scenario says when the link model
         # is changed live; the channel's generators are independent of the model's.
@@ -241,7 +243,7 @@ class AcousticRelay:
             rows, payloads, arrivals = due[0]
         else:
             rows = np.concatenate([b.row for b in due])
-            payloads = [p for b in due for p in b.payload]
+            payloads = np.concatenate([b.payload for b in due])
             arrivals = None if due[0].arrival is None else [a for b in due for a in b.arrival]
         decisions = Decisions.empty()
         if arrivals is not None:           # the medium decides: half-duplex, collisions
@@ -253,9 +255,9 @@ class AcousticRelay:
                 if code and n:
                     self.stats[STAT_OF[code]] += n
             kept = np.flatnonzero(reason == DELIVERED)
-            rows, payloads = rows[kept], [payloads[i] for i in kept.tolist()]
+            rows, payloads = rows[kept], payloads[kept]
         rx_key = self._rx_key
-        self.bus.publish_many([rx_key[row] for row in rows.tolist()], payloads)
+        self.bus.publish_many(rx_key[rows].tolist(), payloads.tolist())
         if len(rows):
             self.stats["delivered"] += len(rows)
             self.delivered_to.update(self._dst[rows].tolist())
@@ -401,11 +403,13 @@ class AcousticRelay:
                 by_row[i] = rx
             arrivals = [by_row[i] for i in flying.tolist()]
         if flying.size:
-            self._fly(due[flying], rows[flying], [packets[p][1] for p in packet[flying].tolist()],
-                      arrivals)
+            payloads = np.empty(len(packets), dtype=object)
+            payloads[:] = [p for _, p in packets]
+            self._fly(due[flying], rows[flying], payloads[packet[flying]], arrivals)
         return out[np.flatnonzero(reason != DELIVERED)] if medium else out
 
-    def _fly(self, due: np.ndarray, rows: np.ndarray, payloads: list, arrivals: list | None) -> None:
+    def _fly(self, due: np.ndarray, rows: np.ndarray, payloads: np.ndarray,
+             arrivals: list | None) -> None:
         """Put packets routed now (in routing order) in flight, by the tick each is due."""
         ticks = np.unique(due)
         for tick in ticks.tolist():
@@ -414,7 +418,7 @@ class AcousticRelay:
             else:
                 at = np.flatnonzero(due == tick)
                 idx = at.tolist()
-                batch = _InFlight(rows[at], [payloads[i] for i in idx],
+                batch = _InFlight(rows[at], payloads[at],
                                   None if arrivals is None else [arrivals[i] for i in idx])
             if tick not in self._in_flight:
                 self._in_flight[tick] = []
