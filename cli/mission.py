@@ -86,13 +86,18 @@ def simulate(
     fleet: Optional[str] = NameOpt,
 ) -> None:
     """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
-    from cpf.proc import interrupt_on_signals
-    from mission.simulate import simulate as run_simulation
+    import signal
 
-    scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
-    log = None if quiet else typer.echo
+    # SIGINT/SIGTERM: stopped in any stage, exit 130 (from here: the imports below take seconds)
+    previous = {sig: signal.signal(sig, signal.default_int_handler)
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with interrupt_on_signals():     # SIGINT/SIGTERM: stopped in any stage, exit 130
+        from cpf.proc import interrupt_on_signals
+        from mission.simulate import simulate as run_simulation
+
+        scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
+        log = None if quiet else typer.echo
+        with interrupt_on_signals():
             if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
                 metrics = run_simulation(scenario, out, log=log)
             else:
@@ -107,7 +112,13 @@ def simulate(
                         log=log)
     except KeyboardInterrupt:
         typer.echo(f"cpf simulate: stopped; what was written in {out} is kept", err=True)
+        # its files closed, its children ended: leave without the interpreter's teardown (with
+        # it, half the runs stopped in the report ended by SIGINT, status -2, not 130)
+        done.set()
         raise typer.Exit(code=130) from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
                f"speed_error = {_g(metrics['speed_error'])}, "
                f"packets saved = {_g(metrics['packets_saved_fraction'])}")

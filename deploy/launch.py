@@ -81,6 +81,7 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     when no vehicle of the fleet is left anywhere); outputs are written where the recorder is.
     ``plant="mavlink"``: every plant a MAVLink 2 vehicle its agent flies over UDP, vehicle i
     on 127.0.0.1 port ``mavlink_base_port`` + i (None: free ports the system picks)."""
+    from mission.figure_worker import FigureWorker
     from mission.simulate import MissionSetup
 
     # one validation, the one cpf simulate does, before anything starts
@@ -141,6 +142,23 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
     vehicles = agents + [s.name for s in services if s.role == "plant"
                          and not (kind.runs_until_stopped and clock == "realtime")]
     _started.set(True)                  # from here on, no error is a usage error
+    # the figure worker is forked now, before any Zenoh session: it imports matplotlib while
+    # the services start and the mission runs, and the report only waits for the drawing
+    figures = FigureWorker() if recorder_here else None
+    try:
+        return _supervise(services, connect, log, supervisor_config, stop, scenario, setup,
+                          out_dir, clock, vehicles, agents, on_failure, hosts_file, host,
+                          recorder_here, figures)
+    finally:
+        if figures is not None:
+            figures.kill()              # (nothing left to end once the report has drawn)
+
+
+def _supervise(services, connect, log, supervisor_config, stop, scenario, setup, out_dir,
+               clock, vehicles, agents, on_failure, hosts_file, host, recorder_here,
+               figures) -> int:
+    """Start, watch and stop the services; then the report (``_report``) where the recorder
+    ran; the exit code."""
     with Supervisor(services, connect=connect, log=log, zenoh_config=supervisor_config) as sup:
         try:
             if not sup.start(stop):
@@ -182,7 +200,8 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
           "timeseries.npz and the figures", file=log, flush=True)
     try:                    # SIGINT/SIGTERM from here on: the report stops at once, exit 130
         with interrupt_on_signals(stop):
-            return _report(scenario, setup, out_dir, mcap_path, clock, outcome, diverged_agents)
+            return _report(scenario, setup, out_dir, mcap_path, clock, outcome, diverged_agents,
+                           figures)
     except KeyboardInterrupt:
         print(f"cpf launch: stopped in the report; every child stopped, what was written in "
               f"{out_dir} is kept", file=sys.stderr)
@@ -190,32 +209,29 @@ def launch_mission(scenario_path: str | Path, out_dir: str | Path, *, clock: str
 
 
 def _report(scenario, setup, out_dir: Path, mcap_path: Path, clock: str, outcome,
-            diverged_agents: list[str]) -> int:
-    """The report stage: metrics.json, timeseries.npz and the figures from the recording, the
-    run's health, the last lines; the exit code."""
-    from mission.figure_worker import FigureWorker
+            diverged_agents: list[str], figures) -> int:
+    """The report stage: metrics.json, timeseries.npz and the figures (drawn by ``figures``,
+    a FigureWorker) from the recording, the run's health, the last lines; the exit code."""
     from mission.outputs import write_outputs
     from netem.plan import planned_disconnection
     from ground_station.recording import (divergence_from_recording, read_recording,
                                           series_from_recording)
     from vehicle_agent.envelope import Divergence
 
-    # the figure worker imports matplotlib while the recording is read, then draws both figures
-    # while metrics.json and timeseries.npz are written (the supervisor's session is closed)
-    with FigureWorker() as figures:
-        rec = read_recording(mcap_path)
-        notes: list[str] = []
-        ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
-        diverged = divergence_from_recording(rec, scenario=scenario)
-        run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
-                         int(np.asarray(ts.t_s).size), clock=clock,
-                         failed=[name for name, _ in outcome.failed if name not in diverged_agents],
-                         lost=list(outcome.lost), series=ts,
-                         alpha_plan=planned_disconnection(scenario, setup.edges,
-                                                          int(np.asarray(ts.t_s).size)))
-        run["notes"] = notes
-        metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
-                                extra={"run": run}, figures=figures)
+    # the figure worker draws both figures while metrics.json and timeseries.npz are written
+    rec = read_recording(mcap_path)
+    notes: list[str] = []
+    ts = series_from_recording(rec, scenario=scenario, u_max=setup.params.u_max, notes=notes)
+    diverged = divergence_from_recording(rec, scenario=scenario)
+    run = run_health(rec, scenario, rec.fleet or keys.fleet_name(scenario.name),
+                     int(np.asarray(ts.t_s).size), clock=clock,
+                     failed=[name for name, _ in outcome.failed if name not in diverged_agents],
+                     lost=list(outcome.lost), series=ts,
+                     alpha_plan=planned_disconnection(scenario, setup.edges,
+                                                      int(np.asarray(ts.t_s).size)))
+    run["notes"] = notes
+    metrics = write_outputs(setup, ts, out_dir, None if diverged is None else Divergence(**diverged),
+                            extra={"run": run}, figures=figures)
     print(f"coordination_error = {_g(metrics['coordination_error'])}, "
           f"speed_error = {_g(metrics['speed_error'])}, "
           f"packets saved = {_g(metrics['packets_saved_fraction'])}")

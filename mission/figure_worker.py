@@ -16,8 +16,8 @@ figures, only later.
 ``close()`` (or leaving ``with``) ends a worker that got no job; leaving ``with`` on an exception
 (a KeyboardInterrupt from a signal) kills the worker and the figures it draws at once.
 Fork it only from a process with no threads that the figures need and no Zenoh session open (``cpf simulate``; ``cpf
-launch`` once its supervisor's session is closed: the worker then imports matplotlib while the
-recording is read).
+launch`` before its supervisor opens one: the worker then imports matplotlib while the services
+start and the mission runs).
 """
 
 from __future__ import annotations

@@ -114,15 +114,17 @@ def _children(pid: int) -> list[int]:
     return left
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_simulate_of_ring10_stops_in_the_mission(tmp_path, simulate, sig):
+@pytest.mark.parametrize("sig,after_s", [(signal.SIGTERM, 0.0), (signal.SIGTERM, 3.0),
+                                         (signal.SIGINT, 3.0)])
+def test_simulate_of_ring10_stops_in_the_set_up_and_in_the_mission(tmp_path, simulate, sig,
+                                                                    after_s):
     run = simulate(SCENARIOS / "ring10.yaml", "mission", "--duration", "400", "--seed", "3")
-    # the override scenario is written before the mission starts; 400 s of ring10 takes
-    # minutes: a few seconds in, the mission is running
+    # the override scenario is written before the heavy imports and the set-up (after_s 0);
+    # 400 s of ring10 takes minutes: a few seconds in, the mission is running
     deadline = time.monotonic() + 60
     while not (run.out / "ring10.override.yaml").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(3.0)
+        time.sleep(0.01)
+    time.sleep(after_s)
     assert run.proc.poll() is None, run.log()
     assert _signal_and_wait(run.proc, sig, run.log) == 130, run.log()
     assert "cpf simulate: stopped" in run.log()
