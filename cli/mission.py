@@ -270,6 +270,11 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
+    import signal
+
+    # SIGTERM as SIGINT until serve() takes both (the imports and checks below take seconds):
+    # a stop before anything started is exit 130, not death by SIGTERM
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     from cpf.checks import check_endpoint, check_listen_free, check_rt_priority
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission

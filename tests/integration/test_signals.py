@@ -163,3 +163,15 @@ def test_a_lockstep_launch_stops_in_the_mission_and_in_the_report(tmp_path, laun
         assert "stopped in the report" in run.log()
         assert (run.out / "timeseries.npz").stat().st_size > 0
         assert not (run.out / "metrics.json").exists()
+
+
+def test_a_launch_stopped_in_its_set_up_exits_130_and_starts_nothing(tmp_path, launch):
+    """SIGTERM as soon as the override scenario is written (before the imports of the launch
+    and its checks are done, or as its first services start): exit 130 either way."""
+    sc = write_scenario(tmp_path, "ring10", "ring10-early", duration_s=20)
+    run = launch(sc, "early", "--seed", "5")
+    deadline = time.monotonic() + 60
+    while not (run.out / "ring10-early.override.yaml").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert _signal_and_wait(run.proc, signal.SIGTERM, run.log) == 130, run.log()[-3000:]
+    assert [n for n, pid in run.child_pids().items() if pid_alive(pid)] == []
