@@ -86,20 +86,39 @@ def simulate(
     fleet: Optional[str] = NameOpt,
 ) -> None:
     """Run a mission in one process; write metrics.json, timeseries.npz and the figures."""
-    from mission.simulate import simulate as run_simulation
+    import signal
 
-    scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
-    if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
-        metrics = run_simulation(scenario, out)
-    else:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    # SIGINT/SIGTERM: stopped in any stage, exit 130 (from here: the imports below take seconds)
+    previous = {sig: signal.signal(sig, signal.default_int_handler)
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        from cpf.proc import interrupt_on_signals
+        from mission.simulate import simulate as run_simulation
 
-        with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} ticks"), TimeRemainingColumn(),
-                      transient=True) as bar:
-            task = bar.add_task(scenario.name, total=None)
-            metrics = run_simulation(
-                scenario, out, lambda k, K: bar.update(task, completed=k, total=K))
+        scenario = with_overrides(scenario, out, seed=seed, duration_s=duration, name=fleet)
+        log = None if quiet else typer.echo
+        with interrupt_on_signals():
+            if quiet or not sys.stdout.isatty():      # a bar only where someone watches it
+                metrics = run_simulation(scenario, out, log=log)
+            else:
+                from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+                with Progress(TextColumn("[bold]simulating[/] {task.description}"), BarColumn(),
+                              TextColumn("{task.completed}/{task.total} ticks"),
+                              TimeRemainingColumn(), transient=True) as bar:
+                    task = bar.add_task(scenario.name, total=None)
+                    metrics = run_simulation(
+                        scenario, out, lambda k, K: bar.update(task, completed=k, total=K),
+                        log=log)
+    except KeyboardInterrupt:
+        typer.echo(f"cpf simulate: stopped; what was written in {out} is kept", err=True)
+        # its files closed, its children ended: leave without the interpreter's teardown (with
+        # it, half the runs stopped in the report ended by SIGINT, status -2, not 130)
+        done.set()
+        raise typer.Exit(code=130) from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     typer.echo(f"coordination_error = {_g(metrics['coordination_error'])}, "
                f"speed_error = {_g(metrics['speed_error'])}, "
                f"packets saved = {_g(metrics['packets_saved_fraction'])}")
@@ -314,6 +333,11 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
            quiet: bool = QuietOpt) -> None:
     """Start router, netem, recorder, plants and agents as supervised processes; write the
     recording, metrics.json and the figures."""
+    import signal
+
+    # SIGTERM as SIGINT until serve() takes both (the imports and checks below take seconds):
+    # a stop before anything started is exit 130, not death by SIGTERM
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     from cpf.checks import check_endpoint, check_listen_free, check_rt_priority
     from cpf.scenario import load_scenario
     from deploy.launch import launch_mission

@@ -39,6 +39,7 @@ known_ticks            (N,)        optional: vehicle i's samples are known for k
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -94,8 +95,15 @@ class MissionSeries:
         path = Path(path)
         # stored, not deflated: the signals are floats that deflate by a quarter only, at
         # 0.1 s of CPU for the paper mission (2.8 MB instead of 2.1 MB)
-        np.savez(path, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)
-                          if getattr(self, f.name) is not None})
+        # whole or not at all: written aside, then renamed (a run stopped meanwhile leaves none)
+        partial = path.with_name(path.name + ".partial")
+        try:
+            with open(partial, "wb") as out:
+                np.savez(out, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)
+                                 if getattr(self, f.name) is not None})
+            os.replace(partial, path)
+        finally:
+            partial.unlink(missing_ok=True)
         return path
 
     @classmethod
