@@ -21,6 +21,9 @@ def designed_lag_m(M_surge_kg: float, delta1_m_s: float, k_e: float) -> float:
 
 
 def expected_lag_m(scenario: Scenario, params: VehicleParams) -> float:
-    """The designed along-track lag [m] of a mission's vehicles (steady ‖e‖ of every vehicle)."""
+    """The designed along-track lag [m] of a mission's vehicles (steady ‖e‖ of every vehicle):
+    the kinematic law's look-ahead ε1 for an autopilot-stabilised vehicle."""
+    if params.kinematic is not None:
+        return float(params.kinematic.lookahead_m)
     c = scenario.controller
     return designed_lag_m(params.M_kg[0], c.delta1_m_s, c.k_e)

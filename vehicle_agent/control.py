@@ -1,7 +1,10 @@
 """One control tick of the on-board stack, for N vehicles at once (N = 1 in an agent process).
 
 Law (10) over the period gives gamma_dot (and gamma, z at the next tick); the PF law, with
-v_r = v_L and eta = gamma_dot - v_L, gives the command held over the period. Pure.
+v_r = v_L and eta = gamma_dot - v_L, gives the command held over the period. A vehicle file
+with ``control: kinematic`` swaps the PF law for the kinematic one
+(``vehicle_agent.kinematic_law``: gamma_dot fed forward; surge speed, vertical speed and yaw
+rate to an autopilot). Pure.
 """
 
 from __future__ import annotations
@@ -14,16 +17,17 @@ import numpy as np
 from cpf.paths import FleetPaths
 from cpf.vehicle import VehicleParams
 from vehicle_agent.cc_law import CCGains, cc_step
+from vehicle_agent.kinematic_law import KinematicOutput, heading_rad, kinematic_control
 from vehicle_agent.pf_kernel import pf_control_fast
 from vehicle_agent.pf_law import PFGains, PFOutput
 
 
 class TickResult(NamedTuple):
-    u_cmd: np.ndarray        # (N, 3) tau_u [N], tau_q, tau_r [N m]
+    u_cmd: np.ndarray        # (N, 3) tau_u [N], tau_q, tau_r [N m]; kinematic: u, w [m/s], r [rad/s]
     gamma_dot: np.ndarray    # (N,) [1/s] over the period
     gamma_next: np.ndarray   # (N,) gamma at the next tick
     z_next: np.ndarray       # (N,)
-    pf: PFOutput
+    pf: PFOutput | KinematicOutput
 
 
 class Body(NamedTuple):
@@ -55,6 +59,10 @@ def control_tick(body: Body, gamma: np.ndarray, z: np.ndarray, nbr_gamma_at: np.
     gamma_dot, gamma_next, z_next = cc_step(gamma, z, nbr_gamma_at, nbr_count, laws.v_L,
                                             laws.gains_cc, laws.dt_s)
     p, R, v, omega = body
+    if laws.params.kinematic is not None:
+        out = kinematic_control(p, heading_rad(R), paths.eval(gamma), gamma_dot,
+                                laws.params.kinematic)
+        return TickResult(out.u_cmd, gamma_dot, gamma_next, z_next, out)
     out = pf_control_fast(p, R, v, omega, paths.eval(gamma), laws.v_L, 0.0, 0.0, gamma_dot,
                           laws.params, laws.gains_pf)
     return TickResult(np.column_stack([out.u1, out.u2]), gamma_dot, gamma_next, z_next, out)

@@ -35,6 +35,8 @@ def check_mission(scenario: Scenario, params: VehicleParams, paths: FleetPaths) 
         check_graph(scenario.graph.edges, scenario.ids)
     except GraphError as exc:
         raise ScenarioError(f"graph.edges: {exc}") from None
+    if params.is_kinematic:
+        return      # the kinematic law has no singularity (vehicle_agent.kinematic_law)
     gains = pf_gains(scenario, params)
     speeds = paths.max_speed()
     for vid, speed in zip(scenario.ids, speeds):
