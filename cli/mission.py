@@ -231,7 +231,7 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
                                       "the one `cpf secure init` wrote)"),
            views: bool = typer.Option(True, "--views/--no-views",
                                       help="recorder views: Foxglove channels in run.mcap, run.rrd"),
-           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP"),
+           plant: str = typer.Option("zenoh", "--plant", help="zenoh | mavlink | autopilot: the plants as Zenoh processes, or MAVLink 2 vehicles each agent flies over UDP (autopilot: velocity + yaw-rate targets to a kinematic vehicle file's vehicles, realtime only)"),
            mavlink_base_port: Optional[int] = typer.Option(
                None, "--mavlink-base-port", help="with --plant mavlink: vehicle i listens on UDP "
                                                  "127.0.0.1:N+i (default: free ports)"),
@@ -264,6 +264,8 @@ def launch(scenario: Path = ScenarioArg, clock: str = ClockOpt, time_scale: floa
     clock, time_scale = clock_choice(load_scenario(scenario), clock, time_scale)
     if not backend_kind(plant).launchable:
         raise ValueError(f"--plant {plant!r}: runs in-process only (cpf simulate)")
+    if backend_kind(plant).realtime_only and clock != "realtime":
+        raise ValueError(f"--plant {plant}: realtime only (the autopilot's own clock): --clock realtime")
     serve(lambda stop: launch_mission(
         scenario, out, clock=clock, time_scale=time_scale, stop=stop, views=views, plant=plant,
         listen=listen, secure_dir=secure,

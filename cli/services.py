@@ -107,6 +107,7 @@ def agent(scenario: Path = ScenarioArg, vehicle: int = VehicleOpt, clock: str = 
           mavlink: Optional[str] = typer.Option(None, "--mavlink", help="fly a MAVLink 2 vehicle on ENDPOINT (udpout:HOST:PORT, udpin:..., tcp:..., serial) instead of the Zenoh plant"),
           signing_key: Optional[Path] = SigningKeyOpt,
           tlog: Optional[Path] = TlogOpt,
+          autopilot: bool = typer.Option(False, "--autopilot", help="with --mavlink: the vehicle is an autopilot taking velocity + yaw-rate targets (ArduSub GUIDED, PX4 OFFBOARD, cpf plant --mavlink with a kinematic vehicle file); realtime only"),
           rt_priority: Optional[int] = RtOpt, quiet: bool = QuietOpt) -> None:
     """Run one vehicle's PF and CC loop against its plant (Zenoh, or a MAVLink vehicle)."""
     from vehicle_agent.process import run_agent
@@ -115,7 +116,10 @@ def agent(scenario: Path = ScenarioArg, vehicle: int = VehicleOpt, clock: str = 
     link = None if not mavlink else {"endpoint": mavlink, "signing_key": str(signing_key) if signing_key else None,
                                      "tlog": str(tlog) if tlog else None}
     rt = runtime(scenario, clock, time_scale, connect, zenoh_config, fleet)
-    serve(lambda stop: run_agent(str(scenario), vehicle, rt, stop, mavlink=link), quiet)
+    if autopilot and not mavlink:
+        raise typer.BadParameter("--autopilot goes with --mavlink ENDPOINT", param_hint="--autopilot")
+    plant = "autopilot" if autopilot else None
+    serve(lambda stop: run_agent(str(scenario), vehicle, rt, stop, mavlink=link, plant=plant), quiet)
 
 
 @command()

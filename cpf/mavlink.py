@@ -451,6 +451,21 @@ def u_from_controls(controls: Iterable[float], u_max: np.ndarray) -> np.ndarray:
     return np.array([c[CTRL_SURGE], c[CTRL_PITCH], c[CTRL_YAW]], dtype=float) * u_max
 
 
+# GUIDED-style velocity + yaw-rate targets (SET_POSITION_TARGET_LOCAL_NED, as ArduSub takes them):
+# position, acceleration and yaw ignored; vx, vy, vz [m/s, NED] and yaw_rate [rad/s] used.
+VELOCITY_YAW_RATE_MASK = 0x5C7
+
+
+def velocity_target(time_boot_ms: int, target_system: int, v_ned_m_s, yaw_rate_rad_s: float):
+    """SET_POSITION_TARGET_LOCAL_NED of a NED velocity (3,) [m/s] and a yaw rate [rad/s]
+    (``VELOCITY_YAW_RATE_MASK``, MAV_FRAME_LOCAL_NED) to component 1 of target_system."""
+    vx, vy, vz = (float(a) for a in v_ned_m_s)
+    return mavlink.MAVLink_set_position_target_local_ned_message(
+        int(time_boot_ms) & 0xFFFFFFFF, target_system, VEHICLE_COMPID, mavlink.MAV_FRAME_LOCAL_NED,
+        VELOCITY_YAW_RATE_MASK, 0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0,
+        float(yaw_rate_rad_s))
+
+
 def odometry_fields(x: np.ndarray) -> dict:
     """The ODOMETRY fields of one state x (13,) (float64; packing rounds them to float32)."""
     return dict(x=x[0], y=x[1], z=x[2], q=[float(a) for a in x[3:7]], vx=x[7], vy=x[8],

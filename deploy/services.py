@@ -89,7 +89,7 @@ def mission_services(scenario_path: str | Path, scenario: Scenario, *, out_dir: 
             services.append(Service(f"plant-{vid}", "plant", ("plant", scen, "--vehicle", str(vid), *common, *chain),
                                     keys.alive(fleet, "plant", vid), vid, stage=SERVICE_STAGE))
     for vid in scenario.ids:
-        extra = ("--mavlink", links[vid][1]) if kind.udp_link else ()
+        extra = ("--mavlink", links[vid][1], *kind.agent_args) if kind.udp_link else ()
         services.append(Service(f"agent-{vid}", "agent", ("agent", scen, "--vehicle", str(vid), *control, *extra),
                                 keys.alive(fleet, "agent", vid), vid, stage=AGENT_STAGE))
     return services

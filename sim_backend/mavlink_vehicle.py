@@ -31,7 +31,13 @@ protocol of a vehicle with no mission; FTP answered NAK. Setpoints:
 SET_ACTUATOR_CONTROL_TARGET (group 0, ``cpf.mavlink``) and MANUAL_CONTROL (ArduSub's pilot
 input: x surge, r yaw, s pitch when bit 0 of enabled_extensions is set; each in [-1000, 1000]
 of the limit; y and z are unactuated here); RC_CHANNELS_OVERRIDE, SET_POSITION_TARGET_* and
-SET_ATTITUDE_TARGET are refused (counted, said once). Target 0 is a broadcast. Every refused or
+SET_ATTITUDE_TARGET are refused (counted, said once). Velocity mode (a vehicle file with
+``control: kinematic``): the physics is an autopilot's stabilisation
+(``sim_backend.velocity_tracker``: NED velocity and yaw rate tracked to first order), the
+setpoint is SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with type_mask 0x5C7
+(velocities + yaw rate, as ArduSub's GUIDED takes them; clipped to the vehicle file's limits;
+in lockstep its time_boot_ms names the tick), and SET_ACTUATOR_CONTROL_TARGET is refused; the
+scenario's disturbances do not act on it. Target 0 is a broadcast. Every refused or
 malformed message is counted by reason in ``rejected`` and dropped (SYS_STATUS errors_comm is
 their total; errors_count1..4: malformed frames, signing refusals, wrong or other system id,
 refused setpoints; wrapping uint16 counters); traffic with nothing for us is counted by type in
@@ -82,6 +88,7 @@ from cpf.errors import ConfigError
 from cpf.model import quat_to_rot, rot_to_rpy
 from cpf.vehicle import VehicleParams
 from sim_backend.disturbance import disturbed_step
+from sim_backend.velocity_tracker import track_step
 
 mav = cm.mavlink
 
@@ -255,6 +262,9 @@ class VehicleCore:
         self.t_s = 0.0                      # vehicle time [s]
         self.k = 0                          # lockstep tick
         self.u_hold = np.zeros(3)           # the command held [N, N m, N m]
+        self.kinematic = params.kinematic   # velocity mode (control: kinematic): the tracker's
+        self.target = np.zeros(4)           # held vN, vE, vD [m/s], yaw rate [rad/s]
+        self._pending_target: np.ndarray | None = None
         self.u_applied = np.zeros(3)        # what acted over the last step (saturated)
         self.armed = False
         self.owner: tuple[int, int] | None = None   # (system, component) that armed it
@@ -347,6 +357,26 @@ class VehicleCore:
             if not self._for_us(msg.target_system, msg.target_component):
                 return self._refuse("other_target")
             return self._param(msg)
+        if kind == "SET_POSITION_TARGET_LOCAL_NED" and self.kinematic is not None:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return self._refuse("other_target")
+            if src != self.controller_sysid:
+                return self._refuse("wrong_sysid")
+            if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED or msg.type_mask != cm.VELOCITY_YAW_RATE_MASK:
+                self.rejected["unsupported_setpoint"] += 1
+                return self._text_once("velocity_mask", mav.MAV_SEVERITY_WARNING,
+                                       "velocity mode: SET_POSITION_TARGET_LOCAL_NED, LOCAL_NED, "
+                                       "type_mask 0x5C7 only")
+            target = np.array([msg.vx, msg.vy, msg.vz, msg.yaw_rate], dtype=float)
+            if not np.all(np.isfinite(target)):
+                return self._refuse("non_finite_setpoint")
+            return self._velocity_setpoint(target, t_link, msg.time_boot_ms)
+        if kind == "SET_ACTUATOR_CONTROL_TARGET" and self.kinematic is not None:
+            if not self._for_us(msg.target_system, msg.target_component):
+                return self._refuse("other_target")
+            self.rejected["unsupported_setpoint"] += 1
+            return self._text_once(kind, mav.MAV_SEVERITY_WARNING,
+                                   f"{kind} unsupported in velocity mode: SET_POSITION_TARGET_LOCAL_NED")
         if kind == "SET_ACTUATOR_CONTROL_TARGET":
             if not self._for_us(msg.target_system, msg.target_component):
                 return self._refuse("other_target")
@@ -398,7 +428,32 @@ class VehicleCore:
         self.ignored[kind] += 1                  # other traffic on a shared link: not for us
         return []
 
+    def _velocity_setpoint(self, target: np.ndarray, t_link: float, time_boot_ms: int) -> list:
+        """Velocity mode: vN, vE, vD [m/s] and yaw rate [rad/s], clipped to the autopilot's
+        limits (horizontal speed u_max, |vD| w_max, |r| r_max); in lockstep time_boot_ms names
+        the tick (t_k in whole milliseconds)."""
+        g = self.kinematic
+        horizontal = float(np.hypot(target[0], target[1]))
+        if horizontal > g.u_max_m_s:
+            target[:2] *= g.u_max_m_s / horizontal
+        target[2] = np.clip(target[2], -g.w_max_m_s, g.w_max_m_s)
+        target[3] = np.clip(target[3], -g.r_max_rad_s, g.r_max_rad_s)
+        self._pending_target = target
+        return self._setpoint(np.zeros(3), t_link, int(time_boot_ms) * 1000 if self.lockstep else None)
+
+    def _integrate(self, dt_s: float, substeps: int) -> None:
+        """The held command over dt_s [s]: the Sirene's RK4 (substeps), or the tracker."""
+        if self.kinematic is not None:
+            self.x = track_step(self.x, self.target[None, :3], self.target[None, 3], dt_s,
+                                self.kinematic)
+            self.u_applied = np.zeros(3)
+            return
+        self.x, u_app = disturbed_step(self.x, self.u_hold[None, :], self.t_s, dt_s,
+                                       substeps, self.params, (self.vid,), self.disturbances)
+        self.u_applied = u_app[0]
+
     def _setpoint(self, u: np.ndarray, t_link: float, time_usec: int | None) -> list:
+        pending, self._pending_target = self._pending_target, None
         if not self.armed:
             return self._refuse("not_armed")
         out = []
@@ -416,16 +471,17 @@ class VehicleCore:
         if self.mode == MODE_HOLD:
             self.rejected["hold_mode"] += 1        # held: zero thrust; lockstep time goes on
             u = np.zeros(3)
+            self.target = np.zeros(4)
         else:
+            if pending is not None:
+                self.target = pending
             self.setpoints += 1
             if self.sp_failsafe:
                 self.sp_failsafe = False
                 out.append(self._text(mav.MAV_SEVERITY_INFO, "setpoints resumed"))
         self.u_hold = u
         if self.lockstep:
-            self.x, u_app = disturbed_step(self.x, self.u_hold[None, :], self.t_s, self.dt,
-                                           self.substeps, self.params, (self.vid,), self.disturbances)
-            self.u_applied = u_app[0]
+            self._integrate(self.dt, self.substeps)
             self.k += 1
             self.t_s = self.k * self.dt
             out += self.due(self.t_s, skip=HANDSHAKE) + self.handshake()
@@ -585,6 +641,7 @@ class VehicleCore:
             return []
         self.armed, self.sp_failsafe, self.owner = False, False, None
         self.u_hold = np.zeros(3)
+        self.target = np.zeros(4)
         return [self._text(severity, why)]
 
     def failsafes(self, t_link: float) -> list:
@@ -605,16 +662,16 @@ class VehicleCore:
         if not self.sp_failsafe and t_link - self.t_last_sp > sp_timeout:
             self.sp_failsafe = True
             self.u_hold = np.zeros(3)
+            self.target = np.zeros(4)
             out.append(self._text(mav.MAV_SEVERITY_CRITICAL,
                                   f"failsafe: no setpoint {sp_timeout:g} s: zero thrust"))
         return out
 
     # -- physics and outputs ------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
-        """Realtime: integrate one plant period dt_s [s] with the held command (one RK4 step)."""
-        self.x, u_app = disturbed_step(self.x, self.u_hold[None, :], self.t_s, dt_s, 1,
-                                       self.params, (self.vid,), self.disturbances)
-        self.u_applied = u_app[0]
+        """Realtime: integrate one plant period dt_s [s] with the held command (one RK4 step,
+        or the velocity tracker)."""
+        self._integrate(dt_s, 1)
         self.t_s += dt_s
 
     def handshake(self) -> list:

@@ -92,7 +92,9 @@ class BackendKind:
     liveliness token the agent waits for. ``agent_relays``: the agent puts its vehicle's state
     (and its raw messages) on the fleet bus for netem and the recorder. ``signing_keys``: a
     secure fleet gives each vehicle a link key. ``runs_until_stopped``: in realtime the plant
-    runs until it is stopped, as a real vehicle does (the launcher does not wait for it)."""
+    runs until it is stopped, as a real vehicle does (the launcher does not wait for it).
+    ``agent_args``: what ``cpf agent`` needs besides ``--mavlink`` to pick this kind.
+    ``realtime_only``: the vehicle runs on its own clock (an autopilot): no lockstep."""
 
     name: str
     describe: str
@@ -103,6 +105,8 @@ class BackendKind:
     agent_relays: bool = False
     signing_keys: bool = False
     runs_until_stopped: bool = False
+    agent_args: tuple[str, ...] = ()
+    realtime_only: bool = False
 
     def open(self, ctx: BackendContext):
         opener = self.opener
@@ -139,5 +143,10 @@ register(BackendKind("zenoh", "the Sirene plant served over Zenoh (cpf plant)",
 register(BackendKind("mavlink", "a MAVLink 2 vehicle the agent flies over UDP (cpf plant --mavlink)",
                      "vehicle_agent.mavlink_plant:open_backend", udp_link=True, agent_relays=True,
                      signing_keys=True, runs_until_stopped=True))
+register(BackendKind("autopilot", "an autopilot-stabilised vehicle (ArduSub GUIDED, our vehicle's "
+                     "velocity mode) flown with velocity + yaw-rate targets over UDP, realtime only",
+                     "vehicle_agent.backend_autopilot:open_backend", udp_link=True,
+                     agent_relays=True, runs_until_stopped=True, agent_args=("--autopilot",),
+                     realtime_only=True))
 register(BackendKind("inprocess", "the plant model stepped in this process (cpf simulate)",
                      "sim_backend.inprocess:open_backend", launchable=False))

@@ -146,8 +146,9 @@ class MavlinkBackend:
         with self._cond:
             return self._states[min(self._states)] if self._states else None
 
-    def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, *, timeout_s: float = 2.0,
-                stop: threading.Event | None = None, retry_s: float = 0.3) -> int | None:
+    def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, p3: float = 0.0, *,
+                timeout_s: float = 2.0, stop: threading.Event | None = None,
+                retry_s: float = 0.3) -> int | None:
         """COMMAND_LONG to the vehicle, re-sent every retry_s [s] until its COMMAND_ACK (the
         result) or timeout_s [s, wall] (None)."""
         deadline = self._wall() + timeout_s
@@ -156,7 +157,7 @@ class MavlinkBackend:
         confirmation = 0
         while True:
             self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID, cmd,
-                                                        confirmation, p1, p2, 0, 0, 0, 0, 0))
+                                                        confirmation, p1, p2, p3, 0, 0, 0, 0))
             confirmation = min(255, confirmation + 1)
             resend = self._wall() + retry_s
             with self._cond:
