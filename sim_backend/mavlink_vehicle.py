@@ -85,6 +85,7 @@ import numpy as np
 
 from cpf import mavlink as cm
 from cpf.errors import ConfigError
+from cpf.geodesy import GeodeticOrigin, ned_to_geodetic  # noqa: F401 - re-exported
 from cpf.model import quat_to_rot, rot_to_rpy
 from cpf.vehicle import VehicleParams
 from sim_backend.disturbance import disturbed_step
@@ -92,47 +93,11 @@ from sim_backend.velocity_tracker import track_step
 
 mav = cm.mavlink
 
-WGS84_A_M = 6378137.0
-WGS84_E2 = 6.69437999014e-3
 SEA_WATER_KG_M3 = 1025.0
 GRAVITY_M_S2 = 9.81
 ATMOSPHERE_HPA = 1013.25
 STATUSTEXT_CHARS = 50
 IDLE_BEACON_S = 0.5          # lockstep: repeat the state while waiting [s, wall]
-
-
-@dataclass(frozen=True)
-class GeodeticOrigin:
-    """Where the NED origin of the scenario is: WGS84 latitude, longitude [deg] and altitude
-    above mean sea level [m] (negative: below the surface). Default: 50 m deep off Lisbon."""
-
-    lat_deg: float = 38.6600
-    lon_deg: float = -9.3300
-    alt_m: float = -50.0
-
-    @classmethod
-    def parse(cls, text: str) -> GeodeticOrigin:
-        try:
-            lat, lon, alt = (float(a) for a in text.split(","))
-        except ValueError:
-            raise ConfigError(f"--origin {text!r}: expected LAT,LON,ALT (degrees, degrees, "
-                              f"metres above sea level)") from None
-        if not (abs(lat) < 89.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
-            raise ConfigError(f"--origin {text!r}: latitude within +-89 deg, longitude "
-                              f"within +-180 deg, finite altitude")
-        return cls(lat, lon, alt)
-
-
-def ned_to_geodetic(p_ned_m: np.ndarray, origin: GeodeticOrigin) -> tuple[float, float, float]:
-    """Flat-earth (local tangent plane) NED [m] -> latitude, longitude [deg], altitude [m],
-    with WGS84's meridian and prime-vertical radii at the origin (good to mm over km)."""
-    s = math.sin(math.radians(origin.lat_deg))
-    den = 1.0 - WGS84_E2 * s * s
-    r_n = WGS84_A_M / math.sqrt(den)                     # prime vertical radius [m]
-    r_m = WGS84_A_M * (1.0 - WGS84_E2) / den ** 1.5      # meridian radius [m]
-    lat = origin.lat_deg + math.degrees(p_ned_m[0] / r_m)
-    lon = origin.lon_deg + math.degrees(p_ned_m[1] / (r_n * math.cos(math.radians(origin.lat_deg))))
-    return lat, lon, origin.alt_m - p_ned_m[2]
 
 
 def pressure_hpa(depth_m: float, g_m_s2: float) -> float:

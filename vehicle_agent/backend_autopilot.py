@@ -7,8 +7,9 @@ What it does, as a companion computer does with ArduSub:
 - waits for the vehicle's HEARTBEAT; its ``autopilot`` field says which mode table applies
   (ArduPilot: GUIDED = custom_mode 4; PX4: OFFBOARD = main mode 6); if HEARTBEAT's custom_mode
   is not that mode it asks for it (MAV_CMD_DO_SET_MODE) and waits until HEARTBEAT shows it;
-- asks for LOCAL_POSITION_NED and ATTITUDE_QUATERNION at the control rate, and HOME_POSITION
-  (the geodetic origin of the NED frame: ``home``, logged once);
+- asks for LOCAL_POSITION_NED and ATTITUDE_QUATERNION at the control rate, and HOME_POSITION:
+  its geodetic and local positions give the geodetic origin of the autopilot's NED frame
+  (``origin``, logged once; ``home`` the point itself);
 - arms; a refusal (COMMAND_ACK not ACCEPTED, ArduPilot's "PreArm: ..." STATUSTEXT) ends the
   agent with one line (``AutopilotRefused``), no traceback;
 - sends each tick's command as SET_POSITION_TARGET_LOCAL_NED, type_mask 0x5C7 (NED velocity +
@@ -30,6 +31,7 @@ import numpy as np
 
 from cpf import mavlink as cm
 from cpf.errors import ConfigError
+from cpf.geodesy import GeodeticOrigin, origin_of
 from cpf.model import quat_to_rot
 from cpf.state import PlantState
 from vehicle_agent.backend_mavlink import MavlinkBackend, MavlinkBackendError
@@ -62,6 +64,7 @@ class AutopilotBackend(MavlinkBackend):
                  time_scale: float = 1.0, lost_after_s: float = 5.0, **kwargs) -> None:
         self.lost_after_s = float(lost_after_s)
         self.home: tuple[float, float, float] | None = None     # lat, lon [deg], alt [m]
+        self.origin: GeodeticOrigin | None = None                # of the autopilot's NED frame
         self.stopped: str | None = None
         self._autopilot: int | None = None
         self._custom_mode: int | None = None
@@ -158,6 +161,8 @@ class AutopilotBackend(MavlinkBackend):
         self.stats["setpoints"] += 1
 
     def close(self, disarm: bool = True) -> None:
+        """Disarm (unless the vehicle stopped by itself: then it is left as it is) and close."""
+        self._in_mission = False               # our own disarm is not the vehicle's
         super().close(disarm=disarm and self.stopped is None)
 
     # -- internals -------------------------------------------------------------------------------
@@ -221,9 +226,11 @@ class AutopilotBackend(MavlinkBackend):
                 self._cond.notify_all()
         elif kind == "HOME_POSITION":
             home = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
-            if self.home is None:
-                self.log(f"home (the NED origin) {home[0]:.7f}, {home[1]:.7f}, {home[2]:.1f} m")
-            self.home = home
+            origin = origin_of(*home, (m.x, m.y, m.z))
+            if self.origin is None:
+                self.log(f"NED origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}, "
+                         f"{origin.alt_m:.2f} m (from HOME_POSITION)")
+            self.home, self.origin = home, origin
         elif kind in ("ODOMETRY", "ACTUATOR_CONTROL_TARGET"):
             self.stats[f"{kind.lower()}_unused"] += 1          # state from LPN + ATT_Q
         else:

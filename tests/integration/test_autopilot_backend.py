@@ -65,7 +65,10 @@ def test_enters_offboard_from_heartbeat_arms_and_tracks_velocity_targets(stop):
         with backend(port) as b:
             b.connect(10.0, stop)
             assert server.core.mode == cm.px4_custom_mode(6) and server.core.armed
-            assert b.home is not None or wait_for(lambda: b.home is not None)
+            assert wait_for(lambda: b.origin is not None)
+            # HOME_POSITION is where it booted; the frame's origin is the scenario's (default)
+            assert abs(b.origin.lat_deg - 38.66) < 1e-6 and abs(b.origin.lon_deg + 9.33) < 1e-6
+            assert abs(b.origin.alt_m + 50.0) < 1e-2
             x0 = b.latest_state()
             # surge 0.4 m/s, down 0.1 m/s, yaw rate 0.2 rad/s, for 4 s of vehicle time
             t_start = x0.t_s
