@@ -127,3 +127,12 @@ def body_accel(
     torque = tau0(v, omega, R, params)
     torque[:, 1:] += u2
     return force / params.M_kg, torque / params.J_kg_m2
+
+
+def velocity_targets_ned(u_cmd: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kinematic law's command (N, 3) (surge u [m/s], vertical w [m/s, down], yaw rate r
+    [rad/s]) as an autopilot takes it (SET_POSITION_TARGET_LOCAL_NED, velocities + yaw rate):
+    the NED velocity (N, 3) [m/s] of (u, w) at headings psi (N,) [rad], and the yaw rate (N,)."""
+    u_cmd = np.asarray(u_cmd, dtype=float)
+    v = np.column_stack([u_cmd[:, 0] * np.cos(psi), u_cmd[:, 0] * np.sin(psi), u_cmd[:, 1]])
+    return v, u_cmd[:, 2].copy()

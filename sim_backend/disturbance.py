@@ -21,6 +21,7 @@ import numpy as np
 from cpf.model import quat_to_rot
 from cpf.state import P, Q, V
 from cpf.vehicle import VehicleParams
+from sim_backend.velocity_tracker import track_command_step
 from sim_backend.plant import fast_step, saturate
 
 
@@ -28,7 +29,13 @@ def disturbed_step(x: np.ndarray, u_cmd: np.ndarray, t_s: float, dt_s: float, n_
                    params: VehicleParams, ids: Sequence[int],
                    disturbances: Sequence) -> tuple[np.ndarray, np.ndarray]:
     """``fast_step`` over the period [t_s, t_s + dt_s) of vehicles ``ids`` (rows of x, u_cmd)
-    with the disturbances active then: (x_next (N, 13), u_applied (N, 3))."""
+    with the disturbances active then: (x_next (N, 13), u_applied (N, 3)). A kinematic vehicle
+    file (``control: kinematic``): u_cmd is the kinematic law's (u, w, r), tracked by the
+    autopilot's stand-in (``sim_backend.velocity_tracker.track_command_step``; no
+    disturbances, u_applied zero)."""
+    if params.kinematic is not None:
+        return (track_command_step(x, np.asarray(u_cmd, dtype=float), dt_s, params.kinematic),
+                np.zeros((len(x), 3)))
     if not disturbances:
         return fast_step(x, u_cmd, dt_s, n_substeps, params)
     row = {vid: i for i, vid in enumerate(ids)}

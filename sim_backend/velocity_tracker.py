@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpf.model import quat_to_rot, rpy_to_quat
+from cpf.model import quat_to_rot, rpy_to_quat, velocity_targets_ned
 from cpf.vehicle import KinematicGains
 
 
@@ -46,3 +46,13 @@ def track_step(x: np.ndarray, v_target_ned: np.ndarray, r_target: np.ndarray, dt
     c, s = np.cos(psi), np.sin(psi)
     v_body = np.column_stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]])
     return np.column_stack([x[:, 0:3] + dp, q, v_body, zeros, zeros, r])
+
+
+def track_command_step(x: np.ndarray, u_cmd: np.ndarray, dt_s: float,
+                       gains: KinematicGains) -> np.ndarray:
+    """The kinematic law's command u_cmd (N, 3) (u, w [m/s], r [rad/s]) sent as NED velocity +
+    yaw-rate targets at each vehicle's current heading (as the autopilot backend sends it),
+    tracked over dt_s [s]: the in-process stand-in for backend + autopilot."""
+    R = quat_to_rot(np.asarray(x, dtype=float)[:, 3:7])
+    v_ned, r = velocity_targets_ned(u_cmd, np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+    return track_step(x, v_ned, r, dt_s, gains)

@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cpf.model import velocity_targets_ned  # noqa: F401 - the command's convention, re-exported
 from cpf.vehicle import KinematicGains
 from vehicle_agent.pf_law import PathSample
 
@@ -97,14 +98,6 @@ def kinematic_control(p: np.ndarray, psi: np.ndarray, path: PathSample, gamma_do
     n = p.shape[0]
     return KinematicOutput(u_cmd, eps, e, 0.5 * np.einsum("ij,ij->i", eps, eps), scale,
                            np.zeros((n, 3)), np.zeros((n, 2)))
-
-
-def velocity_targets_ned(u_cmd: np.ndarray, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What an autopilot takes (SET_POSITION_TARGET_LOCAL_NED, velocities + yaw rate): the NED
-    velocity (N, 3) [m/s] of (u, w) at heading ψ, and the yaw rate (N,) [rad/s]."""
-    u_cmd = np.asarray(u_cmd, dtype=float)
-    v = np.column_stack([u_cmd[:, 0] * np.cos(psi), u_cmd[:, 0] * np.sin(psi), u_cmd[:, 1]])
-    return v, u_cmd[:, 2].copy()
 
 
 def ideal_vehicle_step(p: np.ndarray, psi: np.ndarray, u_cmd: np.ndarray,

@@ -9,6 +9,10 @@ Thresholds from the theory: law (10) over the paper's outage brings |gamma_12| t
 
 from __future__ import annotations
 
+from cpf.scenario import load_scenario
+from mission.outputs import write_outputs
+from mission.simulate import MissionSetup, run_mission
+
 from .conftest import SCENARIOS, write_scenario
 
 
@@ -22,6 +26,11 @@ def test_three_helices_with_velocity_targets_in_realtime(tmp_path, launch):
     m = run_.metrics()
     assert m["coordination_error"] < 1e-2
     assert max(v["path_distance"] for v in m["vehicles"].values()) < 1.0
+    # and where the in-process run (the tracker stepped with the law, no link) puts them
+    setup = MissionSetup.build(load_scenario(sc))
+    sim = write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
+    for vid, v in m["vehicles"].items():
+        assert abs(v["path_distance"] - sim["vehicles"][vid]["path_distance"]) < 0.01
 
 
 def test_lockstep_is_refused_in_one_line(tmp_path, launch):
