@@ -39,3 +39,59 @@ def test_lockstep_is_refused_in_one_line(tmp_path, launch):
     assert run_.wait(60) == 2
     assert "--plant autopilot: realtime only" in run_.log()
     assert len(run_.log().strip().splitlines()) == 1
+
+
+def test_a_vehicle_disarmed_mid_mission_ends_its_agent_in_one_line(tmp_path, launch):
+    """A ground station disarms vehicle 2 (what a GCS failsafe does): its agent says so in one
+    line and exits 1 without re-arming; the others fly on; the launch fails (non-zero) and
+    stops everything (the fixture kills what is left on any path out)."""
+    import time
+
+    from .test_mavlink_fleet import _free_port_block
+    from .test_mavlink_hil import Client, arm_msg
+
+    base = _free_port_block(3)
+    sc = write_scenario(tmp_path, "paper_kinematic", "autopilot-fs", duration_s=100,
+                        clock={"mode": "realtime", "time_scale": 5})
+    run_ = launch(sc, "autopilot-fs", "--plant", "autopilot", "--no-views",
+                  "--mavlink-base-port", str(base))
+    run_.wait_for_line(r"\[launch\] all 9 services up", 120)
+    gcs = Client(base + 2, sysid=250)
+    try:
+        deadline = time.monotonic() + 60
+        while "disarmed itself" not in run_.log() and time.monotonic() < deadline:
+            gcs.send(arm_msg(0, vid=2))
+            time.sleep(0.5)
+    finally:
+        gcs.close()
+    code = run_.wait(120)
+    log = run_.log()
+    assert code not in (0, None), log[-3000:]
+    lines = [ln for ln in log.splitlines() if "agent-2" in ln and "cpf: error" in ln]
+    assert lines == [lines[0]] and "vehicle 2 disarmed itself" in lines[0] \
+        and "not re-arming" in lines[0], log[-3000:]
+    assert "[launch] agent-2 failed: exit code 1" in log, log[-3000:]
+    assert "armed by 255/191" not in log.split("disarmed itself")[1]   # never re-armed
+
+
+def test_a_killed_vehicle_ends_its_agent_in_one_line(tmp_path, launch):
+    """Vehicle 2's process is SIGKILLed (a SITL that dies): the launch ends non-zero with one
+    line naming it and stops everything. (The launcher sees its dead child before the agent's
+    5 s of silence pass; the agent's own line, "vehicle 2 lost: no heartbeat for ...", is
+    test_autopilot_backend's killed-vehicle test.)"""
+    import os
+    import re
+    import signal
+
+    sc = write_scenario(tmp_path, "paper_kinematic", "autopilot-kill", duration_s=100,
+                        clock={"mode": "realtime", "time_scale": 5})
+    run_ = launch(sc, "autopilot-kill", "--plant", "autopilot", "--no-views")
+    run_.wait_for_line(r"\[launch\] all 9 services up", 120)
+    pid = int(re.search(r"started plant-2 \(pid (\d+)\)", run_.log()).group(1))
+    os.kill(pid, signal.SIGKILL)
+    code = run_.wait(120)
+    log = run_.log()
+    assert code == 1, log[-3000:]
+    assert "cpf launch: plant-2 failed: killed by SIGKILL" in log.splitlines()
+    assert "[launch] all stopped" in log
+    assert "Traceback" not in log
