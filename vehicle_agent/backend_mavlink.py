@@ -4,7 +4,9 @@ autopilot speaking the conventions of ``cpf.mavlink``) behind the ``PlantBackend
 What it does, as a companion computer would: waits for the vehicle's HEARTBEAT, sets the
 ODOMETRY and ACTUATOR_CONTROL_TARGET streams to the control rate (MAV_CMD_SET_MESSAGE_INTERVAL),
 arms (MAV_CMD_COMPONENT_ARM_DISARM, retried until COMMAND_ACK ACCEPTED), sends its own
-HEARTBEAT at 1 Hz of link time, and sends each command as SET_ACTUATOR_CONTROL_TARGET. Its
+HEARTBEAT at 1 Hz of link time, and sends each command as SET_ACTUATOR_CONTROL_TARGET (a
+kinematic vehicle file: as SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate, our vehicle's
+velocity mode, whose lockstep handshake takes the tick from time_boot_ms). Its
 state is ODOMETRY, in the 13-number layout of ``vehicle_agent.backend`` (float32 fields, the
 quaternion renormalised); ``u_applied`` is the vehicle's ACTUATOR_CONTROL_TARGET of the same
 time. ``alive()`` is false once no state or no heartbeat has come for ``stale_after_s``; while
@@ -56,8 +58,10 @@ class MavlinkBackend:
                  retry_s: float = 0.25, log: Callable[[str], None] | None = None,
                  tlog: cm.TlogWriter | None = None,
                  on_message: Callable[[object], None] | None = None,
+                 velocity: bool = False,
                  wall: Callable[[], float] = MONOTONIC.now) -> None:
         self._wall = wall                        # wall clock for waits and link time [s]
+        self.velocity = velocity                 # kinematic commands as velocity targets
         self.vid = int(vehicle_id)
         self.u_max = np.asarray(u_max, dtype=float)
         self.dt = float(dt_control_s)
@@ -220,14 +224,30 @@ class MavlinkBackend:
             self.stats["suppressed"] += 1
             return
         t_us = cm.usec(k * self.dt) if self.lockstep else cm.usec(t_s)
-        msg = mav.MAVLink_set_actuator_control_target_message(
-            t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
+        if self.velocity:
+            msg = self._velocity_setpoint(k, t_us, u)
+        else:
+            msg = mav.MAVLink_set_actuator_control_target_message(
+                t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
         self._last_setpoint = (k, msg)
         if not alive:          # lockstep: kept; wait_state(k + 1) sends it when it retries
             self.stats["suppressed"] += 1
             return
         self._send(msg)
         self.stats["setpoints"] += 1
+
+    def _velocity_setpoint(self, k: int, t_us: int, u: np.ndarray):
+        """A kinematic command (u, w [m/s], r [rad/s]) as SET_POSITION_TARGET_LOCAL_NED
+        (velocity + yaw rate) at the heading of tick k's state (realtime: the newest), stamped
+        t_us // 1000 ms (in lockstep the tick's time: our vehicle's velocity-mode handshake)."""
+        from cpf.model import quat_to_rot, velocity_targets_ned
+
+        with self._cond:
+            latest = self._states.get(k, self._latest) if self.lockstep else self._latest
+        q = np.asarray(latest.x[3:7] if latest is not None else (1.0, 0.0, 0.0, 0.0), dtype=float)
+        R = quat_to_rot(q[None, :])
+        v_ned, r = velocity_targets_ned(u[None, :], np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+        return cm.velocity_target(t_us // 1000, self.vid, v_ned[0], r[0])
 
     def alive(self) -> bool:
         now = self.link_now()
@@ -366,4 +386,5 @@ def open_mavlink_backend(scenario, params, vehicle: int, endpoint: str, *, clock
     key = cm.load_signing_key(signing_key_path) if signing_key_path else None
     return MavlinkBackend(endpoint, vehicle, params.u_max, 1.0 / scenario.rates.control_hz,
                           lockstep=clock == "lockstep", time_scale=time_scale, signing_key=key,
-                          tlog=cm.TlogWriter(tlog_path) if tlog_path else None, **kwargs)
+                          tlog=cm.TlogWriter(tlog_path) if tlog_path else None,
+                          velocity=params.kinematic is not None, **kwargs)

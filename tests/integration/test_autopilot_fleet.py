@@ -95,3 +95,22 @@ def test_a_killed_vehicle_ends_its_agent_in_one_line(tmp_path, launch):
     assert "cpf launch: plant-2 failed: killed by SIGKILL" in log.splitlines()
     assert "[launch] all stopped" in log
     assert "Traceback" not in log
+
+
+def test_velocity_targets_in_lockstep_agree_with_simulate(tmp_path, launch):
+    """``--plant mavlink`` with the kinematic vehicle file: the agents send velocity + yaw-rate
+    targets stamped by tick (time_boot_ms), our vehicle steps its tracker one control period per
+    target and answers with ODOMETRY (float32): the run agrees with ``cpf simulate`` far inside
+    the done-when's tolerances."""
+    sc = write_scenario(tmp_path, "paper_kinematic", "kin-ls", duration_s=100)
+    run_ = launch(sc, "kin-ls", "--plant", "mavlink", "--no-views")
+    assert run_.wait(300) == 0, run_.log()[-3000:]
+    m = run_.metrics()
+    setup = MissionSetup.build(load_scenario(sc))
+    sim = write_outputs(setup, run_mission(setup).series, tmp_path / "sim")
+    assert m["coordination_error"] < 1e-2
+    assert abs(m["coordination_error"] - sim["coordination_error"]) < 1e-6
+    for vid, v in m["vehicles"].items():
+        assert v["path_distance"] < 1.0
+        # ODOMETRY's float32 positions and quaternion: micrometres (measured 3e-7 m)
+        assert abs(v["path_distance"] - sim["vehicles"][vid]["path_distance"]) < 1e-4
