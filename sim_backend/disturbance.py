@@ -32,10 +32,11 @@ def disturbed_step(x: np.ndarray, u_cmd: np.ndarray, t_s: float, dt_s: float, n_
     with the disturbances active then: (x_next (N, 13), u_applied (N, 3)). A kinematic vehicle
     file (``control: kinematic``): u_cmd is the kinematic law's (u, w, r), tracked by the
     autopilot's stand-in (``sim_backend.velocity_tracker.track_command_step``; no
-    disturbances, u_applied zero)."""
+    disturbances), u_applied the command within the autopilot's limits."""
     if params.kinematic is not None:
+        cmd_max = params.kinematic.cmd_max
         return (track_command_step(x, np.asarray(u_cmd, dtype=float), dt_s, params.kinematic),
-                np.zeros((len(x), 3)))
+                np.clip(np.asarray(u_cmd, dtype=float), -cmd_max, cmd_max))
     if not disturbances:
         return fast_step(x, u_cmd, dt_s, n_substeps, params)
     row = {vid: i for i, vid in enumerate(ids)}

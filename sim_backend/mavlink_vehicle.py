@@ -216,7 +216,7 @@ class VehicleCore:
         self.vid = int(vehicle_id)
         self.disturbances = tuple(disturbances)   # the scenario's (sim_backend.disturbance)
         self.params = params
-        self.u_max = params.u_max
+        self.u_max = params.command_max     # kinematic: (u, w [m/s], r [rad/s]) limits
         self.dt = float(dt_control_s)
         self.substeps = int(substeps)
         self.lockstep = lockstep
@@ -409,9 +409,13 @@ class VehicleCore:
     def _integrate(self, dt_s: float, substeps: int) -> None:
         """The held command over dt_s [s]: the Sirene's RK4 (substeps), or the tracker."""
         if self.kinematic is not None:
+            R = quat_to_rot(self.x[:, 3:7])[0]
+            c, s = R[0, 0], R[1, 0]
+            n = math.hypot(c, s) or 1.0             # the heading's cosine and sine
+            t = self.target                         # what acted, as (u, w, r) at the heading
+            self.u_applied = np.array([(c * t[0] + s * t[1]) / n, t[2], t[3]])
             self.x = track_step(self.x, self.target[None, :3], self.target[None, 3], dt_s,
                                 self.kinematic)
-            self.u_applied = np.zeros(3)
             return
         self.x, u_app = disturbed_step(self.x, self.u_hold[None, :], self.t_s, dt_s,
                                        substeps, self.params, (self.vid,), self.disturbances)

@@ -16,7 +16,8 @@ What it does, as a companion computer does with ArduSub:
   yaw rate) at the control rate (ArduSub drops a GUIDED velocity target after 3 s without one;
   10 Hz is 30 times that), the velocity turned into NED at the vehicle's current heading;
 - its state: LOCAL_POSITION_NED (p, v in NED) with the newest ATTITUDE_QUATERNION (q, body
-  rates), in the 13-number layout of ``vehicle_agent.backend``;
+  rates), in the 13-number layout of ``vehicle_agent.backend``; ``u_applied`` the last command
+  sent, within the vehicle file's limits (an autopilot does not say what it did of it);
 - never re-arms: once the vehicle disarms itself (a failsafe, an operator), leaves the mode it
   was put in, or falls silent for ``lost_after_s`` of link time (a killed SITL), the next
   ``latest_state`` raises ``AutopilotStopped`` with one line saying which (the agent ends,
@@ -61,8 +62,11 @@ class AutopilotBackend(MavlinkBackend):
     """``MavlinkBackend`` for an autopilot taking velocity + yaw-rate targets (module docstring)."""
 
     def __init__(self, endpoint: str, vehicle_id: int, dt_control_s: float, *,
-                 time_scale: float = 1.0, lost_after_s: float = 5.0, **kwargs) -> None:
+                 time_scale: float = 1.0, lost_after_s: float = 5.0,
+                 cmd_max: np.ndarray | None = None, **kwargs) -> None:
         self.lost_after_s = float(lost_after_s)
+        self.cmd_max = None if cmd_max is None else np.asarray(cmd_max, dtype=float)
+        self._u_sent = np.zeros(3)       # reported as applied: the autopilot took it
         self.home: tuple[float, float, float] | None = None     # lat, lon [deg], alt [m]
         self.origin: GeodeticOrigin | None = None                # of the autopilot's NED frame
         self.stopped: str | None = None
@@ -158,6 +162,7 @@ class AutopilotBackend(MavlinkBackend):
         psi = heading_rad(quat_to_rot(np.asarray(latest.x[3:7], dtype=float)[None, :]))
         v_ned, r = velocity_targets_ned(u, psi)
         self._send(cm.velocity_target(int(self.link_now() * 1000), self.vid, v_ned[0], r[0]))
+        self._u_sent = u[0] if self.cmd_max is None else np.clip(u[0], -self.cmd_max, self.cmd_max)
         self.stats["setpoints"] += 1
 
     def close(self, disarm: bool = True) -> None:
@@ -219,7 +224,7 @@ class AutopilotBackend(MavlinkBackend):
                 self.stats["position_non_finite"] += 1
                 return
             with self._cond:
-                state = PlantState(self._samples, m.time_boot_ms * 1e-3, x, np.zeros(3))
+                state = PlantState(self._samples, m.time_boot_ms * 1e-3, x, self._u_sent.copy())
                 self._samples += 1
                 self._latest = state
                 self._t_state = now
@@ -249,7 +254,7 @@ def open_autopilot_backend(scenario, params, vehicle: int, endpoint: str, *, clo
         raise ConfigError("control: the autopilot backend needs a vehicle file with "
                           "control: kinematic (velocity targets, not forces)")
     return AutopilotBackend(endpoint, vehicle, 1.0 / scenario.rates.control_hz,
-                            time_scale=time_scale,
+                            time_scale=time_scale, cmd_max=params.kinematic.cmd_max,
                             tlog=cm.TlogWriter(tlog_path) if tlog_path else None, **kwargs)
 
 

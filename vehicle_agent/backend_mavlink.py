@@ -384,7 +384,7 @@ def open_mavlink_backend(scenario, params, vehicle: int, endpoint: str, *, clock
     vehicle file's limits, the clock mode; the key read from a 32-byte file. Not connected:
     call ``connect`` (then use it in a ``with``)."""
     key = cm.load_signing_key(signing_key_path) if signing_key_path else None
-    return MavlinkBackend(endpoint, vehicle, params.u_max, 1.0 / scenario.rates.control_hz,
+    return MavlinkBackend(endpoint, vehicle, params.command_max, 1.0 / scenario.rates.control_hz,
                           lockstep=clock == "lockstep", time_scale=time_scale, signing_key=key,
                           tlog=cm.TlogWriter(tlog_path) if tlog_path else None,
                           velocity=params.kinematic is not None, **kwargs)

@@ -112,5 +112,6 @@ def test_velocity_targets_in_lockstep_agree_with_simulate(tmp_path, launch):
     assert abs(m["coordination_error"] - sim["coordination_error"]) < 1e-6
     for vid, v in m["vehicles"].items():
         assert v["path_distance"] < 1.0
+        assert v["saturation_time_s"] == sim["vehicles"][vid]["saturation_time_s"] == 0.0
         # ODOMETRY's float32 positions and quaternion: micrometres (measured 3e-7 m)
         assert abs(v["path_distance"] - sim["vehicles"][vid]["path_distance"]) < 1e-4
