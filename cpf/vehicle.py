@@ -219,3 +219,5 @@ def load_vehicle_file(path: str | Path = DEFAULT_VEHICLE_FILE) -> VehicleParams:
         return VehicleFile.model_validate(raw).to_params()
     except ValidationError as exc:
         raise VehicleFileError(f"vehicle file {path}: {format_validation_error(exc)}") from None
+    except VehicleFileError as exc:
+        raise VehicleFileError(f"vehicle file {path}: {exc}") from None
