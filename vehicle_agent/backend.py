@@ -10,7 +10,9 @@ refused, and closes cleanly.
 
 State layout (``x``, 13 numbers a vehicle): p_ned_m (3, NED [m]), q_wxyz (4, body -> NED),
 v_body_m_s (3, body FRD [m/s]), omega_body_rad_s (3, body [rad/s]); the layout of ``cpf.state``.
-Command ``u`` (3 numbers a vehicle): tau_u [N], tau_q [N m], tau_r [N m].
+Command ``u`` (3 numbers a vehicle): tau_u [N], tau_q [N m], tau_r [N m]; for a kinematic
+vehicle file (``control: kinematic``) the kinematic law's surge speed u [m/s], vertical speed
+w [m/s, down], yaw rate r [rad/s] (``vehicle_agent.kinematic_law``).
 
 Backends are named once (the scenario's ``plant`` or ``--plant``) and looked up here
 (``backend_kind``): the agent opens its backend through the kind, and the launcher, the
