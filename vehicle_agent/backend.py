@@ -10,7 +10,9 @@ refused, and closes cleanly.
 
 State layout (``x``, 13 numbers a vehicle): p_ned_m (3, NED [m]), q_wxyz (4, body -> NED),
 v_body_m_s (3, body FRD [m/s]), omega_body_rad_s (3, body [rad/s]); the layout of ``cpf.state``.
-Command ``u`` (3 numbers a vehicle): tau_u [N], tau_q [N m], tau_r [N m].
+Command ``u`` (3 numbers a vehicle): tau_u [N], tau_q [N m], tau_r [N m]; for a kinematic
+vehicle file (``control: kinematic``) the kinematic law's surge speed u [m/s], vertical speed
+w [m/s, down], yaw rate r [rad/s] (``vehicle_agent.kinematic_law``).
 
 Backends are named once (the scenario's ``plant`` or ``--plant``) and looked up here
 (``backend_kind``): the agent opens its backend through the kind, and the launcher, the
@@ -92,7 +94,9 @@ class BackendKind:
     liveliness token the agent waits for. ``agent_relays``: the agent puts its vehicle's state
     (and its raw messages) on the fleet bus for netem and the recorder. ``signing_keys``: a
     secure fleet gives each vehicle a link key. ``runs_until_stopped``: in realtime the plant
-    runs until it is stopped, as a real vehicle does (the launcher does not wait for it)."""
+    runs until it is stopped, as a real vehicle does (the launcher does not wait for it).
+    ``agent_args``: what ``cpf agent`` needs besides ``--mavlink`` to pick this kind.
+    ``realtime_only``: the vehicle runs on its own clock (an autopilot): no lockstep."""
 
     name: str
     describe: str
@@ -103,6 +107,8 @@ class BackendKind:
     agent_relays: bool = False
     signing_keys: bool = False
     runs_until_stopped: bool = False
+    agent_args: tuple[str, ...] = ()
+    realtime_only: bool = False
 
     def open(self, ctx: BackendContext):
         opener = self.opener
@@ -139,5 +145,10 @@ register(BackendKind("zenoh", "the Sirene plant served over Zenoh (cpf plant)",
 register(BackendKind("mavlink", "a MAVLink 2 vehicle the agent flies over UDP (cpf plant --mavlink)",
                      "vehicle_agent.mavlink_plant:open_backend", udp_link=True, agent_relays=True,
                      signing_keys=True, runs_until_stopped=True))
+register(BackendKind("autopilot", "an autopilot-stabilised vehicle (ArduSub GUIDED, our vehicle's "
+                     "velocity mode) flown with velocity + yaw-rate targets over UDP, realtime only",
+                     "vehicle_agent.backend_autopilot:open_backend", udp_link=True,
+                     agent_relays=True, runs_until_stopped=True, agent_args=("--autopilot",),
+                     realtime_only=True))
 register(BackendKind("inprocess", "the plant model stepped in this process (cpf simulate)",
                      "sim_backend.inprocess:open_backend", launchable=False))

@@ -4,7 +4,9 @@ autopilot speaking the conventions of ``cpf.mavlink``) behind the ``PlantBackend
 What it does, as a companion computer would: waits for the vehicle's HEARTBEAT, sets the
 ODOMETRY and ACTUATOR_CONTROL_TARGET streams to the control rate (MAV_CMD_SET_MESSAGE_INTERVAL),
 arms (MAV_CMD_COMPONENT_ARM_DISARM, retried until COMMAND_ACK ACCEPTED), sends its own
-HEARTBEAT at 1 Hz of link time, and sends each command as SET_ACTUATOR_CONTROL_TARGET. Its
+HEARTBEAT at 1 Hz of link time, and sends each command as SET_ACTUATOR_CONTROL_TARGET (a
+kinematic vehicle file: as SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate, our vehicle's
+velocity mode, whose lockstep handshake takes the tick from time_boot_ms). Its
 state is ODOMETRY, in the 13-number layout of ``vehicle_agent.backend`` (float32 fields, the
 quaternion renormalised); ``u_applied`` is the vehicle's ACTUATOR_CONTROL_TARGET of the same
 time. ``alive()`` is false once no state or no heartbeat has come for ``stale_after_s``; while
@@ -56,8 +58,10 @@ class MavlinkBackend:
                  retry_s: float = 0.25, log: Callable[[str], None] | None = None,
                  tlog: cm.TlogWriter | None = None,
                  on_message: Callable[[object], None] | None = None,
+                 velocity: bool = False,
                  wall: Callable[[], float] = MONOTONIC.now) -> None:
         self._wall = wall                        # wall clock for waits and link time [s]
+        self.velocity = velocity                 # kinematic commands as velocity targets
         self.vid = int(vehicle_id)
         self.u_max = np.asarray(u_max, dtype=float)
         self.dt = float(dt_control_s)
@@ -146,8 +150,9 @@ class MavlinkBackend:
         with self._cond:
             return self._states[min(self._states)] if self._states else None
 
-    def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, *, timeout_s: float = 2.0,
-                stop: threading.Event | None = None, retry_s: float = 0.3) -> int | None:
+    def command(self, cmd: int, p1: float = 0.0, p2: float = 0.0, p3: float = 0.0, *,
+                timeout_s: float = 2.0, stop: threading.Event | None = None,
+                retry_s: float = 0.3) -> int | None:
         """COMMAND_LONG to the vehicle, re-sent every retry_s [s] until its COMMAND_ACK (the
         result) or timeout_s [s, wall] (None)."""
         deadline = self._wall() + timeout_s
@@ -156,7 +161,7 @@ class MavlinkBackend:
         confirmation = 0
         while True:
             self._send(mav.MAVLink_command_long_message(self.vid, cm.VEHICLE_COMPID, cmd,
-                                                        confirmation, p1, p2, 0, 0, 0, 0, 0))
+                                                        confirmation, p1, p2, p3, 0, 0, 0, 0))
             confirmation = min(255, confirmation + 1)
             resend = self._wall() + retry_s
             with self._cond:
@@ -219,14 +224,30 @@ class MavlinkBackend:
             self.stats["suppressed"] += 1
             return
         t_us = cm.usec(k * self.dt) if self.lockstep else cm.usec(t_s)
-        msg = mav.MAVLink_set_actuator_control_target_message(
-            t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
+        if self.velocity:
+            msg = self._velocity_setpoint(k, t_us, u)
+        else:
+            msg = mav.MAVLink_set_actuator_control_target_message(
+                t_us, 0, self.vid, cm.VEHICLE_COMPID, cm.controls_from_u(u, self.u_max))
         self._last_setpoint = (k, msg)
         if not alive:          # lockstep: kept; wait_state(k + 1) sends it when it retries
             self.stats["suppressed"] += 1
             return
         self._send(msg)
         self.stats["setpoints"] += 1
+
+    def _velocity_setpoint(self, k: int, t_us: int, u: np.ndarray):
+        """A kinematic command (u, w [m/s], r [rad/s]) as SET_POSITION_TARGET_LOCAL_NED
+        (velocity + yaw rate) at the heading of tick k's state (realtime: the newest), stamped
+        t_us // 1000 ms (in lockstep the tick's time: our vehicle's velocity-mode handshake)."""
+        from cpf.model import quat_to_rot, velocity_targets_ned
+
+        with self._cond:
+            latest = self._states.get(k, self._latest) if self.lockstep else self._latest
+        q = np.asarray(latest.x[3:7] if latest is not None else (1.0, 0.0, 0.0, 0.0), dtype=float)
+        R = quat_to_rot(q[None, :])
+        v_ned, r = velocity_targets_ned(u[None, :], np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+        return cm.velocity_target(t_us // 1000, self.vid, v_ned[0], r[0])
 
     def alive(self) -> bool:
         now = self.link_now()
@@ -363,6 +384,7 @@ def open_mavlink_backend(scenario, params, vehicle: int, endpoint: str, *, clock
     vehicle file's limits, the clock mode; the key read from a 32-byte file. Not connected:
     call ``connect`` (then use it in a ``with``)."""
     key = cm.load_signing_key(signing_key_path) if signing_key_path else None
-    return MavlinkBackend(endpoint, vehicle, params.u_max, 1.0 / scenario.rates.control_hz,
+    return MavlinkBackend(endpoint, vehicle, params.command_max, 1.0 / scenario.rates.control_hz,
                           lockstep=clock == "lockstep", time_scale=time_scale, signing_key=key,
-                          tlog=cm.TlogWriter(tlog_path) if tlog_path else None, **kwargs)
+                          tlog=cm.TlogWriter(tlog_path) if tlog_path else None,
+                          velocity=params.kinematic is not None, **kwargs)
