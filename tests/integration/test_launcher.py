@@ -273,7 +273,7 @@ def test_router_that_cannot_listen_raises_launch_error():
             with supervisor([router(port), stand_in("agent-1", "term")], port, log) as sup:
                 sup.start()
     assert err.value.service == "router" and err.value.returncode == 2
-    assert any("cpf: error: router:" in line for line in err.value.tail)
+    assert any("cpf: error: --listen" in line and "is in use" in line for line in err.value.tail)
     assert list(sup.children) == ["router"]
     assert_none_left(sup)
 
