@@ -255,7 +255,7 @@ def test_the_registry_is_the_scenario_schema():
         spec = parse_link({"model": name, **examples[name]}).default
         assert type(spec) is cls and spec.model == name and spec.describe()
         assert not (cls.scheduled and cls.draws)               # time-scheduled models draw nothing
-    with pytest.raises(ScenarioError, match="'always', 'periodic', 'bernoulli'"):
+    with pytest.raises(ScenarioError, match="'erasure' is not one of always, periodic, bernoulli, gilbert_elliott, scripted, trace"):
         parse_link({"model": "erasure"})
 
 
