@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+import threading
 import traceback
 from collections.abc import Callable
 from typing import TypeVar
@@ -23,6 +24,17 @@ T = TypeVar("T")
 
 class ForkedError(RuntimeError):
     """The child's exception did not pickle: its traceback, as text."""
+
+
+INTERRUPTED = threading.Event()
+"""Set by ``cpf.proc.interrupt_on_signals``' handler with every KeyboardInterrupt it raises: a
+raise that lands where Python ignores exceptions (an at-fork hook, a finalizer) is not lost,
+the next ``raise_if_interrupted`` raises it again."""
+
+
+def raise_if_interrupted() -> None:
+    if INTERRUPTED.is_set():
+        raise KeyboardInterrupt
 
 
 def run_forked(fn: Callable[..., T], *args) -> T:
@@ -49,9 +61,11 @@ def run_forked(fn: Callable[..., T], *args) -> T:
             os._exit(0)
     os.close(write_fd)
     try:
+        raise_if_interrupted()          # a signal during the fork (its hooks ignore the raise)
         chunks = []
         while chunk := os.read(read_fd, 1 << 20):
             chunks.append(chunk)
+        raise_if_interrupted()
     except BaseException:
         os.kill(pid, signal.SIGKILL)
         raise

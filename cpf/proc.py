@@ -131,16 +131,21 @@ def interrupt_on_signals(stop: threading.Event | None = None) -> Iterator[None]:
     certificate, figures); a stop already set on entry raises at once. The previous handlers
     are back on the way out. Work in native code the handler would wait for runs where the
     signal can end it (``cpf.forked``)."""
+    from cpf.forked import INTERRUPTED, raise_if_interrupted
+
     def interrupt(*_) -> None:
+        INTERRUPTED.set()                 # kept: a raise Python ignores is raised again later
         if stop is not None:
             stop.set()
         raise KeyboardInterrupt
 
+    INTERRUPTED.clear()
     previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         if stop is not None and stop.is_set():
             raise KeyboardInterrupt
         yield
+        raise_if_interrupted()            # one that was swallowed inside the stage
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
