@@ -57,7 +57,7 @@ def router(
     """Run the Zenoh router every other process connects to."""
     from cpf.checks import check_endpoints, check_listen_free, check_zenoh_config
     from cpf.proc import stop_on_signals
-    from cpf.router import serve as serve_router
+    from cpf.router import CLOSE_GRACE_S, serve as serve_router
     from cpf.zbus import DEFAULT_ENDPOINT, file_listen_endpoints
 
     realtime_priority(rt_priority, "router")
@@ -69,7 +69,8 @@ def router(
         check_listen_free(endpoint, where)     # a port in use: one line, before Zenoh tries
     with quiet_stdout(quiet):
         serve_router(list(listen) if listen else None, str(config) if config else None,
-                     stop_on_signals(), connect=list(connect) if connect else None)
+                     stop_on_signals(), connect=list(connect) if connect else None,
+                     exit_grace_s=CLOSE_GRACE_S)
 
 
 @command()

@@ -8,6 +8,7 @@ SIGINT/SIGTERM with ``cpf.proc.stop_on_signals``).
 
 from __future__ import annotations
 
+import faulthandler
 import threading
 
 import zenoh
@@ -16,9 +17,12 @@ from cpf.errors import ConfigError
 from cpf.zbus import DEFAULT_ENDPOINT, config_endpoints, zenoh_config, zenoh_reason
 
 
+CLOSE_GRACE_S = 3.0   # how long closing the router's session may take once stopped [s]
+
+
 def serve(listen: list[str] | None, config_file: str | None = None,
           stop: threading.Event | None = None, ready: threading.Event | None = None,
-          connect: list[str] | None = None) -> None:
+          connect: list[str] | None = None, exit_grace_s: float | None = None) -> None:
     """Open the router session on ``listen`` endpoints and hold it until ``stop`` is set.
     ``listen`` None: the configuration file's listen endpoints (a ``cpf secure init`` router
     file has them), else ``tcp/127.0.0.1:7447``. ``connect``: other routers to link to (a
@@ -41,3 +45,9 @@ def serve(listen: list[str] | None, config_file: str | None = None,
               f"(zid {session.info.zid()})", flush=True)
         while not stop.wait(0.2):
             pass
+        # closing the session can hang in Zenoh's native code (seen once in tens of launches:
+        # a router left on its port after its launcher died): in a router process
+        # (``exit_grace_s``, ``cpf router``) a C-level watchdog, which needs no GIL, ends it
+        # that long after the stop, its threads' stacks on stderr
+        if exit_grace_s is not None:
+            faulthandler.dump_traceback_later(exit_grace_s, exit=True)
